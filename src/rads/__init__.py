@@ -1,0 +1,1 @@
+"""The ``rads`` command-line front end: scene tools, predictions, bench runs, launcher."""

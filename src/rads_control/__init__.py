@@ -1,0 +1,1 @@
+"""Row actuation sequencing for RADs surfaces (ROS-free core + rclpy node)."""

@@ -1,0 +1,1 @@
+"""Servo bus drivers for RADs benches (ROS-free protocol layer + rclpy node)."""

@@ -1,0 +1,1 @@
+"""Backlash-coupled lattice model of a RADs surface (ROS-free core + rclpy node)."""

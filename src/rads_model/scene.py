@@ -1,0 +1,345 @@
+"""Scene files: one YAML file describes a bench, loaded into frozen dataclasses.
+
+Users type millimetres and degrees; the dataclasses expose SI values
+(metres, radians) through properties with ``_m`` / ``_rad`` in their names.
+See README.md, "Scene files", for every field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+import numpy as np
+import yaml
+
+from . import relations
+from .schema import SchemaError, build
+
+BoundaryKind = Literal["free", "pinned", "clamped", "suspended"]
+ActuatorKind = Literal["expanding", "linear"]
+
+
+class SceneError(ValueError):
+    """A scene file that cannot be used; names the file, the field and the reason."""
+
+    def __init__(self, source: str, field_path: str, reason: str):
+        self.source, self.field, self.reason = source, field_path, reason
+        super().__init__(f"{source}: {field_path}: {reason}")
+
+
+def _require(condition: bool, path: str, reason: str) -> None:
+    if not condition:
+        raise SchemaError(path, reason)
+
+
+@dataclass(frozen=True)
+class Lattice:
+    rows: int
+    cols: int
+
+    def __post_init__(self):
+        _require(self.rows >= 1, "rows", f"must be >= 1, got {self.rows}")
+        _require(self.cols >= 1, "cols", f"must be >= 1, got {self.cols}")
+
+    @property
+    def cell_count(self) -> int:
+        return self.rows * self.cols
+
+    def contains(self, cell: tuple[int, int]) -> bool:
+        return 0 <= cell[0] < self.rows and 0 <= cell[1] < self.cols
+
+
+@dataclass(frozen=True)
+class CellGeometry:
+    side_mm: float
+    thickness_mm: float
+    backlash_mm: float
+    angle_min_deg: float = 0.0
+    angle_max_deg: float = 60.0
+    initial_angle_deg: Optional[float] = None
+
+    def __post_init__(self):
+        _require(self.side_mm > 0, "side_mm", f"must be > 0, got {self.side_mm}")
+        _require(self.thickness_mm > 0, "thickness_mm", f"must be > 0, got {self.thickness_mm}")
+        _require(self.backlash_mm >= 0, "backlash_mm", f"must be >= 0, got {self.backlash_mm}")
+        _require(self.angle_min_deg < self.angle_max_deg, "angle_max_deg",
+                 f"must exceed angle_min_deg ({self.angle_min_deg}), got {self.angle_max_deg}")
+        if self.initial_angle_deg is not None:
+            _require(self.angle_min_deg <= self.initial_angle_deg <= self.angle_max_deg,
+                     "initial_angle_deg",
+                     f"must lie in [{self.angle_min_deg}, {self.angle_max_deg}], got {self.initial_angle_deg}")
+
+    @property
+    def side_m(self) -> float:
+        return self.side_mm * 1e-3
+
+    @property
+    def thickness_m(self) -> float:
+        return self.thickness_mm * 1e-3
+
+    @property
+    def backlash_m(self) -> float:
+        return self.backlash_mm * 1e-3
+
+    @property
+    def angle_min_rad(self) -> float:
+        return math.radians(self.angle_min_deg)
+
+    @property
+    def angle_max_rad(self) -> float:
+        return math.radians(self.angle_max_deg)
+
+    @property
+    def initial_angle_rad(self) -> float:
+        start = self.angle_min_deg if self.initial_angle_deg is None else self.initial_angle_deg
+        return math.radians(start)
+
+    @property
+    def tolerance_rad(self) -> float:
+        """Neighbour tolerance dphi = arcsin(2b/L) (inf when the cells decouple)."""
+        return relations.neighbour_tolerance_rad(self.backlash_mm, self.side_mm)
+
+    @property
+    def die_off_cells(self) -> float:
+        """floor(angle range / dphi): cells one actuator can reach."""
+        return relations.die_off_cells(self.angle_max_rad - self.angle_min_rad, self.tolerance_rad)
+
+
+@dataclass(frozen=True)
+class AngleLaw:
+    """theta[deg] = slope_deg * alpha + offset_deg (the paper: 70 alpha - 60)."""
+
+    slope_deg: float = relations.PAPER_ANGLE_SLOPE_DEG
+    offset_deg: float = relations.PAPER_ANGLE_OFFSET_DEG
+
+    def __post_init__(self):
+        _require(self.slope_deg != 0, "slope_deg", "must be non-zero")
+
+    def alpha(self, theta_rad):
+        """Dilation factor for cell angles in radians."""
+        return relations.alpha_from_theta_deg(np.degrees(theta_rad), self.slope_deg, self.offset_deg)
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """One servo.  ``expanding``: sets a cell angle (deg); ``linear``: a stage height (mm)."""
+
+    name: str
+    id: int
+    cell: tuple[int, int]
+    kind: ActuatorKind = "expanding"
+    min_deg: Optional[float] = None
+    max_deg: Optional[float] = None
+    max_speed_deg_s: float = 120.0
+    min_mm: Optional[float] = None
+    max_mm: Optional[float] = None
+    max_speed_mm_s: float = 5.0
+
+    def __post_init__(self):
+        _require(self.id >= 0, "id", f"must be >= 0, got {self.id}")
+        _require(self.max_speed_deg_s > 0, "max_speed_deg_s", f"must be > 0, got {self.max_speed_deg_s}")
+        _require(self.max_speed_mm_s > 0, "max_speed_mm_s", f"must be > 0, got {self.max_speed_mm_s}")
+        if self.kind == "expanding":
+            _require(self.min_mm is None and self.max_mm is None, "min_mm",
+                     "only linear actuators take mm limits; use min_deg/max_deg")
+            if self.min_deg is not None and self.max_deg is not None:
+                _require(self.min_deg < self.max_deg, "max_deg",
+                         f"must exceed min_deg ({self.min_deg}), got {self.max_deg}")
+        else:
+            _require(self.min_deg is None and self.max_deg is None, "min_deg",
+                     "linear actuators take min_mm/max_mm, not degrees")
+            _require(self.min_mm is not None and self.max_mm is not None, "min_mm",
+                     "linear actuators need min_mm and max_mm")
+            _require(self.min_mm < self.max_mm, "max_mm",
+                     f"must exceed min_mm ({self.min_mm}), got {self.max_mm}")
+
+
+@dataclass(frozen=True)
+class Lock:
+    """A mechanical lock holding one cell at a fixed angle."""
+
+    cell: tuple[int, int]
+    angle_deg: float
+
+    @property
+    def angle_rad(self) -> float:
+        return math.radians(self.angle_deg)
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Boundary condition per lattice side (x along columns, y along rows)."""
+
+    x_min: BoundaryKind = "free"
+    x_max: BoundaryKind = "free"
+    y_min: BoundaryKind = "free"
+    y_max: BoundaryKind = "free"
+    end_to_end_mm: Optional[float] = None
+
+    def __post_init__(self):
+        if self.end_to_end_mm is not None:
+            _require(self.end_to_end_mm > 0, "end_to_end_mm", f"must be > 0, got {self.end_to_end_mm}")
+
+
+@dataclass(frozen=True)
+class Ball:
+    radius_mm: float
+    mass_g: float
+    initial_xy_mm: tuple[float, float]
+    static_friction: float = 0.3
+    rolling_resistance: float = 0.02
+
+    def __post_init__(self):
+        _require(self.radius_mm > 0, "radius_mm", f"must be > 0, got {self.radius_mm}")
+        _require(self.mass_g > 0, "mass_g", f"must be > 0, got {self.mass_g}")
+        _require(self.static_friction >= 0, "static_friction", "must be >= 0")
+        _require(self.rolling_resistance >= 0, "rolling_resistance", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class Camera:
+    width_px: int = 640
+    height_px: int = 480
+    fps: float = 30.0
+    height_mm: float = 600.0
+    fov_deg: float = 60.0
+
+    def __post_init__(self):
+        _require(self.width_px > 0, "width_px", "must be > 0")
+        _require(self.height_px > 0, "height_px", "must be > 0")
+        _require(self.fps > 0, "fps", "must be > 0")
+        _require(self.height_mm > 0, "height_mm", "must be > 0")
+        _require(0 < self.fov_deg < 180, "fov_deg", f"must lie in (0, 180), got {self.fov_deg}")
+
+
+@dataclass(frozen=True)
+class ServoBus:
+    protocol: Literal["firmware", "dynamixel", "maestro"]
+    port: str = "/dev/ttyUSB0"
+    baud: int = 9600
+    timeout_s: float = 0.1
+    retries: int = 3
+
+    def __post_init__(self):
+        _require(self.baud > 0, "baud", f"must be > 0, got {self.baud}")
+        _require(self.timeout_s > 0, "timeout_s", f"must be > 0, got {self.timeout_s}")
+        _require(self.retries >= 0, "retries", f"must be >= 0, got {self.retries}")
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    lattice: Lattice
+    cell: CellGeometry
+    description: str = "-"
+    angle_law: AngleLaw = field(default_factory=AngleLaw)
+    actuators: tuple[Actuator, ...] = ()
+    locks: tuple[Lock, ...] = ()
+    boundary: Boundary = field(default_factory=Boundary)
+    ball: Optional[Ball] = None
+    camera: Optional[Camera] = None
+    servo_bus: Optional[ServoBus] = None
+
+    def __post_init__(self):
+        names, ids, pinned = set(), set(), {}
+        for i, actuator in enumerate(self.actuators):
+            where = f"actuators[{i}]"
+            _require(actuator.name not in names, f"{where}.name", f"duplicate servo name {actuator.name!r}")
+            _require(actuator.id not in ids, f"{where}.id", f"duplicate servo id {actuator.id}")
+            _require(self.lattice.contains(actuator.cell), f"{where}.cell",
+                     f"{list(actuator.cell)} is outside the {self.lattice.rows}x{self.lattice.cols} lattice")
+            names.add(actuator.name)
+            ids.add(actuator.id)
+            if actuator.kind == "expanding":
+                low, high = self.expanding_limits_deg(actuator)
+                _require(self.cell.angle_min_deg <= low < high <= self.cell.angle_max_deg, f"{where}.min_deg",
+                         f"limits [{low}, {high}] must lie within the cell's angle limits "
+                         f"[{self.cell.angle_min_deg}, {self.cell.angle_max_deg}]")
+                _require(actuator.cell not in pinned, f"{where}.cell",
+                         f"cell {list(actuator.cell)} is already driven by {pinned.get(actuator.cell)}")
+                pinned[actuator.cell] = where
+        for i, lock in enumerate(self.locks):
+            where = f"locks[{i}]"
+            _require(self.lattice.contains(lock.cell), f"{where}.cell",
+                     f"{list(lock.cell)} is outside the {self.lattice.rows}x{self.lattice.cols} lattice")
+            _require(lock.cell not in pinned, f"{where}.cell",
+                     f"cell {list(lock.cell)} is already held by {pinned.get(lock.cell)}")
+            _require(self.cell.angle_min_deg <= lock.angle_deg <= self.cell.angle_max_deg, f"{where}.angle_deg",
+                     f"{lock.angle_deg} is outside the cell's angle limits "
+                     f"[{self.cell.angle_min_deg}, {self.cell.angle_max_deg}]")
+            pinned[lock.cell] = where
+
+    def expanding_limits_deg(self, actuator: Actuator) -> tuple[float, float]:
+        """Angle limits of an expanding servo, defaulting to the cell's limits."""
+        low = self.cell.angle_min_deg if actuator.min_deg is None else actuator.min_deg
+        high = self.cell.angle_max_deg if actuator.max_deg is None else actuator.max_deg
+        return low, high
+
+    def joint_limits_si(self, actuator: Actuator) -> tuple[float, float]:
+        """(lower, upper) joint limits in SI: radians (expanding) or metres (linear)."""
+        if actuator.kind == "expanding":
+            low, high = self.expanding_limits_deg(actuator)
+            return math.radians(low), math.radians(high)
+        return actuator.min_mm * 1e-3, actuator.max_mm * 1e-3
+
+    def max_speed_si(self, actuator: Actuator) -> float:
+        """Rate limit in rad/s (expanding) or m/s (linear)."""
+        if actuator.kind == "expanding":
+            return math.radians(actuator.max_speed_deg_s)
+        return actuator.max_speed_mm_s * 1e-3
+
+    @property
+    def expanding_actuators(self) -> tuple[Actuator, ...]:
+        return tuple(a for a in self.actuators if a.kind == "expanding")
+
+    def actuator(self, name: str) -> Actuator:
+        for candidate in self.actuators:
+            if candidate.name == name:
+                return candidate
+        raise KeyError(f"scene {self.name!r} has no servo named {name!r}")
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """Safe YAML loader that rejects duplicate keys instead of keeping the last."""
+
+
+def _mapping_without_duplicates(loader: _StrictLoader, node: yaml.MappingNode, deep: bool = False):
+    keys = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in keys:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark)
+        keys.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
+
+
+def parse_scene(text: str, source: str = "<string>") -> Scene:
+    """Parse scene YAML text; errors name ``source``, the field and the reason."""
+    try:
+        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "<yaml>"
+        problem = getattr(error, "problem", None) or str(error)
+        raise SceneError(source, where, f"invalid YAML: {problem}") from None
+    try:
+        return build(Scene, data)
+    except SchemaError as error:
+        raise SceneError(source, error.path, error.reason) from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load and validate a scene file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise SceneError(str(path), "<file>", f"cannot read: {error.strerror or error}") from None
+    return parse_scene(text, str(path))

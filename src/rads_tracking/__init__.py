@@ -1,0 +1,1 @@
+"""Optical ball tracking on a RADs surface (ROS-free core + rclpy node)."""
