@@ -90,18 +90,29 @@ class LatticeGraph:
             raise ValueError(f"cell {cell} is a hole in the lattice")
         return row * self.cols + col
 
-    def distances(self, cells: Sequence[tuple[int, int]]) -> np.ndarray:
-        """Graph distances (cells) from each of ``cells`` to every cell, shape (len(cells), size).
+    def distances(self, cells: Sequence[tuple[int, int]], targets: Optional[np.ndarray] = None) -> np.ndarray:
+        """Graph distances (cells) from each of ``cells`` to each target cell (flat indices; default all).
 
-        Unreachable cells (across holes) get ``inf``.
+        Shape (len(cells), len(targets)); unreachable cells (across holes) get ``inf``.
         """
         sources = np.array([self.index(c) for c in cells], dtype=np.intp)
+        targets = np.arange(self.size) if targets is None else np.asarray(targets, dtype=np.intp)
         if self.present is None:
-            rows, cols = np.divmod(np.arange(self.size), self.cols)
+            rows, cols = np.divmod(targets, self.cols)
             source_rows, source_cols = np.divmod(sources, self.cols)
             return (np.abs(rows[None, :] - source_rows[:, None])
                     + np.abs(cols[None, :] - source_cols[:, None])).astype(float)
-        return csgraph.shortest_path(self._adjacency(), unweighted=True, indices=sources)
+        return csgraph.shortest_path(self._adjacency(), unweighted=True, indices=sources)[:, targets]
+
+    def candidates_within(self, cells: Sequence[tuple[int, int]], radius: float) -> np.ndarray:
+        """Flat indices of a superset of the cells within ``radius`` of any of ``cells`` (sorted)."""
+        if not np.isfinite(radius) or self.present is not None:
+            return np.arange(self.size)
+        reach = int(radius)
+        mask = np.zeros((self.rows, self.cols), dtype=bool)
+        for row, col in cells:
+            mask[max(0, row - reach):row + reach + 1, max(0, col - reach):col + reach + 1] = True
+        return np.flatnonzero(mask)
 
     def _adjacency(self) -> csr_matrix:
         index = np.arange(self.size).reshape(self.rows, self.cols)
@@ -166,22 +177,18 @@ class PlayOperator:
         self.die_off_cells = np.inf if self.tolerance_rad == 0 else np.floor(span / self.tolerance_rad)
         self._pinned_index = np.array([graph.index(c) for c in self.pinned_cells], dtype=np.intp)
         self._count = len(self.pinned_cells)
-        self._pair_distance: Optional[np.ndarray] = None
         self._active = np.arange(graph.size)
         self.uses_dense_table = self._count > 0 and self._prepare_dense_table(span)
 
     def _prepare_dense_table(self, span: float) -> bool:
         """Precompute offsets d(a, i) dphi for the cells in reach; False if too large (use the transform)."""
-        if self.graph.is_full_grid:
-            radius = self.die_off_cells
-            diamond = 2 * radius * radius + 2 * radius + 1  # cells within L1 distance `radius`
-            if self._count * min(self.graph.size, diamond) > DENSE_TABLE_LIMIT:
-                return False
-        distances = self.graph.distances(self.pinned_cells)
-        self._pair_distance = distances[:, self._pinned_index]
+        candidates = self.graph.candidates_within(self.pinned_cells, self.die_off_cells)
+        if self.graph.is_full_grid and self._count * len(candidates) > DENSE_TABLE_LIMIT:
+            return False
+        distances = self.graph.distances(self.pinned_cells, candidates)
         reach = (distances <= self.die_off_cells).any(axis=0)
-        self._active = np.flatnonzero(reach)
-        offsets = distances[:, self._active] * self.tolerance_rad
+        self._active = candidates[reach]
+        offsets = distances[:, reach] * self.tolerance_rad
         offsets[~np.isfinite(offsets)] = 4 * span + 1.0  # across holes: never constraining
         self._offsets = np.ascontiguousarray(offsets)
         # One extra row per table holds the angle limit, so one reduction also applies the limits.
@@ -229,13 +236,22 @@ class PlayOperator:
         ``InfeasibleActuationError`` when no lattice state satisfies them.
         """
         angles = self.check_pinned(pinned_angles_rad)
-        if angles.ndim == 2:
-            pairs = [self.envelope(row) for row in angles]
-            return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
-        lower = np.full(self.graph.size, self.angle_min_rad)
-        upper = np.full(self.graph.size, self.angle_max_rad)
-        if self._count:
+        lower = np.full(angles.shape[:-1] + (self.graph.size,), self.angle_min_rad)
+        upper = np.full(angles.shape[:-1] + (self.graph.size,), self.angle_max_rad)
+        if not self._count:
+            return lower, upper
+        if angles.ndim == 1:
             lower[self._active], upper[self._active] = self._bounds(angles)
+        elif self.uses_dense_table:  # a batch in one broadcast: (B, A, 1) against (A, cells)
+            column = angles[:, :, None]
+            lower[:, self._active] = np.maximum((column - self._offsets).max(axis=1), self.angle_min_rad)
+            upper[:, self._active] = np.minimum((column + self._offsets).min(axis=1), self.angle_max_rad)
+            crossed = ((upper - lower).min(axis=1) < -FEASIBILITY_SLACK_RAD).nonzero()[0]
+            if len(crossed):
+                self._bounds(angles[crossed[0]])  # raises, naming the pair
+        else:
+            for row, pinned in enumerate(angles):
+                lower[row], upper[row] = self._bounds(pinned)
         return lower, upper
 
     def _bounds(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,16 +270,19 @@ class PlayOperator:
             seeds[rows, cols] = -angles
             upper = np.minimum(-_l1_max_transform(seeds, self.tolerance_rad).reshape(-1), self.angle_max_rad)
         if (upper - lower).min() < -FEASIBILITY_SLACK_RAD:
-            self._raise_infeasible(angles)
+            self._raise_infeasible(angles, lower, upper)
         return lower, upper
 
-    def _raise_infeasible(self, angles: np.ndarray):
-        if self._pair_distance is None:
-            self._pair_distance = self.graph.distances(self.pinned_cells)[:, self._pinned_index]
-        excess = np.abs(angles[:, None] - angles[None, :]) - self._pair_distance * self.tolerance_rad
-        i, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    def _raise_infeasible(self, angles: np.ndarray, lower: np.ndarray, upper: np.ndarray):
+        """Name the pinned pair whose bounds cross at the worst cell."""
+        worst = int(np.argmin(upper - lower))
+        cell = int(self._active[worst]) if self.uses_dense_table else worst
+        to_cell = self.graph.distances(self.pinned_cells, [cell])[:, 0]
+        i = int(np.argmax(angles - to_cell * self.tolerance_rad))
+        j = int(np.argmin(angles + to_cell * self.tolerance_rad))
+        distance = float(self.graph.distances([self.pinned_cells[i]], [self._pinned_index[j]])[0, 0])
         raise InfeasibleActuationError(self.labels[i], self.labels[j], abs(angles[i] - angles[j]),
-                                       self._pair_distance[i, j] * self.tolerance_rad, int(self._pair_distance[i, j]))
+                                       distance * self.tolerance_rad, int(distance))
 
     def apply(self, previous_rad: np.ndarray, pinned_angles_rad) -> np.ndarray:
         """New lattice state from the previous one and the pinned angles (radians)."""

@@ -1,0 +1,67 @@
+"""The rads command as users run it (a real subprocess)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, SCENES
+
+BALL = str(SCENES / "lattice_11x15_ball.yaml")
+
+
+def rads(*args, check=True):
+    result = subprocess.run([sys.executable, "-m", "rads.cli", *args], capture_output=True, text=True,
+                            cwd=ROOT, timeout=120)
+    if check and result.returncode != 0:
+        raise AssertionError(f"rads {args} failed ({result.returncode}):\n{result.stderr}")
+    return result
+
+
+@pytest.mark.parametrize("command", [[], ["scene"], ["scene", "check"], ["predict"], ["bench"]])
+def test_every_subcommand_has_help(command):
+    result = rads(*command, "--help")
+    assert result.stdout.startswith("usage: rads")
+
+
+def test_scene_check_summarizes_and_fails_on_bad_scene(tmp_path):
+    ok = rads("scene", "check", BALL)
+    assert "OK" in ok.stdout and "die-off 5 cells" in ok.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nlattice: {rows: 2, cols: 2}\ncell: {side_mm: 35, thickness_mm: 6, backlash_mm: 1}\n"
+                   "actuators: [{name: a, id: 1, cell: [2, 2]}]\n")
+    result = rads("scene", "check", str(bad), check=False)
+    assert result.returncode == 2
+    assert f"{bad}: actuators[0].cell: [2, 2] is outside the 2x2 lattice" in result.stderr
+
+
+def test_predict_json_shows_hysteresis():
+    up = json.loads(rads("predict", BALL, "--step", "row1_centre=55", "--step", "row1_centre=30", "--json").stdout)
+    down = json.loads(rads("predict", BALL, "--step", "row1_centre=5", "--step", "row1_centre=30", "--json").stdout)
+    a, b = np.array(up["cell_angles_deg"]), np.array(down["cell_angles_deg"])
+    assert a.shape == (11, 15) and a[5, 7] == b[5, 7] == pytest.approx(30.0)
+    assert a[5, 6] == pytest.approx(30.0 + up["tolerance_deg"])
+    assert b[5, 6] == pytest.approx(30.0 - up["tolerance_deg"])
+    assert up["die_off_cells"] == 5 and up["servo_targets_deg"]["row1_centre"] == pytest.approx(30.0)
+
+
+def test_predict_with_lock_and_bad_arguments():
+    result = json.loads(rads("predict", BALL, "--lock", "0,0=50", "--json").stdout)
+    assert result["cell_angles_deg"][0][0] == pytest.approx(50.0)
+    for args, message in [(["--step", "ghost=10"], "unknown servo 'ghost'"),
+                          (["--step", "row0_left=nan"], "angle must be finite"),
+                          (["--step", "row0_left=90"], "outside the cell limits"),
+                          (["--step", "row0_left=60,row1_left=0"], "infeasible actuation"),
+                          (["--lock", "0,0"], "expected ROW,COL=DEGREES")]:
+        bad = rads("predict", BALL, *args, check=False)
+        assert bad.returncode == 2, args
+        assert message in bad.stderr, (args, bad.stderr)
+
+
+def test_bench_prints_table_and_writes_png(tmp_path):
+    result = rads("bench", "--out", str(tmp_path / "run"), "--duration", "1")
+    assert "Predicted cell angles" in result.stdout and "die-off distance = 5 cells" in result.stdout
+    png = tmp_path / "run" / "cell_angles.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
