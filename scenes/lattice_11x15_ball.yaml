@@ -31,3 +31,15 @@ ball:
   rolling_resistance: 0.02
 camera: {width_px: 640, height_px: 480, fps: 30.0, height_mm: 700.0, fov_deg: 60.0}
 servo_bus: {protocol: dynamixel, port: /dev/ttyUSB0, baud: 1000000, timeout_s: 0.02, retries: 3}
+sequence:
+  rows:
+    - [row0_left, row0_centre, row0_right]
+    - [row1_left, row1_centre, row1_right]
+    - [row2_left, row2_centre, row2_right]
+  pattern: travelling_forward
+  frequency_hz: 0.5
+  amplitude_deg: 15.0
+  centre_deg: 30.0
+  phase_step_deg: 120.0
+  rate_hz: 100.0
+launch: {restart_on_crash: false, max_restarts: 3}

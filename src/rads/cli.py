@@ -1,4 +1,4 @@
-"""The ``rads`` command: scene checks, predictions, simulated bench runs.
+"""The ``rads`` command: scene checks, predictions, launching and recording the stack, bags.
 
 Every subcommand has ``--help``.  Exit status: 0 success, 1 runtime failure,
 2 bad input (invalid scene, malformed argument).
@@ -14,10 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from rads_model.kinematics import KinematicsError
 from rads_model.lattice_model import LatticeModel
 from rads_model.report import angle_table, pinned_marks, state_summary
-from rads_model.scene import Lock, SceneError, load_scene
+from rads_model.scene import Lock, load_scene
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "lattice_11x15_ball.yaml"
 
@@ -98,15 +97,63 @@ def cmd_predict(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .kinematic_bench import WaveRun, run_wave
+    if args.kinematic:
+        from .kinematic_bench import WaveRun, run_wave
+
+        scene = load_scene(args.scene)
+        out = Path(args.out) if args.out else Path("runs") / time.strftime("kinematic_%Y%m%d_%H%M%S")
+        run = WaveRun(duration_s=args.duration, frequency_hz=args.frequency, amplitude_deg=args.amplitude)
+        print(f"[bench] {scene.name}: kinematic model only, travelling wave for {run.duration_s} s")
+        run_wave(scene, run, out)
+        print(f"run folder: {out.resolve()}")
+        return 0
+    from .simulated_bench import run_simulated_bench
+
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
+    return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id)
+
+
+def cmd_launch(args) -> int:
+    from .launcher import run_launch
+    from .stack import StackOptions, node_specs, ros_environment
 
     scene = load_scene(args.scene)
-    out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
-    run = WaveRun(duration_s=args.duration, rate_hz=args.rate, frequency_hz=args.frequency,
-                  amplitude_deg=args.amplitude)
-    print(f"[bench] {scene.name}: kinematic model, travelling wave for {run.duration_s} s at {run.rate_hz} Hz")
-    run_wave(scene, run, out)
-    print(f"run folder: {out.resolve()}")
+    record = Path(args.record) if args.record else None
+    if record is not None and record.exists():
+        raise UsageError(f"--record {record}: exists already; a bag is never overwritten")
+    options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port)
+    specs = node_specs(scene, options)
+    env = ros_environment(args.domain_id, localhost_only=not args.network)
+    return run_launch(specs, args.duration, env, scene.launch.restart_on_crash, scene.launch.max_restarts)
+
+
+def cmd_record(args) -> int:
+    from .launcher import NodeSpec, run_launch
+    from .stack import ros_environment
+
+    parameters = {"bag": str(Path(args.bag))}
+    if args.topics:
+        parameters["topics"] = args.topics
+    if args.scene:
+        load_scene(args.scene)
+        parameters["scene"] = str(Path(args.scene).resolve())
+    if Path(args.bag).exists():
+        raise UsageError(f"{args.bag}: exists already; a bag is never overwritten")
+    spec = NodeSpec("rads_recorder", "rads.recorder", parameters, stops_last=True)
+    return run_launch([spec], args.duration, ros_environment(args.domain_id, not args.network), False, 0)
+
+
+def cmd_bag_info(args) -> int:
+    from .bag_tools import format_info
+
+    print(format_info(Path(args.bag)))
+    return 0
+
+
+def cmd_bag_plot(args) -> int:
+    from .bag_tools import plot
+
+    print(f"wrote {plot(Path(args.bag), Path(args.out))}")
     return 0
 
 
@@ -143,16 +190,56 @@ def build_parser() -> argparse.ArgumentParser:
     predict.set_defaults(handler=cmd_predict)
 
     bench = commands.add_parser(
-        "bench", help="simulated bench run of the kinematic model (table + PNG heat map)",
-        description="Drive the scene's servo rows with a travelling wave through the kinematic model, "
-                    "print the predicted cell angles and die-off, write a PNG heat map.")
+        "bench", help="the simulated bench: launch the stack with the model as plant, record, plot",
+        description="Run the simulated bench: model node as plant, sequencer driving the servo rows, recorder. "
+                    "Writes a bag and a PNG under the run folder and prints the predicted cell angles.  "
+                    "--kinematic runs the kinematic model alone (no ROS) and writes a heat map.")
     bench.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene YAML file (default: the 11x15 ball bench)")
     bench.add_argument("--out", help="run folder (default: runs/bench_<time>)")
-    bench.add_argument("--duration", type=_positive_float, default=4.0, help="simulated seconds (default 4)")
-    bench.add_argument("--rate", type=_positive_float, default=50.0, help="command rate in Hz (default 50)")
-    bench.add_argument("--frequency", type=_positive_float, default=0.5, help="wave frequency in Hz (default 0.5)")
-    bench.add_argument("--amplitude", type=_positive_float, default=18.0, help="wave amplitude in deg (default 18)")
+    bench.add_argument("--duration", type=_positive_float, default=20.0, help="seconds to run (default 20)")
+    bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
+    bench.add_argument("--kinematic", action="store_true", help="kinematic model only, no ROS")
+    bench.add_argument("--frequency", type=_positive_float, default=0.5, help="--kinematic wave frequency [Hz]")
+    bench.add_argument("--amplitude", type=_positive_float, default=18.0, help="--kinematic wave amplitude [deg]")
     bench.set_defaults(handler=cmd_bench)
+
+    launch = commands.add_parser(
+        "launch", help="start the stack's nodes as processes and supervise them",
+        description="Start each node as its own process, stream their logs, supervise them; Ctrl-C or "
+                    "--duration shuts everything down cleanly.")
+    launch.add_argument("scene", help="scene YAML file")
+    mode = launch.add_mutually_exclusive_group()
+    mode.add_argument("--sim", action="store_true", help="model node as plant in place of the driver (default)")
+    mode.add_argument("--driver", action="store_true", help="servo driver on the scene's servo bus")
+    launch.add_argument("--port", help="serial port for --driver (overrides the scene)")
+    launch.add_argument("--record", metavar="DIR", help="record a bag to DIR (must not exist)")
+    launch.add_argument("--duration", type=_positive_float, help="stop after S seconds (default: until Ctrl-C)")
+    launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
+    launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    launch.set_defaults(handler=cmd_launch)
+
+    record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",
+                                 description="Record topics raw to a new rosbag2 bag in MCAP storage.")
+    record.add_argument("bag", help="bag directory to create (must not exist)")
+    record.add_argument("--topics", nargs="+", help="topics to record (default: the stack's topics)")
+    record.add_argument("--scene", help="scene file to store in the bag")
+    record.add_argument("--duration", type=_positive_float, help="stop after S seconds (default: until Ctrl-C)")
+    record.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
+    record.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    record.set_defaults(handler=cmd_record)
+
+    bag = commands.add_parser("bag", help="inspect recorded bags", description="Inspect recorded bags.")
+    bag_commands = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
+    info = bag_commands.add_parser("info", help="topics, counts, duration, rates",
+                                   description="Summarize a bag: topics, types, counts, duration, rates.")
+    info.add_argument("bag", help="bag directory")
+    info.set_defaults(handler=cmd_bag_info)
+    plot = bag_commands.add_parser("plot", help="plot commanded vs reported servo angles and the surface",
+                                   description="Plot commanded vs reported servo angles and the predicted "
+                                               "surface over time to a PNG.")
+    plot.add_argument("bag", help="bag directory")
+    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.set_defaults(handler=cmd_bag_plot)
     return parser
 
 
@@ -160,10 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except (SceneError, UsageError) as error:
-        print(f"rads: error: {error}", file=sys.stderr)
-        return 2
-    except KinematicsError as error:
+    except ValueError as error:  # invalid scene, argument, command or bag: the message says which
         print(f"rads: error: {error}", file=sys.stderr)
         return 2
 

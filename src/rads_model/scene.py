@@ -229,6 +229,55 @@ class ServoBus:
         _require(self.retries >= 0, "retries", f"must be >= 0, got {self.retries}")
 
 
+PatternName = Literal["travelling_forward", "travelling_backward", "standing", "one_shot"]
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """Row actuation schedule for the sequencer (see rads_control.sequence)."""
+
+    rows: tuple[tuple[str, ...], ...]
+    pattern: PatternName = "travelling_forward"
+    order: Optional[tuple[int, ...]] = None
+    frequency_hz: float = 0.5
+    amplitude_deg: float = 15.0
+    centre_deg: Optional[float] = None
+    phase_step_deg: float = 120.0
+    phase_offsets_deg: Optional[tuple[float, ...]] = None
+    duty: float = 1.0
+    hold_s: float = 0.0
+    cycles: int = 0
+    rate_hz: float = 100.0
+
+    def __post_init__(self):
+        _require(len(self.rows) >= 1, "rows", "needs at least one row of servos")
+        for i, row in enumerate(self.rows):
+            _require(len(row) >= 1, f"rows[{i}]", "a row needs at least one servo")
+        if self.order is not None:
+            _require(sorted(self.order) == list(range(len(self.rows))), "order",
+                     f"must be a permutation of 0..{len(self.rows) - 1}, got {list(self.order)}")
+        _require(0 < self.frequency_hz <= 50, "frequency_hz", f"must lie in (0, 50] Hz, got {self.frequency_hz}")
+        _require(self.amplitude_deg >= 0, "amplitude_deg", f"must be >= 0, got {self.amplitude_deg}")
+        if self.phase_offsets_deg is not None:
+            _require(len(self.phase_offsets_deg) == len(self.rows), "phase_offsets_deg",
+                     f"needs one offset per row ({len(self.rows)}), got {len(self.phase_offsets_deg)}")
+        _require(0 < self.duty <= 1, "duty", f"must lie in (0, 1], got {self.duty}")
+        _require(self.hold_s >= 0, "hold_s", f"must be >= 0, got {self.hold_s}")
+        _require(self.cycles >= 0, "cycles", f"must be >= 0 (0 = forever), got {self.cycles}")
+        _require(0 < self.rate_hz <= 1000, "rate_hz", f"must lie in (0, 1000] Hz, got {self.rate_hz}")
+
+
+@dataclass(frozen=True)
+class Launch:
+    """How the launcher supervises this scene's nodes."""
+
+    restart_on_crash: bool = False
+    max_restarts: int = 3
+
+    def __post_init__(self):
+        _require(self.max_restarts >= 0, "max_restarts", f"must be >= 0, got {self.max_restarts}")
+
+
 @dataclass(frozen=True)
 class Scene:
     name: str
@@ -242,6 +291,8 @@ class Scene:
     ball: Optional[Ball] = None
     camera: Optional[Camera] = None
     servo_bus: Optional[ServoBus] = None
+    sequence: Optional[Sequence] = None
+    launch: Launch = field(default_factory=Launch)
 
     def __post_init__(self):
         names, ids, pinned = set(), set(), {}
@@ -271,6 +322,8 @@ class Scene:
                      f"{lock.angle_deg} is outside the cell's angle limits "
                      f"[{self.cell.angle_min_deg}, {self.cell.angle_max_deg}]")
             pinned[lock.cell] = where
+        if self.sequence is not None:
+            check_sequence(self, self.sequence, "sequence")
 
     def expanding_limits_deg(self, actuator: Actuator) -> tuple[float, float]:
         """Angle limits of an expanding servo, defaulting to the cell's limits."""
@@ -300,6 +353,26 @@ class Scene:
             if candidate.name == name:
                 return candidate
         raise KeyError(f"scene {self.name!r} has no servo named {name!r}")
+
+
+def check_sequence(scene: Scene, sequence: Sequence, where: str) -> None:
+    """A sequence must drive known expanding servos, each once, within their limits."""
+    expanding = {a.name: a for a in scene.expanding_actuators}
+    seen = set()
+    for i, row in enumerate(sequence.rows):
+        for j, name in enumerate(row):
+            path = f"{where}.rows[{i}][{j}]"
+            _require(name in expanding, path, f"{name!r} is not an expanding servo of the scene "
+                                              f"(servos: {', '.join(expanding) or 'none'})")
+            _require(name not in seen, path, f"servo {name!r} appears in two rows")
+            seen.add(name)
+            low, high = scene.expanding_limits_deg(expanding[name])
+            centre = (math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None
+                      else sequence.centre_deg)
+            _require(low <= centre - sequence.amplitude_deg and centre + sequence.amplitude_deg <= high,
+                     f"{where}.amplitude_deg",
+                     f"centre {centre} +/- amplitude {sequence.amplitude_deg} deg leaves the limits "
+                     f"[{low}, {high}] of servo {name!r}")
 
 
 class _StrictLoader(yaml.SafeLoader):

@@ -1,0 +1,75 @@
+"""Writing rosbag2 bags (MCAP storage, metadata version 9) with rosbags (ROS-free).
+
+Connections are added when a topic's first message arrives, with the QoS its
+publishers offered.  A bag is never overwritten.  The run's scene and
+parameters go into the bag twice: as a first message on ``/rads/run_info``
+(std_msgs/String, JSON; survives a killed recorder) and as custom metadata
+(``rads.scene``, ``rads.run``; written at close).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.typesys import Stores, get_typestore
+
+RUN_INFO_TOPIC = "/rads/run_info"
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+class RecorderError(RuntimeError):
+    """The bag cannot be created or written (exists already, disk full, I/O error)."""
+
+
+class BagRecorder:
+    def __init__(self, path: str | Path, run_info: dict, scene_text: str = ""):
+        self.path = Path(path)
+        if self.path.exists():
+            raise RecorderError(f"{self.path}: exists already; a bag is never overwritten")
+        if not self.path.parent.is_dir():
+            raise RecorderError(f"{self.path.parent}: no such directory for the bag")
+        try:
+            self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            self._writer.set_custom_data("rads.run", json.dumps(run_info, sort_keys=True))
+            if scene_text:
+                self._writer.set_custom_data("rads.scene", scene_text)
+            self._writer.open()
+        except (WriterError, OSError) as error:
+            raise RecorderError(f"{self.path}: cannot create bag: {error}") from None
+        self._connections = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+        info = TYPESTORE.types["std_msgs/msg/String"](data=json.dumps({**run_info, "scene": scene_text}))
+        self.write(RUN_INFO_TOPIC, "std_msgs/msg/String", run_info["start_ns"],
+                   bytes(TYPESTORE.serialize_cdr(info, "std_msgs/msg/String")))
+
+    def write(self, topic: str, msgtype: str, timestamp_ns: int, data: bytes, qos: Sequence[Qos] = ()) -> None:
+        """Append one serialized (CDR) message; raises ``RecorderError`` on any I/O failure."""
+        if self.closed:
+            raise RecorderError(f"{self.path}: bag is closed")
+        try:
+            connection = self._connections.get(topic)
+            if connection is None:
+                connection = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE,
+                                                         offered_qos_profiles=list(qos))
+                self._connections[topic] = connection
+            self._writer.write(connection, timestamp_ns, data)
+        except OSError as error:
+            raise RecorderError(f"{self.path}: write failed after {sum(self.counts.values())} messages: "
+                                f"{error.strerror or error}") from None
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def close(self) -> None:
+        """Finish the bag (summary, metadata.yaml); safe to call twice; raises on I/O failure."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.close()
+        except OSError as error:
+            raise RecorderError(f"{self.path}: closing failed ({error.strerror or error}); messages written "
+                                f"before the failure remain readable from the MCAP file") from None

@@ -1,0 +1,123 @@
+"""Recorder node: subscribes raw (serialized) to topics and writes a rosbag2 MCAP bag.
+
+Parameters: ``bag`` (path of the bag directory to create, required),
+``topics`` (default: the stack's topics), ``scene`` (scene file stored in the
+bag), ``run_info`` (JSON object stored in the bag).  Topics of the stack have
+known types and are subscribed at once; other topics are subscribed as soon as
+discovery reports their type.  Timestamps are receive times (ns), as rosbag2.
+A write failure (disk full, I/O error) stops the recorder with exit status 1
+after closing what it can.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from rads_model.ros_support import COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, run
+
+from .bagfile import BagRecorder, RecorderError
+
+KNOWN_TYPES = {
+    COMMAND_TOPIC: "sensor_msgs/msg/JointState",
+    STATE_TOPIC: "sensor_msgs/msg/JointState",
+    SURFACE_TOPIC: "sensor_msgs/msg/PointCloud2",
+    "/rads/model/ball": "geometry_msgs/msg/PointStamped",
+    "/rads/ball/position": "geometry_msgs/msg/PointStamped",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+DEFAULT_TOPICS = list(KNOWN_TYPES)
+#: Deep enough that a 100 Hz topic survives a 10 s writer stall without loss.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def message_class(msgtype: str):
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def _qos_time(duration) -> QosTime:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return QosTime(sec=sec, nsec=nsec)
+
+
+def offered_qos(profile) -> Qos:
+    """rclpy QoSProfile -> rosbags Qos (the enum values coincide)."""
+    return Qos(history=QosHistory(int(profile.history)), depth=int(profile.depth),
+               reliability=QosReliability(int(profile.reliability)),
+               durability=QosDurability(int(profile.durability)),
+               deadline=_qos_time(profile.deadline), lifespan=_qos_time(profile.lifespan),
+               liveliness=QosLiveliness(int(profile.liveliness)),
+               liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__("rads_recorder")
+        bag = declare(self, "bag", "", "bag directory to create", bool, "a bag path is required")
+        self.topics = list(declare(self, "topics", DEFAULT_TOPICS, "topics to record"))
+        scene_path = declare(self, "scene", "", "scene file to store in the bag")
+        extra = json.loads(declare(self, "run_info", "{}", "JSON object stored in the bag"))
+        scene_text = Path(scene_path).read_text() if scene_path else ""
+        run_info = {"start_ns": time.time_ns(), "topics": self.topics, "scene_file": scene_path, **extra}
+        try:
+            self.bag = BagRecorder(bag, run_info, scene_text)
+        except RecorderError as error:
+            raise NodeFailure(str(error)) from None
+        self._recording = {}
+        self.failure: RecorderError | None = None
+        self._discover()
+        self.create_timer(0.5, self._discover)
+        self.get_logger().info(f"recording {len(self.topics)} topics to {bag}")
+
+    def _discover(self) -> None:
+        discovered = dict(self.get_topic_names_and_types())
+        for topic in self.topics:
+            if topic in self._recording:
+                continue
+            msgtype = KNOWN_TYPES.get(topic) or (discovered.get(topic) or [None])[0]
+            if msgtype is None:
+                continue
+            self._recording[topic] = self.create_subscription(
+                message_class(msgtype), topic, self._writer_for(topic, msgtype), RECORD_QOS, raw=True)
+
+    def _writer_for(self, topic: str, msgtype: str):
+        def on_message(data: bytes) -> None:
+            if self.failure is not None:
+                return
+            qos = [offered_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)] \
+                if topic not in self.bag.counts else ()
+            try:
+                self.bag.write(topic, msgtype, time.time_ns(), data, qos)
+            except RecorderError as error:
+                self.failure = error
+                raise NodeFailure(str(error)) from None
+        return on_message
+
+    def close(self, logger) -> None:
+        counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
+        try:
+            self.bag.close()
+        except RecorderError as error:
+            logger.error(str(error))
+        logger.info(f"bag {self.bag.path}: {sum(self.bag.counts.values())} messages ({counts})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(__doc__.strip() + "\n\nusage: python -m rads.recorder --ros-args -p bag:=DIR [-p topics:=...]")
+        return 0
+    return run(RecorderNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Sequencer node: publishes row actuation targets on ``/rads/servo/command`` at a fixed rate.
+
+The schedule comes from the scene's ``sequence`` section; parameters override
+it and can be changed at run time (validated, rejected with a reason):
+``pattern``, ``frequency_hz``, ``amplitude_deg``, ``order`` (row permutation).
+Commands are sent from a dedicated thread against absolute deadlines on the
+monotonic clock; the achieved jitter is logged at shutdown.
+
+Services (std_srvs/Trigger): ``~/start``, ``~/stop``, ``~/reverse`` (swap
+travelling_forward and travelling_backward).
+
+Other parameters: ``scene`` (path, required), ``autostart`` (true),
+``wait_for_subscribers`` (start only once this many subscribers matched, 0),
+``rate_hz`` (command rate, default from the sequence).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, positive, run
+from rads_model.scene import load_scene
+
+from .sequence import Schedule, SequenceError, validated
+from .timing import DeadlineLoop
+
+RUNTIME = ("pattern", "frequency_hz", "amplitude_deg", "order")
+REVERSED = {"travelling_forward": "travelling_backward", "travelling_backward": "travelling_forward"}
+
+
+class SequencerNode(Node):
+    def __init__(self):
+        super().__init__("rads_sequencer")
+        scene_path = declare(self, "scene", "", "scene YAML file", bool, "a scene file is required")
+        self.scene = load_scene(scene_path)
+        if self.scene.sequence is None:
+            raise SequenceError(f"{scene_path}: sequence: the scene has no sequence section")
+        base = self.scene.sequence
+        rate_hz = declare(self, "rate_hz", base.rate_hz, "command rate [Hz]", positive, "must be > 0")
+        changes = {
+            "pattern": declare(self, "pattern", base.pattern, "named pattern"),
+            "frequency_hz": float(declare(self, "frequency_hz", base.frequency_hz, "wave frequency [Hz]")),
+            "amplitude_deg": float(declare(self, "amplitude_deg", base.amplitude_deg, "wave amplitude [deg]")),
+            "order": tuple(declare(self, "order", list(base.order or range(len(base.rows))),
+                                   "actuation order of the rows (a permutation)")),
+        }
+        self.schedule = Schedule(self.scene, validated(self.scene, base, rate_hz=float(rate_hz), **changes))
+        self.wait_for = declare(self, "wait_for_subscribers", 0, "subscribers to wait for before starting",
+                                lambda v: isinstance(v, int) and v >= 0, "must be an integer >= 0")
+        self.publisher = self.create_publisher(JointState, COMMAND_TOPIC, RELIABLE_QOS)
+        self.create_service(Trigger, "~/start", self.on_start)
+        self.create_service(Trigger, "~/stop", self.on_stop)
+        self.create_service(Trigger, "~/reverse", self.on_reverse)
+        self.published = 0
+        self._lock = threading.Lock()
+        self._running = threading.Event()
+        if declare(self, "autostart", True, "start the sequence at once"):
+            self._running.set()
+        self._t0 = None
+        self.add_on_set_parameters_callback(self.on_set_parameters)  # after declaring: run-time changes only
+        self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
+        self.loop.start()
+        seq = self.schedule.sequence
+        self.get_logger().info(f"scene {self.scene.name}: {seq.pattern}, {seq.frequency_hz:g} Hz, "
+                               f"+/-{seq.amplitude_deg:g} deg, {len(seq.rows)} rows, {rate_hz:g} Hz commands")
+
+    def tick(self, deadline_monotonic: float) -> None:
+        """Called by the deadline loop once per period; publishes one command."""
+        if not self._running.is_set():
+            self._t0 = None
+            return
+        if self.publisher.get_subscription_count() < self.wait_for:
+            return
+        with self._lock:
+            if self._t0 is None:
+                self._t0 = deadline_monotonic
+            schedule = self.schedule
+        t = deadline_monotonic - self._t0
+        if schedule.finished(t):
+            self._running.clear()
+            self.get_logger().info(f"sequence finished after {t:.2f} s")
+            return
+        stamp = self.get_clock().now().to_msg()
+        self.publisher.publish(joint_state(stamp, schedule.names, schedule.targets_array(t)))
+        self.published += 1
+
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
+        frozen = [p.name for p in parameters if p.name not in RUNTIME]
+        if frozen:
+            return SetParametersResult(successful=False, reason=f"{', '.join(frozen)} cannot change at run time")
+        if "order" in changes:
+            changes["order"] = tuple(changes["order"])
+        for key in ("frequency_hz", "amplitude_deg"):
+            if key in changes:
+                changes[key] = float(changes[key])
+        try:
+            schedule = Schedule(self.scene, validated(self.scene, self.schedule.sequence, **changes))
+        except (SequenceError, TypeError, ValueError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        with self._lock:
+            self.schedule = schedule
+            self._t0 = None  # the new schedule starts from its beginning
+        self.get_logger().info(f"sequence changed: {changes}")
+        return SetParametersResult(successful=True)
+
+    def on_start(self, _request, response):
+        self._running.set()
+        response.success, response.message = True, "started"
+        return response
+
+    def on_stop(self, _request, response):
+        self._running.clear()
+        response.success, response.message = True, f"stopped after {self.published} commands"
+        return response
+
+    def on_reverse(self, _request, response):
+        pattern = self.schedule.sequence.pattern
+        if pattern not in REVERSED:
+            response.success, response.message = False, f"pattern {pattern} has no reverse"
+            return response
+        result = self.set_parameters([Parameter("pattern", value=REVERSED[pattern])])[0]
+        response.success = result.successful
+        response.message = REVERSED[pattern] if result.successful else result.reason
+        return response
+
+    def close(self, logger) -> None:
+        self.loop.stop()
+        lateness = self.loop.lateness_s()
+        if len(lateness):
+            p50, p99 = np.percentile(lateness, [50, 99]) * 1e3
+            logger.info(f"published {self.published} commands; send lateness p50 {p50:.3f} ms, "
+                        f"p99 {p99:.3f} ms, max {lateness.max() * 1e3:.3f} ms, overruns {self.loop.overruns}")
+        else:
+            logger.info(f"published {self.published} commands")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(__doc__.strip() + "\n\nusage: python -m rads_control.node --ros-args -p scene:=FILE [-p pattern:=...]")
+        return 0
+    return run(SequencerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

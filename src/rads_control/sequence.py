@@ -1,0 +1,95 @@
+"""Row actuation schedules: which servo rows move, in what order, how often (ROS-free).
+
+A schedule maps time since start (s) to servo targets (rad).  Row k of the
+actuation order lags the first by its phase (``phase_step_deg * k`` or the
+explicit ``phase_offsets_deg``).  Within each period T = 1/f plus ``hold_s``,
+a row is active for ``duty * T`` and follows one full sine of amplitude A
+about the centre angle, then rests at the centre.
+
+Patterns: ``travelling_forward`` (rows in order), ``travelling_backward``
+(rows in reverse order), ``standing`` (every row in phase, amplitude shaped
+by cos(phase) along the rows, so nodes stay still), ``one_shot`` (one
+travelling cycle, then rest).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping
+
+import numpy as np
+
+from rads_model.scene import Scene, Sequence, check_sequence
+from rads_model.schema import SchemaError
+
+
+class SequenceError(ValueError):
+    """An invalid sequence or run-time change; names the field."""
+
+
+def validated(scene: Scene, sequence: Sequence, **changes) -> Sequence:
+    """``sequence`` with ``changes`` applied, checked against the scene (raises ``SequenceError``)."""
+    try:
+        candidate = dataclasses.replace(sequence, **changes)
+        check_sequence(scene, candidate, "sequence")
+    except SchemaError as error:
+        path = error.path if error.path.startswith("sequence.") else f"sequence.{error.path}"
+        raise SequenceError(f"{path}: {error.reason}") from None
+    except TypeError as error:  # unknown field in changes
+        raise SequenceError(str(error)) from None
+    return candidate
+
+
+class Schedule:
+    """Evaluates a sequence for a scene: ``targets(t)`` -> {servo name: angle rad}."""
+
+    def __init__(self, scene: Scene, sequence: Sequence):
+        self.scene = scene
+        self.sequence = validated(scene, sequence)
+        seq = self.sequence
+        order = list(seq.order) if seq.order is not None else list(range(len(seq.rows)))
+        if seq.pattern == "travelling_backward":
+            order = order[::-1]
+        rank = {row: k for k, row in enumerate(order)}
+        self.names: list[str] = []
+        phases, gains = [], []
+        for row_index, row in enumerate(seq.rows):
+            k = rank[row_index]
+            phase_deg = seq.phase_offsets_deg[k] if seq.phase_offsets_deg is not None else seq.phase_step_deg * k
+            for name in row:
+                self.names.append(name)
+                if seq.pattern == "standing":
+                    phases.append(0.0)
+                    gains.append(math.cos(math.radians(phase_deg)))
+                else:
+                    phases.append(math.radians(phase_deg) % (2 * math.pi))
+                    gains.append(1.0)
+        self._lag_s = np.array(phases) / (2 * math.pi) / seq.frequency_hz
+        self._gain = np.array(gains)
+        centre_deg = (math.degrees(scene.cell.initial_angle_rad) if seq.centre_deg is None else seq.centre_deg)
+        self.centre_rad = math.radians(centre_deg)
+        self.amplitude_rad = math.radians(seq.amplitude_deg)
+        self.period_s = 1.0 / seq.frequency_hz
+        self.cycle_s = self.period_s + seq.hold_s
+        cycles = 1 if seq.pattern == "one_shot" else seq.cycles
+        self.end_s = math.inf if cycles == 0 else cycles * self.cycle_s + float(self._lag_s.max(initial=0.0))
+
+    def finished(self, t_s: float) -> bool:
+        return t_s >= self.end_s
+
+    def targets_array(self, t_s: float) -> np.ndarray:
+        """Targets (rad) in ``self.names`` order at ``t_s`` seconds after start."""
+        local = t_s - self._lag_s
+        active_s = self.sequence.duty * self.period_s
+        cycle = np.floor(local / self.cycle_s)
+        within = local - cycle * self.cycle_s
+        wave = np.sin(2 * math.pi * within / active_s)
+        cycles = 1 if self.sequence.pattern == "one_shot" else self.sequence.cycles
+        running = (local >= 0) & (within < active_s)
+        if cycles:
+            running &= cycle < cycles
+        return self.centre_rad + self.amplitude_rad * self._gain * np.where(running, wave, 0.0)
+
+    def targets(self, t_s: float) -> Mapping[str, float]:
+        return dict(zip(self.names, self.targets_array(t_s).tolist()))

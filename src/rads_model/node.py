@@ -1,0 +1,123 @@
+"""Model node: the lattice model as plant (standing in for the hardware) or as predictor.
+
+Plant mode subscribes ``/rads/servo/command`` and publishes ``/rads/servo/state``
+with the driver's contract, plus ``/rads/model/surface``.  Predictor mode
+subscribes the measured ``/rads/servo/state`` and publishes the surface only.
+
+Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
+``rate_hz`` (model step and state rate, default 100), ``surface_rate_hz``
+(default 10), ``fidelity`` (geometric).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, PointCloud2
+
+from .commands import CommandRejected, CommandValidator
+from .kinematics import KinematicsError
+from .lattice_model import LatticeModel
+from .plant import ServoPlant
+from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, declare,
+                          joint_state, point_cloud, positive, run)
+from .scene import load_scene
+from .surface import cell_centres_m
+
+MODES = ("plant", "predictor")
+FIDELITIES = ("geometric",)
+
+
+class ModelNode(Node):
+    def __init__(self):
+        super().__init__("rads_model")
+        scene_path = declare(self, "scene", "", "scene YAML file", lambda v: bool(v), "a scene file is required")
+        self.mode = declare(self, "mode", "plant", "plant (stands in for hardware) or predictor",
+                            lambda v: v in MODES, f"must be one of {MODES}")
+        rate_hz = declare(self, "rate_hz", 100.0, "model step / state publish rate [Hz]", positive, "must be > 0")
+        surface_hz = declare(self, "surface_rate_hz", 10.0, "surface publish rate [Hz]", positive, "must be > 0")
+        declare(self, "fidelity", "geometric", "surface fidelity level", lambda v: v in FIDELITIES,
+                f"must be one of {FIDELITIES}")
+        self.scene = load_scene(scene_path)
+        self.model = LatticeModel(self.scene)
+        self.validator = CommandValidator(self.scene)
+        self.plant = ServoPlant(self.scene)
+        self.infeasible = 0
+        self.steps = 0
+        self._surface_every = max(1, round(rate_hz / surface_hz))
+        self._last_step = time.monotonic()
+        self.surface_pub = self.create_publisher(PointCloud2, SURFACE_TOPIC, RELIABLE_QOS)
+        if self.mode == "plant":
+            self.state_pub = self.create_publisher(JointState, STATE_TOPIC, RELIABLE_QOS)
+            self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, RELIABLE_QOS)
+        else:
+            self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
+        self.create_timer(1.0 / rate_hz, self.on_tick)
+        self.get_logger().info(f"scene {self.scene.name}: {self.mode} mode, {rate_hz:g} Hz, "
+                               f"{len(self.plant.names)} joints")
+
+    def on_command(self, message: JointState) -> None:
+        try:
+            command = self.validator.validate(message.name, message.position)
+        except CommandRejected as error:
+            total = sum(self.validator.rejected.values())
+            self.get_logger().warning(f"rejected command ({error.kind}, {total} so far): {error}",
+                                      throttle_duration_sec=1.0)
+            return
+        self.plant.set_targets(command)
+
+    def on_measured_state(self, message: JointState) -> None:
+        try:
+            measured = self.validator.validate(message.name, message.position)
+        except CommandRejected as error:
+            self.get_logger().warning(f"ignored measured state: {error}", throttle_duration_sec=1.0)
+            return
+        self.plant.set_measured(measured)
+
+    def on_tick(self) -> None:
+        now = time.monotonic()
+        dt = min(now - self._last_step, 0.5)  # a long stall must not teleport the servos
+        self._last_step = now
+        if self.mode == "plant":
+            self.plant.advance(dt)
+        self._step_model()
+        stamp = self.get_clock().now().to_msg()
+        if self.mode == "plant":
+            self.state_pub.publish(joint_state(stamp, self.plant.names, self.plant.positions, self.plant.velocities))
+        self.steps += 1
+        if self.steps % self._surface_every == 0:
+            self.surface_pub.publish(self._surface(stamp))
+
+    def _step_model(self) -> None:
+        angles = {a.name: self.plant.position(a.name) for a in self.model.servos}
+        try:
+            self.model.command(angles)
+        except KinematicsError as error:
+            self.infeasible += 1
+            self.get_logger().warning(f"lattice cannot follow the servos ({self.infeasible} steps): {error}",
+                                      throttle_duration_sec=1.0)
+
+    def _surface(self, stamp):
+        stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
+        centres = cell_centres_m(self.scene, self.model.cell_angles_rad, stages)
+        return point_cloud(stamp, LATTICE_FRAME, {
+            "x": centres[..., 0], "y": centres[..., 1], "z": centres[..., 2],
+            "angle": self.model.cell_angles_rad, "alpha": self.model.dilation()})
+
+    def close(self, logger) -> None:
+        logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
+                               f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(__doc__.strip() + "\n\nusage: python -m rads_model.node --ros-args -p scene:=FILE [-p mode:=plant]")
+        return 0
+    return run(ModelNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

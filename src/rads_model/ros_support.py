@@ -1,0 +1,120 @@
+"""Small rclpy helpers shared by the stack's nodes: message building, parameters, main loop.
+
+This module imports rclpy; the library cores never import it.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Sequence
+
+import numpy as np
+import rclpy
+import rclpy.logging
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState, PointCloud2, PointField
+
+COMMAND_TOPIC = "/rads/servo/command"
+STATE_TOPIC = "/rads/servo/state"
+SURFACE_TOPIC = "/rads/model/surface"
+LATTICE_FRAME = "rads_lattice"
+
+#: Reliable, deep enough for 100 Hz through a 1 s subscriber stall.
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class NodeFailure(RuntimeError):
+    """A fatal condition a node reports and exits on (status 1), e.g. its bag cannot be written."""
+
+
+class ParameterError(ValueError):
+    """A node parameter with an invalid value."""
+
+
+def declare(node: Node, name: str, default, description: str, check: Callable[[object], bool] | None = None,
+            reason: str = ""):
+    """Declare a parameter, read it, and validate it (raises ``ParameterError`` naming it)."""
+    value = node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    if check is not None and not check(value):
+        raise ParameterError(f"parameter {name!r} = {value!r}: {reason or 'invalid value'}")
+    return value
+
+
+def positive(value) -> bool:
+    return isinstance(value, (int, float)) and np.isfinite(value) and value > 0
+
+
+def stamp_ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def joint_state(stamp: Time, names: Sequence[str], positions, velocities=None, efforts=None) -> JointState:
+    message = JointState()
+    message.header.stamp = stamp
+    message.name = list(names)
+    message.position = [float(v) for v in positions]
+    if velocities is not None:
+        message.velocity = [float(v) for v in velocities]
+    if efforts is not None:
+        message.effort = [float(v) for v in efforts]
+    return message
+
+
+def point_cloud(stamp: Time, frame_id: str, columns: dict[str, np.ndarray]) -> PointCloud2:
+    """Unorganized float32 cloud with one field per column (first three should be x, y, z)."""
+    names = list(columns)
+    data = np.stack([np.asarray(columns[n], dtype=np.float32).reshape(-1) for n in names], axis=-1)
+    message = PointCloud2()
+    message.header.stamp = stamp
+    message.header.frame_id = frame_id
+    message.height = 1
+    message.width = data.shape[0]
+    message.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                      for i, n in enumerate(names)]
+    message.is_bigendian = sys.byteorder == "big"
+    message.point_step = 4 * len(names)
+    message.row_step = message.point_step * message.width
+    message.is_dense = True
+    message.data = data.tobytes()
+    return message
+
+
+def cloud_columns(message: PointCloud2) -> dict[str, np.ndarray]:
+    """Inverse of ``point_cloud`` for float32 clouds."""
+    count = len(message.fields)
+    data = np.frombuffer(bytes(message.data), dtype=np.float32).reshape(-1, count)
+    return {field.name: data[:, i] for i, field in enumerate(message.fields)}
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Init rclpy, build the node, spin until Ctrl-C/SIGTERM, shut down cleanly; return an exit code."""
+    rclpy.init(args=args)
+    node = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = node_factory()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except NodeFailure as error:
+        rclpy.logging.get_logger("rads").fatal(str(error))
+        return 1
+    except ValueError as error:  # invalid parameter, scene or sequence: already a clear message
+        rclpy.logging.get_logger("rads").fatal(str(error))
+        return 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:  # the context may be shut down already: log without rosout
+                close(rclpy.logging.get_logger(f"rads.{node.get_name()}"))
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
