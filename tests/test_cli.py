@@ -20,7 +20,8 @@ def rads(*args, check=True):
     return result
 
 
-@pytest.mark.parametrize("command", [[], ["scene"], ["scene", "check"], ["predict"], ["bench"]])
+@pytest.mark.parametrize("command", [[], ["scene"], ["scene", "check"], ["predict"], ["bench"], ["launch"],
+                                     ["record"], ["bag"], ["bag", "info"], ["bag", "plot"]])
 def test_every_subcommand_has_help(command):
     result = rads(*command, "--help")
     assert result.stdout.startswith("usage: rads")
@@ -61,7 +62,13 @@ def test_predict_with_lock_and_bad_arguments():
 
 
 def test_bench_prints_table_and_writes_png(tmp_path):
-    result = rads("bench", "--out", str(tmp_path / "run"), "--duration", "1")
+    result = rads("bench", "--kinematic", "--out", str(tmp_path / "run"), "--duration", "1")
     assert "Predicted cell angles" in result.stdout and "die-off distance = 5 cells" in result.stdout
     png = tmp_path / "run" / "cell_angles.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("module", ["rads_model.node", "rads_control.node", "rads.recorder"])
+def test_every_node_entry_point_has_help(module):
+    result = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and "usage: python -m " + module in result.stdout

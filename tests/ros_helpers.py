@@ -1,0 +1,102 @@
+"""Helpers for tests that run real node processes over Fast DDS."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from conftest import ROOT
+
+_domains = itertools.count((os.getpid() * 7) % 150 + 20)
+
+
+def fresh_domain_id() -> int:
+    """A ROS_DOMAIN_ID for one test (20..229), so tests never see each other's topics."""
+    return 20 + (next(_domains) - 20) % 210
+
+
+def ros_env(tmp_path: Path, domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(tmp_path / "ros_log"), PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    return env
+
+
+class Process:
+    """A child process whose merged output is collected line by line."""
+
+    def __init__(self, args: list[str], env: dict[str, str]):
+        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                      env=env, cwd=ROOT, bufsize=1)
+        self.lines: list[str] = []
+        self._queue: queue.Queue[str] = queue.Queue()
+        self._reader = threading.Thread(target=self._pump, daemon=True)
+        self._reader.start()
+
+    def _pump(self):
+        for line in self.popen.stdout:
+            self.lines.append(line.rstrip("\n"))
+            self._queue.put(line)
+
+    def wait_for(self, pattern: str, timeout: float = 30.0) -> re.Match:
+        """Block until a line matching ``pattern`` appears (earlier lines included)."""
+        regex = re.compile(pattern)
+        end = time.monotonic() + timeout
+        seen = 0
+        while time.monotonic() < end:
+            for line in self.lines[seen:]:
+                match = regex.search(line)
+                if match:
+                    return match
+            seen = len(self.lines)
+            try:
+                self._queue.get(timeout=0.1)
+            except queue.Empty:
+                if self.popen.poll() is not None and seen == len(self.lines):
+                    break
+        raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n" + self.output())
+
+    def finish(self, timeout: float = 60.0, sig: int | None = None) -> int:
+        if sig is not None and self.popen.poll() is None:
+            self.popen.send_signal(sig)
+        try:
+            code = self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+            raise AssertionError("process did not finish in time; output:\n" + self.output())
+        self._reader.join(timeout=5)
+        self.popen.stdout.close()
+        return code
+
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+
+def rads_process(args: list[str], env: dict[str, str]) -> Process:
+    return Process([sys.executable, "-m", "rads.cli", *args], env)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return not (stat.exists() and stat.read_text().split()[2] == "Z")
+
+
+def started_pids(output: str) -> dict[str, int]:
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"started (\w+) \(pid (\d+)\)", output)}
+
+
+def interrupt(process: Process) -> int:
+    return process.finish(sig=signal.SIGINT)

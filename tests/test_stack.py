@@ -1,0 +1,151 @@
+"""The stack as users run it: real node processes over Fast DDS, real bags."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from conftest import SCENES
+from ros_helpers import fresh_domain_id, interrupt, pid_alive, rads_process, ros_env, started_pids
+from rads.bagfile import TYPESTORE
+
+BALL = str(SCENES / "lattice_11x15_ball.yaml")
+
+
+def read_bag(path: Path) -> dict[str, list]:
+    """topic -> [(receive ns, message)] with rosbags."""
+    topics: dict[str, list] = {}
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for connection, timestamp, raw in reader.messages():
+            topics.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
+    return topics
+
+
+def header_ns(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+def shm_files() -> set[str]:
+    return {p.name for p in Path("/dev/shm").glob("fastrtps_*")}
+
+
+@pytest.fixture
+def env(tmp_path):
+    return ros_env(tmp_path, fresh_domain_id())
+
+
+def test_simulated_bench_records_a_complete_bag(tmp_path, env):
+    bag = tmp_path / "bag"
+    shm_before = shm_files()
+    run = rads_process(["launch", BALL, "--sim", "--record", str(bag), "--duration", "6"], env)
+    assert run.finish(timeout=90) == 0, run.output()
+    assert "all nodes stopped cleanly" in run.output()
+    topics = read_bag(bag)
+    assert {"/rads/servo/command", "/rads/servo/state", "/rads/model/surface", "/rads/run_info"} <= set(topics)
+    commands, states, surfaces = topics["/rads/servo/command"], topics["/rads/servo/state"], topics["/rads/model/surface"]
+    # ~5 s of a 100 Hz sequencer and model, 10 Hz surface (discovery takes the first second or so)
+    assert 250 <= len(commands) <= 700 and 300 <= len(states) <= 700 and 25 <= len(surfaces) <= 70
+    published = int(re.search(r"published (\d+) commands", run.output()).group(1))
+    assert len(commands) == published  # the recorder kept every command
+    for messages in (commands, states, surfaces):
+        stamps = np.array([header_ns(m) for _, m in messages])
+        assert np.all(np.diff(stamps) > 0), "header stamps must increase"
+        assert np.all(np.diff([t for t, _ in messages]) >= 0), "bag times must not go back"
+    names = list(states[-1][1].name)
+    assert len(names) == 9 and names == list(commands[-1][1].name)
+    # the plant follows the commands within its rate limit: compare the last command with the last state
+    last_command = np.array(commands[-1][1].position)
+    last_state = np.array(states[-1][1].position)
+    assert np.max(np.abs(last_state - last_command)) < np.radians(5)
+    cloud = surfaces[-1][1]
+    assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
+    run_info = topics["/rads/run_info"][0][1].data
+    assert '"mode": "sim"' in run_info and "lattice_11x15_ball" in run_info
+    left = shm_files() - shm_before
+    assert not left, f"shared-memory files left behind: {left}"
+
+
+def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env):
+    bag = tmp_path / "bag"
+    run = rads_process(["launch", BALL, "--record", str(bag), "--duration", "3"], env)
+    assert run.finish(timeout=60) == 0, run.output()
+    (mcap_file,) = bag.glob("*.mcap")
+    with open(mcap_file, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = [(channel.topic, message) for _s, channel, _m, message in reader.iter_decoded_messages()]
+    topics = {topic for topic, _ in decoded}
+    assert "/rads/servo/state" in topics
+    state = next(m for t, m in decoded if t == "/rads/servo/state")
+    assert len(state.name) == 9
+    metadata = (bag / "metadata.yaml").read_text()
+    assert "version: 9" in metadata and "storage_identifier: mcap" in metadata
+    assert "offered_qos_profiles" in metadata and "reliability: reliable" in metadata
+    assert "rads.scene" in metadata  # the scene travels with the bag
+    info = rads_process(["bag", "info", str(bag)], env)
+    assert info.finish() == 0
+    assert re.search(r"/rads/servo/state\s+sensor_msgs/msg/JointState\s+\d+\s+\d+\.\d", info.output())
+    png = tmp_path / "plot.png"
+    plot = rads_process(["bag", "plot", str(bag), "--out", str(png)], env)
+    assert plot.finish() == 0, plot.output()
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_recorder_never_overwrites_a_bag(tmp_path, env):
+    bag = tmp_path / "existing"
+    bag.mkdir()
+    result = rads_process(["record", str(bag), "--duration", "1"], env)
+    assert result.finish() == 2
+    assert "exists already" in result.output()
+    assert list(bag.iterdir()) == []
+
+
+def test_sigkilled_node_is_reported_and_ctrl_c_leaves_no_children(tmp_path, env):
+    run = rads_process(["launch", BALL, "--sim"], env)
+    run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
+    pids = started_pids(run.output())
+    assert set(pids) == {"rads_model", "rads_sequencer"}
+    os.kill(pids["rads_model"], signal.SIGKILL)
+    run.wait_for(r"node rads_model killed by SIGKILL unexpectedly", timeout=10)
+    code = interrupt(run)
+    assert code == 1  # a node failed during the run
+    assert "failed nodes: rads_model" in run.output()
+    time.sleep(0.2)
+    assert not any(pid_alive(pid) for pid in pids.values())
+
+
+def test_ctrl_c_stops_every_node_cleanly(tmp_path, env):
+    run = rads_process(["launch", BALL, "--sim", "--record", str(tmp_path / "bag")], env)
+    run.wait_for(r"recording \d+ topics", timeout=30)
+    run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
+    pids = started_pids(run.output())
+    time.sleep(1.5)
+    assert interrupt(run) == 0, run.output()
+    time.sleep(0.2)
+    assert not any(pid_alive(pid) for pid in pids.values())
+    assert (tmp_path / "bag" / "metadata.yaml").exists()
+
+
+def test_crashed_node_is_restarted_when_the_scene_asks(tmp_path, env):
+    scene = tmp_path / "restart.yaml"
+    scene.write_text(Path(BALL).read_text().replace("restart_on_crash: false", "restart_on_crash: true"))
+    run = rads_process(["launch", str(scene), "--sim"], env)
+    run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
+    os.kill(started_pids(run.output())["rads_model"], signal.SIGKILL)
+    run.wait_for(r"restarting rads_model \(1/3\)", timeout=10)
+    first_pid = int(re.search(r"started rads_model \(pid (\d+)\)", run.output()).group(1))
+    run.wait_for(rf"started rads_model \(pid (?!{first_pid}\))\d+\)", timeout=10)
+    # the restarted plant is alive and working: it logs its start line a second time
+    deadline = time.monotonic() + 30
+    while len(re.findall(r"\[rads_model\].*plant mode", run.output())) < 2:
+        assert time.monotonic() < deadline, run.output()
+        time.sleep(0.1)
+    assert interrupt(run) == 1  # the crash is still reported in the exit status
