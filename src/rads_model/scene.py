@@ -8,6 +8,7 @@ See README.md, "Scene files", for every field.
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional
@@ -250,6 +251,8 @@ class Sequence:
     rate_hz: float = 100.0
 
     def __post_init__(self):
+        patterns = typing.get_args(PatternName)
+        _require(self.pattern in patterns, "pattern", f"must be one of {', '.join(patterns)}, got {self.pattern!r}")
         _require(len(self.rows) >= 1, "rows", "needs at least one row of servos")
         for i, row in enumerate(self.rows):
             _require(len(row) >= 1, f"rows[{i}]", "a row needs at least one servo")

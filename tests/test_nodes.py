@@ -1,0 +1,150 @@
+"""Node behaviour seen from another real ROS process: bad commands, run-time parameters, services."""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from conftest import SCENES
+from ros_helpers import Process, fresh_domain_id, ros_env
+from rads_model.ros_support import RELIABLE_QOS
+
+BALL = str(SCENES / "lattice_11x15_ball.yaml")
+
+
+class Peer:
+    """An rclpy node in the test process, on its own context and domain."""
+
+    def __init__(self, domain_id: int):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("test_peer", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: list[JointState] = []
+
+    def spin_until(self, condition, timeout: float, what: str):
+        end = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < end, f"timed out waiting for {what}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, request, timeout=10.0):
+        self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"reply from {client.srv_name}")
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def domain(tmp_path):
+    domain_id = fresh_domain_id()
+    return domain_id, ros_env(tmp_path, domain_id)
+
+
+def node_process(module: str, env, *parameters: str) -> Process:
+    args = [sys.executable, "-m", module, "--ros-args"]
+    for parameter in parameters:
+        args += ["-p", parameter]
+    return Process(args, env)
+
+
+def command(names, positions) -> JointState:
+    message = JointState()
+    message.name, message.position = list(names), [float(p) for p in positions]
+    return message
+
+
+def test_bad_commands_are_rejected_and_do_not_crash_the_model(domain):
+    domain_id, env = domain
+    model = node_process("rads_model.node", env, f"scene:={BALL}", "mode:=plant")
+    peer = Peer(domain_id)
+    try:
+        publisher = peer.node.create_publisher(JointState, "/rads/servo/command", RELIABLE_QOS)
+        peer.node.create_subscription(JointState, "/rads/servo/state", peer.received.append, RELIABLE_QOS)
+        peer.spin_until(lambda: publisher.get_subscription_count() >= 1 and peer.received, 30, "the model node")
+        bad = [command(["row0_left"], [math.nan]), command(["row0_left"], [math.inf]),
+               command(["ghost"], [0.3]), command(["row0_left"], [math.radians(90)]),
+               command(["row0_left", "row0_right"], [0.3])]
+        for message in bad:
+            publisher.publish(message)
+        target = math.radians(40)
+        publisher.publish(command(["row0_left"], [target]))
+        index = lambda m: list(m.name).index("row0_left")  # noqa: E731
+        peer.spin_until(lambda: abs(peer.received[-1].position[index(peer.received[-1])] - target) < 1e-9,
+                        15, "the plant to reach the good command")
+        positions = np.array([m.position for m in peer.received])
+        assert np.isfinite(positions).all()
+        assert positions.max() <= math.radians(60) + 1e-9
+        # rate-limited: 120 deg/s, so 10 deg takes about 83 ms, never a jump
+        steps = np.abs(np.diff(positions[:, index(peer.received[-1])]))
+        assert steps.max() <= math.radians(120) * 0.5 + 1e-9
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    summary = re.search(r"commands accepted (\d+), rejected (\{.*\})", model.output())
+    assert summary, model.output()
+    assert int(summary.group(1)) == 1
+    assert summary.group(2) == "{'non_finite': 2, 'unknown_name': 1, 'out_of_range': 1, 'malformed': 1}"
+    assert "rejected command (non_finite" in model.output()
+
+
+def _double(name: str, value: float) -> ParameterMsg:
+    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+def test_sequencer_parameters_and_services_at_run_time(domain):
+    domain_id, env = domain
+    sequencer = node_process("rads_control.node", env, f"scene:={BALL}")
+    peer = Peer(domain_id)
+    try:
+        peer.node.create_subscription(JointState, "/rads/servo/command", peer.received.append, RELIABLE_QOS)
+        peer.spin_until(lambda: len(peer.received) > 20, 30, "commands from the sequencer")
+        set_parameters = peer.node.create_client(SetParameters, "/rads_sequencer/set_parameters")
+        result = peer.call(set_parameters, SetParameters.Request(parameters=[_double("amplitude_deg", 40.0)]))
+        assert not result.results[0].successful
+        assert "sequence.amplitude_deg" in result.results[0].reason
+        result = peer.call(set_parameters, SetParameters.Request(parameters=[_double("amplitude_deg", 5.0)]))
+        assert result.results[0].successful, result.results[0].reason
+        peer.received.clear()
+        peer.spin_until(lambda: len(peer.received) > 150, 10, "commands after the change")
+        swing = np.degrees(np.ptp([m.position[0] for m in peer.received[-150:]]))
+        assert 0 < swing <= 10.0 + 1e-6  # +/-5 deg now, not +/-15
+        stop = peer.node.create_client(Trigger, "/rads_sequencer/stop")
+        assert peer.call(stop, Trigger.Request()).success
+        time.sleep(0.3)
+        peer.executor.spin_once(timeout_sec=0.1)
+        count = len(peer.received)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            peer.executor.spin_once(timeout_sec=0.05)
+        assert len(peer.received) == count  # stopped: nothing more is sent
+        reverse = peer.node.create_client(Trigger, "/rads_sequencer/reverse")
+        reply = peer.call(reverse, Trigger.Request())
+        assert reply.success and reply.message == "travelling_backward"
+        start = peer.node.create_client(Trigger, "/rads_sequencer/start")
+        assert peer.call(start, Trigger.Request()).success
+        peer.spin_until(lambda: len(peer.received) > count + 20, 10, "commands after start")
+    finally:
+        peer.close()
+    assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
+    assert "sequence changed: {'amplitude_deg': 5.0}" in sequencer.output()
+    assert re.search(r"send lateness p50 [\d.]+ ms, p99 [\d.]+ ms", sequencer.output())
