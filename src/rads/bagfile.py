@@ -1,5 +1,8 @@
 """Writing rosbag2 bags (MCAP storage, metadata version 9) with rosbags (ROS-free).
 
+MCAP is append-only: ``flush`` writes the pending chunk, so after a crash or a
+full disk every message up to the last flush stays readable from the file.
+
 Connections are added when a topic's first message arrives, with the QoS its
 publishers offered.  A bag is never overwritten.  The run's scene and
 parameters go into the bag twice: as a first message on ``/rads/run_info``
@@ -62,6 +65,23 @@ class BagRecorder:
             raise RecorderError(f"{self.path}: write failed after {sum(self.counts.values())} messages: "
                                 f"{error.strerror or error}") from None
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def flush(self) -> None:
+        """Write the pending MCAP chunk to disk now.
+
+        rosbags closes a chunk only at 1 MiB, so a killed recorder would lose
+        seconds of data; flushing once a second bounds the loss to that second.
+        """
+        storage = getattr(self._writer, "storage", None)
+        if self.closed or storage is None or not hasattr(storage, "close_chunk"):
+            return
+        try:
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+        except OSError as error:
+            raise RecorderError(f"{self.path}: write failed after {sum(self.counts.values())} messages: "
+                                f"{error.strerror or error}") from None
 
     def close(self) -> None:
         """Finish the bag (summary, metadata.yaml); safe to call twice; raises on I/O failure."""

@@ -2,7 +2,8 @@
 
 Parameters: ``bag`` (path of the bag directory to create, required),
 ``topics`` (default: the stack's topics), ``scene`` (scene file stored in the
-bag), ``run_info`` (JSON object stored in the bag).  Topics of the stack have
+bag), ``run_info`` (JSON object stored in the bag), ``flush_period_s`` (1.0: how much a
+killed recorder can lose at most).  Topics of the stack have
 known types and are subscribed at once; other topics are subscribed as soon as
 discovery reports their type.  Timestamps are receive times (ns), as rosbag2.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
@@ -21,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from rads_model.ros_support import COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, run
+from rads_model.ros_support import COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, positive, run
 
 from .bagfile import BagRecorder, RecorderError
 
@@ -74,8 +75,11 @@ class RecorderNode(Node):
             raise NodeFailure(str(error)) from None
         self._recording = {}
         self.failure: RecorderError | None = None
+        flush_s = declare(self, "flush_period_s", 1.0, "write buffered messages to disk this often [s]",
+                          positive, "must be > 0")
         self._discover()
         self.create_timer(0.5, self._discover)
+        self.create_timer(flush_s, self._flush)
         self.get_logger().info(f"recording {len(self.topics)} topics to {bag}")
 
     def _discover(self) -> None:
@@ -101,6 +105,15 @@ class RecorderNode(Node):
                 self.failure = error
                 raise NodeFailure(str(error)) from None
         return on_message
+
+    def _flush(self) -> None:
+        if self.failure is not None:
+            return
+        try:
+            self.bag.flush()
+        except RecorderError as error:
+            self.failure = error
+            raise NodeFailure(str(error)) from None
 
     def close(self, logger) -> None:
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.bag.counts.items()))
