@@ -10,3 +10,11 @@ DATA = Path(__file__).resolve().parent / "data"
 @pytest.fixture
 def scene_dir() -> Path:
     return SCENES
+
+
+@pytest.fixture(autouse=True)
+def _no_process_outlives_its_test():
+    yield
+    from ros_helpers import Process
+
+    Process.kill_leftovers()

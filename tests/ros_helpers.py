@@ -33,6 +33,17 @@ def ros_env(tmp_path: Path, domain_id: int) -> dict[str, str]:
 class Process:
     """A child process whose merged output is collected line by line."""
 
+    started: list["Process"] = []
+
+    @classmethod
+    def kill_leftovers(cls) -> None:
+        """Kill what a failed test left running (a launcher's nodes follow it: PR_SET_PDEATHSIG)."""
+        for process in cls.started:
+            if process.popen.poll() is None:
+                process.popen.kill()
+                process.popen.wait()
+        cls.started.clear()
+
     def __init__(self, args: list[str], env: dict[str, str]):
         self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                       env=env, cwd=ROOT, bufsize=1)
@@ -40,6 +51,7 @@ class Process:
         self._queue: queue.Queue[str] = queue.Queue()
         self._reader = threading.Thread(target=self._pump, daemon=True)
         self._reader.start()
+        Process.started.append(self)
 
     def _pump(self):
         for line in self.popen.stdout:

@@ -75,7 +75,10 @@ class Launcher:
 
     def say(self, line: str, prefix: str = "launch") -> None:
         with self._print_lock:
-            print(f"[{prefix}] {line}", file=self.stream, flush=True)
+            try:
+                print(f"[{prefix}] {line}", file=self.stream, flush=True)
+            except (BrokenPipeError, ValueError, OSError):
+                pass  # a closed output must never stop the supervision or the shutdown
 
     def _params_file(self, spec: NodeSpec) -> Path:
         path = Path(self._params_dir.name) / f"{spec.name}.yaml"
