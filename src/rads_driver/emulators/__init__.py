@@ -1,0 +1,1 @@
+"""Device emulators behind real pseudo-terminals, for tests and dry runs."""
