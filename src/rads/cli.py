@@ -157,6 +157,37 @@ def cmd_bag_plot(args) -> int:
     return 0
 
 
+def cmd_emulate(args) -> int:
+    import signal
+    import threading
+
+    if args.scene:
+        scene = load_scene(args.scene)
+        ids = sorted(a.id for a in scene.actuators)
+    else:
+        ids = list(range(1, args.servos + 1)) if args.device == "dynamixel" else []
+    if args.device == "dynamixel":
+        from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
+
+        emulator = DynamixelEmulator(ids=ids, baud=args.baud or 1_000_000, link_path=args.link,
+                                     return_delay_us=args.return_delay_us)
+        what = f"DYNAMIXEL X-series ids {ids[0]}..{ids[-1]}" if ids else "no servos"
+    else:
+        from rads_driver.emulators.firmware_emulator import FirmwareEmulator
+
+        emulator = FirmwareEmulator(baud=args.baud or 9600, link_path=args.link)
+        what = "RADS_SERVO firmware (3x3 linear + expanding)"
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    with emulator:
+        print(f"emulating {what} at {emulator.device.baud} baud", flush=True)
+        print(f"device: {emulator.path}", flush=True)
+        stop.wait()
+    print("emulator stopped", flush=True)
+    return 0
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -227,6 +258,18 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
     record.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     record.set_defaults(handler=cmd_record)
+
+    emulate = commands.add_parser(
+        "emulate", help="emulate servo hardware behind a pseudo-terminal",
+        description="Emulate a servo bus behind a real pseudo-terminal and print the device path to connect "
+                    "to (e.g. rads launch SCENE --driver --port PATH).  Runs until Ctrl-C.")
+    emulate.add_argument("device", choices=["firmware", "dynamixel"], help="what to emulate")
+    emulate.add_argument("--servos", type=int, default=9, help="DYNAMIXEL servos with ids 1..N (default 9)")
+    emulate.add_argument("--scene", help="take the servo ids from this scene instead")
+    emulate.add_argument("--link", help="stable symlink to create for the device (like /dev/serial/by-id)")
+    emulate.add_argument("--baud", type=int, help="line rate the emulator paces at (default 1000000 / 9600)")
+    emulate.add_argument("--return-delay-us", type=int, default=20, help="DYNAMIXEL return delay (default 20 us)")
+    emulate.set_defaults(handler=cmd_emulate)
 
     bag = commands.add_parser("bag", help="inspect recorded bags", description="Inspect recorded bags.")
     bag_commands = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)

@@ -1,0 +1,117 @@
+"""Servo driver node: ``/rads/servo/command`` in, measured ``/rads/servo/state`` and ``/diagnostics`` out.
+
+Parameters: ``scene`` (required), ``port``, ``protocol`` (dynamixel | firmware)
+and ``baud`` (default: the scene's servo_bus), ``timeout_s``, ``retries``,
+``rate_hz`` (bus loop, 100), ``watchdog_s`` (0.5), ``watchdog_action``
+(hold | relax), ``diagnostics_rate_hz`` (1).
+Services: ``~/enable_torque`` (std_srvs/SetBool), ``~/estop`` (std_srvs/Trigger).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from rads_control.timing import DeadlineLoop
+from rads_model.commands import CommandRejected
+from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, declare, joint_state, positive, run
+from rads_model.scene import ServoBus, load_scene
+
+from .backends import make_backend
+from .driver import DriverConfig, ServoDriver
+
+PROTOCOLS = ("dynamixel", "firmware")
+
+
+class DriverNode(Node):
+    def __init__(self):
+        super().__init__("rads_driver")
+        scene_path = declare(self, "scene", "", "scene YAML file", bool, "a scene file is required")
+        self.scene = load_scene(scene_path)
+        bus = self.scene.servo_bus or ServoBus(protocol="dynamixel")
+        port = declare(self, "port", bus.port, "serial port")
+        protocol = declare(self, "protocol", bus.protocol, "servo protocol", lambda v: v in PROTOCOLS,
+                           f"must be one of {PROTOCOLS}")
+        baud = declare(self, "baud", bus.baud, "baud rate", lambda v: isinstance(v, int) and v > 0, "must be > 0")
+        timeout_s = declare(self, "timeout_s", bus.timeout_s, "reply timeout [s]", positive, "must be > 0")
+        retries = declare(self, "retries", bus.retries, "retries per transaction",
+                          lambda v: isinstance(v, int) and v >= 0, "must be >= 0")
+        config = DriverConfig(
+            rate_hz=declare(self, "rate_hz", 100.0, "bus loop rate [Hz]", positive, "must be > 0"),
+            watchdog_s=declare(self, "watchdog_s", 0.5, "command watchdog timeout [s]", positive, "must be > 0"),
+            watchdog_action=declare(self, "watchdog_action", "hold", "hold or relax on watchdog timeout",
+                                    lambda v: v in ("hold", "relax"), "must be hold or relax"))
+        diagnostics_hz = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics rate [Hz]", positive, "must be > 0")
+        backend = make_backend(self.scene, protocol, port, baud, timeout_s, retries)
+        self.driver = ServoDriver(self.scene, backend, config)
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, RELIABLE_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, RELIABLE_QOS)
+        self.create_service(SetBool, "~/enable_torque", self.on_enable_torque)
+        self.create_service(Trigger, "~/estop", self.on_estop)
+        self.create_timer(1.0 / diagnostics_hz, self.publish_diagnostics)
+        self._status_name = f"rads_driver: {protocol} on {port}"
+        self._last_level = None
+        self.loop = DeadlineLoop(1.0 / config.rate_hz, self.tick)
+        self.loop.start()
+        self.get_logger().info(f"{protocol} bus on {port} at {baud} baud, {len(backend.names)} servos, "
+                               f"{config.rate_hz:g} Hz loop, watchdog {config.watchdog_s:g} s {config.watchdog_action}")
+
+    def on_command(self, message: JointState) -> None:
+        try:
+            self.driver.command(message.name, message.position)
+        except CommandRejected as error:
+            total = sum(self.driver.validator.rejected.values())
+            self.get_logger().warning(f"rejected command ({error.kind}, {total} so far): {error}",
+                                      throttle_duration_sec=1.0)
+
+    def tick(self, _deadline: float) -> None:
+        state = self.driver.step()
+        if state is not None:
+            self.state_pub.publish(joint_state(self.get_clock().now().to_msg(), state.names, state.positions,
+                                               state.velocities, state.efforts))
+
+    def publish_diagnostics(self) -> None:
+        level, message, values = self.driver.diagnostics()
+        if level != self._last_level:
+            log = self.get_logger().info if level == 0 else self.get_logger().warning
+            log(f"bus status {['OK', 'WARN', 'ERROR', 'STALE'][level]}: {message}")
+            self._last_level = level
+        status = DiagnosticStatus(level=bytes([level]), name=self._status_name, message=message,
+                                  hardware_id=self._status_name.split(" on ")[-1],
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+
+    def on_enable_torque(self, request, response):
+        self.driver.set_torque(request.data)
+        response.success, response.message = True, f"torque {'on' if request.data else 'off'}"
+        return response
+
+    def on_estop(self, _request, response):
+        self.driver.estop()
+        response.success, response.message = True, "e-stop: torque off until enable_torque true"
+        return response
+
+    def close(self, logger) -> None:
+        self.loop.stop()
+        self.driver.backend.close()
+        logger.info(f"targets sent {self.driver.sent_targets}, commands rejected "
+                    f"{dict(self.driver.validator.rejected) or 0}, bus {self.driver.backend.counters()}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(__doc__.strip() + "\n\nusage: python -m rads_driver.node --ros-args -p scene:=FILE [-p port:=DEV]")
+        return 0
+    return run(DriverNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
