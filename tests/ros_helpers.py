@@ -13,6 +13,10 @@ import threading
 import time
 from pathlib import Path
 
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
 from conftest import ROOT
 
 _domains = itertools.count((os.getpid() * 7) % 150 + 20)
@@ -42,6 +46,8 @@ class Process:
             if process.popen.poll() is None:
                 process.popen.kill()
                 process.popen.wait()
+            process._reader.join(timeout=5)
+            process.popen.stdout.close()
         cls.started.clear()
 
     def __init__(self, args: list[str], env: dict[str, str]):
@@ -112,3 +118,39 @@ def started_pids(output: str) -> dict[str, int]:
 
 def interrupt(process: Process) -> int:
     return process.finish(sig=signal.SIGINT)
+
+
+class Peer:
+    """An rclpy node in the test process, on its own context and domain."""
+
+    def __init__(self, domain_id: int):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("test_peer", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: list[JointState] = []
+
+    def spin_until(self, condition, timeout: float, what: str):
+        end = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < end, f"timed out waiting for {what}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, request, timeout=10.0):
+        self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"reply from {client.srv_name}")
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def node_process(module: str, env, *parameters: str) -> Process:
+    args = [sys.executable, "-m", module, "--ros-args"]
+    for parameter in parameters:
+        args += ["-p", parameter]
+    return Process(args, env)

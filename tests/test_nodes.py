@@ -10,61 +10,22 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from conftest import SCENES
-from ros_helpers import Process, fresh_domain_id, ros_env
+from ros_helpers import Peer, Process, fresh_domain_id, node_process, ros_env
 from rads_model.ros_support import RELIABLE_QOS
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")
-
-
-class Peer:
-    """An rclpy node in the test process, on its own context and domain."""
-
-    def __init__(self, domain_id: int):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("test_peer", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: list[JointState] = []
-
-    def spin_until(self, condition, timeout: float, what: str):
-        end = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < end, f"timed out waiting for {what}"
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def call(self, client, request, timeout=10.0):
-        self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f"reply from {client.srv_name}")
-        return future.result()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture
 def domain(tmp_path):
     domain_id = fresh_domain_id()
     return domain_id, ros_env(tmp_path, domain_id)
-
-
-def node_process(module: str, env, *parameters: str) -> Process:
-    args = [sys.executable, "-m", module, "--ros-args"]
-    for parameter in parameters:
-        args += ["-p", parameter]
-    return Process(args, env)
 
 
 def command(names, positions) -> JointState:

@@ -17,6 +17,7 @@ from rosbags.highlevel import AnyReader
 from conftest import SCENES
 from ros_helpers import fresh_domain_id, interrupt, pid_alive, rads_process, ros_env, started_pids
 from rads.bagfile import TYPESTORE
+from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")
 
@@ -43,10 +44,20 @@ def env(tmp_path):
     return ros_env(tmp_path, fresh_domain_id())
 
 
-def test_simulated_bench_records_a_complete_bag(tmp_path, env):
+@pytest.fixture(params=["sim", "driver"])
+def plant(request, tmp_path):
+    """The launch flags for the plant: the model node (--sim) or the driver on an emulated bus (the swap)."""
+    if request.param == "sim":
+        yield ["--sim"]
+        return
+    with DynamixelEmulator(ids=range(1, 10), link_path=tmp_path / "ttyUSB0") as emulator:
+        yield ["--driver", "--port", emulator.path]
+
+
+def test_bench_records_a_complete_bag(tmp_path, env, plant):
     bag = tmp_path / "bag"
     shm_before = shm_files()
-    run = rads_process(["launch", BALL, "--sim", "--record", str(bag), "--duration", "6"], env)
+    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "6"], env)
     assert run.finish(timeout=90) == 0, run.output()
     assert "all nodes stopped cleanly" in run.output()
     topics = read_bag(bag)
@@ -69,7 +80,7 @@ def test_simulated_bench_records_a_complete_bag(tmp_path, env):
     cloud = surfaces[-1][1]
     assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
     run_info = topics["/rads/run_info"][0][1].data
-    assert '"mode": "sim"' in run_info and "lattice_11x15_ball" in run_info
+    assert f'"mode": "{plant[0][2:]}"' in run_info and "lattice_11x15_ball" in run_info
     left = shm_files() - shm_before
     assert not left, f"shared-memory files left behind: {left}"
 

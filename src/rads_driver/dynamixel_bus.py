@@ -9,6 +9,7 @@ the packet reader (counted in ``stats``).  A vanished device raises
 from __future__ import annotations
 
 import struct
+import termios
 import time
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -16,6 +17,9 @@ from typing import Mapping, Sequence
 import serial
 
 from . import dynamixel as dxl
+
+#: What pyserial lets escape when the device disappears under it.
+SERIAL_FAILURES = (serial.SerialException, OSError, termios.error)
 
 
 class BusError(IOError):
@@ -70,7 +74,7 @@ class DynamixelBus:
     def open(self) -> None:
         try:
             self._serial = serial.Serial(self.port, self.baud, timeout=0, write_timeout=self.timeout_s * 10)
-        except (serial.SerialException, OSError) as error:
+        except SERIAL_FAILURES as error:
             self._serial = None
             raise BusDisconnected(f"{self.port}: cannot open: {error}") from None
         self._reader = dxl.PacketReader()
@@ -79,7 +83,7 @@ class DynamixelBus:
         if self._serial is not None:
             try:
                 self._serial.close()
-            except (serial.SerialException, OSError):
+            except SERIAL_FAILURES:
                 pass
         self._serial = None
 
@@ -96,7 +100,7 @@ class DynamixelBus:
         try:
             self._serial.reset_input_buffer()
             self._serial.write(packet.encode())
-        except (serial.SerialException, OSError) as error:
+        except SERIAL_FAILURES as error:
             raise self._lost(error) from None
 
     def _receive(self, servo_id: int, deadline: float) -> dxl.Packet:
@@ -111,7 +115,7 @@ class DynamixelBus:
             try:
                 self._serial.timeout = remaining
                 data = self._serial.read(max(1, self._serial.in_waiting))
-            except (serial.SerialException, OSError, AttributeError) as error:
+            except (*SERIAL_FAILURES, AttributeError) as error:
                 raise self._lost(error) from None
             self._reader.feed(data)
 

@@ -22,7 +22,7 @@ from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, dec
 from rads_model.scene import ServoBus, load_scene
 
 from .backends import make_backend
-from .driver import DriverConfig, ServoDriver
+from .driver import ERROR, LEVEL_NAMES, OK, DriverConfig, ServoDriver
 
 PROTOCOLS = ("dynamixel", "firmware")
 
@@ -77,9 +77,14 @@ class DriverNode(Node):
 
     def publish_diagnostics(self) -> None:
         level, message, values = self.driver.diagnostics()
+        if self.loop.error is not None:
+            level, message = ERROR, f"bus loop stopped: {type(self.loop.error).__name__}: {self.loop.error}"
         if level != self._last_level:
-            log = self.get_logger().info if level == 0 else self.get_logger().warning
-            log(f"bus status {['OK', 'WARN', 'ERROR', 'STALE'][level]}: {message}")
+            text = f"bus status {LEVEL_NAMES[level]}: {message}"
+            if level == OK:  # one call site per severity: rclpy refuses to change it between calls
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
             self._last_level = level
         status = DiagnosticStatus(level=bytes([level]), name=self._status_name, message=message,
                                   hardware_id=self._status_name.split(" on ")[-1],

@@ -65,19 +65,19 @@ class PtyDevice:
 
     def read(self, timeout_s: float) -> bytes:
         """Bytes from the user (b"" on timeout or when nobody has the port open)."""
-        if self.master is None:
+        master = self.master
+        if master is None:
             time.sleep(timeout_s)
             return b""
-        ready, _, _ = select.select([self.master], [], [], timeout_s)
-        if not ready:
-            return b""
         try:
-            return os.read(self.master, 4096)
-        except OSError as error:
-            if error.errno == errno.EIO:  # no one has the slave open
-                time.sleep(timeout_s)
-                return b""
-            raise
+            ready, _, _ = select.select([master], [], [], timeout_s)
+            return os.read(master, 4096) if ready else b""
+        except (OSError, ValueError) as error:
+            # EIO: no one has the slave open; EBADF/ValueError: vanished meanwhile
+            if isinstance(error, OSError) and error.errno not in (errno.EIO, errno.EBADF):
+                raise
+            time.sleep(timeout_s)
+            return b""
 
     def peer_connected(self) -> bool:
         """True while some process has the slave end open (POLLHUP clears)."""
@@ -88,11 +88,15 @@ class PtyDevice:
         return not any(event & select.POLLHUP for _, event in poller.poll(0))
 
     def write_paced(self, data: bytes) -> None:
-        """Write as a UART would: no faster than the baud rate."""
-        if self.master is None:
+        """Write as a UART would: no faster than the baud rate (dropped if the device vanished)."""
+        master = self.master
+        if master is None:
             return
         start = time.perf_counter()
-        os.write(self.master, data)
+        try:
+            os.write(master, data)
+        except OSError:
+            return
         remaining = len(data) * self.byte_time_s() - (time.perf_counter() - start)
         if remaining > 0:
             pace(remaining)
