@@ -1,0 +1,236 @@
+"""The authors' bench firmware (RADS_SERVO.ino: Arduino + PCA9685), host side (ROS-free).
+
+Wire protocol, 9600 baud 8N1, ASCII lines:
+
+- host -> board: ``S,<18 integers>,E\\n``: 9 linear stage targets in mm (3x3
+  grid, channels 0-8) then 9 expanding cell angles in degrees 0-180 (3x3 grid
+  on channels 9, 10, 11 / -, 12, - / 13, 14, 15; the two middle-row cells
+  without a servo carry a placeholder).  Anything else is silently ignored.
+- board -> host, for every channel on every pass of its main loop:
+  ``START_LINEAR,<ch>,from=<mm>,to=<mm>`` / ``FINISH_LINEAR,<ch>`` and
+  ``START_EXPANDING,<ch>,angle=<deg>`` / ``FINISH_EXPANDING,<ch>``.  No ACK.
+
+Opening the port resets the board, which ignores input for about 2 s.  Linear
+moves block the board, so a pass can take seconds.  The board's receive
+buffer holds 64 bytes: the backend sends one line at a time, only once the
+previous line is off the wire and the board has finished a pass since
+(coalescing to the latest targets in between).  Integers only: 1 mm and 1 deg
+resolution.  There is no position feedback: the state reports, per channel,
+the last target the board acknowledged with a FINISH line.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import serial
+
+from rads_model.scene import Scene
+
+from .dynamixel_bus import SERIAL_FAILURES, BusDisconnected
+
+BAUD = 9600
+RESET_DELAY_S = 2.0
+LINEAR_CHANNELS = tuple(range(9))
+#: Expanding grid slots (row-major 3x3) -> PWM channel; None: no servo on that cell.
+EXPANDING_SLOTS = (9, 10, 11, None, 12, None, 13, 14, 15)
+PLACEHOLDER = 0
+PASS_TIMEOUT_S = 5.0
+
+_REPLY = re.compile(r"^(START|FINISH)_(LINEAR|EXPANDING),(\d+)(?:,from=(-?\d+),to=(-?\d+)|,angle=(-?\d+))?$")
+
+
+class FirmwareError(ValueError):
+    """A command or scene the firmware cannot take."""
+
+
+def encode_command(linear_mm: list[int], expanding_deg: list[int]) -> bytes:
+    """``S,<9 linear mm>,<9 expanding deg>,E\\n``."""
+    if len(linear_mm) != 9 or len(expanding_deg) != 9:
+        raise FirmwareError("the firmware takes 9 linear and 9 expanding values")
+    values = [int(v) for v in linear_mm] + [int(v) for v in expanding_deg]
+    for i, value in enumerate(values[9:]):
+        if not 0 <= value <= 180:
+            raise FirmwareError(f"expanding slot {i}: {value} deg outside 0..180")
+    return ("S," + ",".join(str(v) for v in values) + ",E\n").encode("ascii")
+
+
+def parse_command(line: bytes) -> Optional[tuple[list[int], list[int]]]:
+    """What the board accepts: (linear mm, expanding deg) or None (ignored, as the firmware does)."""
+    text = line.decode("ascii", "replace").strip()
+    if not text.startswith("S") or not text.endswith("E"):
+        return None
+    fields = text.split(",")[1:-1]
+    if len(fields) != 18:
+        return None
+    try:
+        values = [int(f) for f in fields]
+    except ValueError:
+        return None
+    return values[:9], values[9:]
+
+
+@dataclass(frozen=True)
+class Reply:
+    finished: bool
+    linear: bool
+    channel: int
+    from_mm: Optional[int] = None
+    to_mm: Optional[int] = None
+    angle_deg: Optional[int] = None
+
+
+def parse_reply(line: str) -> Optional[Reply]:
+    match = _REPLY.match(line.strip())
+    if not match:
+        return None
+    kind, family, channel, from_mm, to_mm, angle = match.groups()
+    as_int = lambda v: None if v is None else int(v)  # noqa: E731
+    return Reply(kind == "FINISH", family == "LINEAR", int(channel), as_int(from_mm), as_int(to_mm), as_int(angle))
+
+
+def wire_time_s(data: bytes, baud: int = BAUD) -> float:
+    return len(data) * 10.0 / baud
+
+
+class FirmwareBackend:
+    """The driver backend for the firmware: scene servo ids are the firmware's channels."""
+
+    def __init__(self, scene: Scene, port: str, baud: int = BAUD, clock=time.monotonic):
+        self.port, self.baud, self.clock = port, baud, clock
+        self.names = tuple(a.name for a in scene.actuators)
+        self._slot: dict[str, tuple[str, int]] = {}
+        for actuator in scene.actuators:
+            if actuator.kind == "linear":
+                if actuator.id not in LINEAR_CHANNELS:
+                    raise FirmwareError(f"{actuator.name}: linear stages are on channels 0-8, not {actuator.id}")
+                self._slot[actuator.name] = ("linear", actuator.id)
+            else:
+                if actuator.id not in EXPANDING_SLOTS:
+                    raise FirmwareError(f"{actuator.name}: expanding servos are on channels 9-15, not {actuator.id}")
+                self._slot[actuator.name] = ("expanding", EXPANDING_SLOTS.index(actuator.id))
+        self._channel_name = {(kind == "linear", self._channel(kind, slot)): name
+                              for name, (kind, slot) in self._slot.items()}
+        self.linear_mm = [0] * 9
+        self.expanding_deg = [PLACEHOLDER] * 9
+        for actuator in scene.actuators:
+            kind, slot = self._slot[actuator.name]
+            low, _high = scene.joint_limits_si(actuator)
+            start = scene.cell.initial_angle_rad if kind == "expanding" else low
+            self._store(actuator.name, start)
+        self.reported = {name: self._value_si(name) for name in self.names}
+        self._serial: Optional[serial.Serial] = None
+        self._opened_at = 0.0
+        self._last_send = -math.inf
+        self._last_line = b""
+        self._pass_done = True
+        self._dirty = False
+        self._partial = b""
+        self._pending: Optional[tuple[str, float]] = None  # (name, target) of the last START line
+        self.lines_sent = 0
+        self.replies = 0
+        self.unparsed_lines = 0
+        self.disconnects = 0
+
+    @staticmethod
+    def _channel(kind: str, slot: int) -> int:
+        return slot if kind == "linear" else EXPANDING_SLOTS[slot]
+
+    def _store(self, name: str, value_si: float) -> None:
+        kind, slot = self._slot[name]
+        if kind == "linear":
+            self.linear_mm[slot] = int(round(value_si * 1e3))
+        else:
+            self.expanding_deg[slot] = int(round(math.degrees(value_si)))
+
+    def _value_si(self, name: str) -> float:
+        kind, slot = self._slot[name]
+        return self.linear_mm[slot] * 1e-3 if kind == "linear" else math.radians(self.expanding_deg[slot])
+
+    # ---- backend interface ---------------------------------------------------------------
+    def connect(self) -> None:
+        try:
+            self._serial = serial.Serial(self.port, self.baud, timeout=0)
+        except SERIAL_FAILURES as error:
+            self._serial = None
+            raise BusDisconnected(f"{self.port}: cannot open: {error}") from None
+        self._opened_at = self.clock()  # the board resets now
+        self._pass_done, self._dirty, self._partial = True, True, b""
+
+    def close(self) -> None:
+        if self._serial is not None:
+            try:
+                self._serial.close()
+            except SERIAL_FAILURES:
+                pass
+        self._serial = None
+
+    def set_torque(self, enabled: bool) -> None:
+        """The firmware has no torque control; PWM servos always hold."""
+
+    def write_targets(self, targets: dict[str, float]) -> None:
+        for name, value in targets.items():
+            self._store(name, value)
+        self._dirty = True
+        self._send_if_possible()
+
+    def _send_if_possible(self) -> None:
+        now = self.clock()
+        if self._serial is None or not self._dirty or now < self._opened_at + RESET_DELAY_S:
+            return
+        line_busy = now < self._last_send + wire_time_s(self._last_line, self.baud)
+        board_busy = not self._pass_done and now < self._last_send + PASS_TIMEOUT_S
+        if line_busy or board_busy:
+            return  # coalesce: the next line carries the latest targets
+        line = encode_command(self.linear_mm, self.expanding_deg)
+        try:
+            self._serial.write(line)
+        except SERIAL_FAILURES as error:
+            self._lost(error)
+        self._last_send, self._last_line = now, line
+        self._pass_done, self._dirty = False, False
+        self.lines_sent += 1
+
+    def _lost(self, error: Exception):
+        self.close()
+        self.disconnects += 1
+        raise BusDisconnected(f"{self.port}: device lost: {error}")
+
+    def read_state(self):
+        if self._serial is None:
+            raise BusDisconnected(f"{self.port}: not open")
+        try:
+            data = self._serial.read(self._serial.in_waiting or 1)
+        except SERIAL_FAILURES as error:
+            self._lost(error)
+        *lines, self._partial = (self._partial + data).split(b"\n")
+        for raw in lines:
+            self._handle(raw.decode("ascii", "replace"))
+        self._send_if_possible()
+        return dict(self.reported), None, None
+
+    def _handle(self, line: str) -> None:
+        reply = parse_reply(line)
+        if reply is None:
+            self.unparsed_lines += bool(line.strip())
+            return
+        self.replies += 1
+        name = self._channel_name.get((reply.linear, reply.channel))
+        if reply.finished and reply.channel == EXPANDING_SLOTS[-1]:
+            self._pass_done = True  # channel 15 ends every pass
+        if name is None:
+            return
+        if not reply.finished and reply.linear and reply.to_mm is not None:
+            self._pending = (name, reply.to_mm * 1e-3)
+        elif not reply.finished and reply.angle_deg is not None:
+            self._pending = (name, math.radians(reply.angle_deg))
+        elif reply.finished and self._pending is not None and self._pending[0] == name:
+            self.reported[name] = self._pending[1]
+
+    def counters(self) -> dict[str, int]:
+        return {"lines_sent": self.lines_sent, "replies": self.replies, "unparsed_lines": self.unparsed_lines,
+                "disconnects": self.disconnects}
