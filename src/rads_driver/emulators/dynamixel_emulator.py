@@ -9,6 +9,7 @@ next replies' CRC, inject garbage bytes, vanish (close the pty) and reappear.
 
 from __future__ import annotations
 
+import collections
 import struct
 import threading
 import time
@@ -91,6 +92,7 @@ class DynamixelEmulator:
         self.corrupt_replies = 0
         self.pending_garbage = b""
         self.instructions: dict[int, int] = {}
+        self.goal_log: collections.deque = collections.deque(maxlen=10_000)  # (monotonic s, id, ticks)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="dynamixel-emulator", daemon=True)
@@ -187,6 +189,8 @@ class DynamixelEmulator:
                 servo = self.servos.get(body[offset])
                 if servo is not None:
                     servo.write(address, body[offset + 1:offset + 1 + length])
+                    if address == x.GOAL_POSITION:
+                        self.goal_log.append((now, servo.servo_id, struct.unpack_from("<i", servo.table, address)[0]))
             return
         if packet.instruction == dxl.SYNC_READ:
             address, length = struct.unpack_from("<HH", params)
