@@ -21,7 +21,7 @@ def rads(*args, check=True):
 
 
 @pytest.mark.parametrize("command", [[], ["scene"], ["scene", "check"], ["predict"], ["bench"], ["launch"],
-                                     ["record"], ["bag"], ["bag", "info"], ["bag", "plot"]])
+                                     ["record"], ["bag"], ["bag", "info"], ["bag", "plot"], ["emulate"]])
 def test_every_subcommand_has_help(command):
     result = rads(*command, "--help")
     assert result.stdout.startswith("usage: rads")
@@ -68,7 +68,29 @@ def test_bench_prints_table_and_writes_png(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("module", ["rads_model.node", "rads_control.node", "rads.recorder"])
+@pytest.mark.parametrize("module", ["rads_model.node", "rads_control.node", "rads.recorder", "rads_driver.node"])
 def test_every_node_entry_point_has_help(module):
     result = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and "usage: python -m " + module in result.stdout
+
+
+def test_rads_emulate_serves_a_device_until_interrupted(tmp_path):
+    import signal
+
+    from rads_driver.dynamixel_bus import DynamixelBus
+
+    link = tmp_path / "ttyEMU"
+    process = subprocess.Popen([sys.executable, "-m", "rads.cli", "emulate", "dynamixel", "--servos", "3",
+                                "--link", str(link)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert process.stdout.readline().startswith("emulating DYNAMIXEL X-series ids 1..3")
+        assert process.stdout.readline().strip() == f"device: {link}"
+        bus = DynamixelBus(str(link))
+        bus.open()
+        assert [bus.ping(i)[0] for i in (1, 2, 3)] == [1030] * 3
+        bus.close()
+    finally:
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0
+        process.stdout.close()
+    assert not link.exists()
