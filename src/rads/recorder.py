@@ -22,7 +22,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from rads_model.ros_support import COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, positive, run
+from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, node_main,
+                                   positive)
 
 from .bagfile import BagRecorder, RecorderError
 
@@ -125,11 +126,7 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv if argv is None else argv
-    if "-h" in argv or "--help" in argv:
-        print(__doc__.strip() + "\n\nusage: python -m rads.recorder --ros-args -p bag:=DIR [-p topics:=...]")
-        return 0
-    return run(RecorderNode, argv)
+    return node_main(RecorderNode, __doc__, "python -m rads.recorder --ros-args -p bag:=DIR [-p topics:=...]", argv)
 
 
 if __name__ == "__main__":

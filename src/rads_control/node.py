@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, positive, run
+from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
 from rads_model.scene import load_scene
 
 from .sequence import Schedule, SequenceError, validated
@@ -144,11 +144,7 @@ class SequencerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv if argv is None else argv
-    if "-h" in argv or "--help" in argv:
-        print(__doc__.strip() + "\n\nusage: python -m rads_control.node --ros-args -p scene:=FILE [-p pattern:=...]")
-        return 0
-    return run(SequencerNode, argv)
+    return node_main(SequencerNode, __doc__, "python -m rads_control.node --ros-args -p scene:=FILE [-p pattern:=...]", argv)
 
 
 if __name__ == "__main__":

@@ -55,6 +55,23 @@ class BusStats:
     extra: dict = field(default_factory=dict)
 
 
+def open_serial(port: str, baud: int, **options) -> serial.Serial:
+    """Open a serial port; a missing or unusable device raises ``BusDisconnected``."""
+    try:
+        return serial.Serial(port, baud, **options)
+    except SERIAL_FAILURES as error:
+        raise BusDisconnected(f"{port}: cannot open: {error}") from None
+
+
+def close_serial(port: serial.Serial | None) -> None:
+    """Close a port that may already be gone."""
+    if port is not None:
+        try:
+            port.close()
+        except SERIAL_FAILURES:
+            pass
+
+
 class DynamixelBus:
     def __init__(self, port: str, baud: int = 1_000_000, timeout_s: float = 0.02, retries: int = 2):
         if timeout_s <= 0:
@@ -72,19 +89,12 @@ class DynamixelBus:
         return self._serial is not None
 
     def open(self) -> None:
-        try:
-            self._serial = serial.Serial(self.port, self.baud, timeout=0, write_timeout=self.timeout_s * 10)
-        except SERIAL_FAILURES as error:
-            self._serial = None
-            raise BusDisconnected(f"{self.port}: cannot open: {error}") from None
+        self._serial = None
+        self._serial = open_serial(self.port, self.baud, timeout=0, write_timeout=self.timeout_s * 10)
         self._reader = dxl.PacketReader()
 
     def close(self) -> None:
-        if self._serial is not None:
-            try:
-                self._serial.close()
-            except SERIAL_FAILURES:
-                pass
+        close_serial(self._serial)
         self._serial = None
 
     def _lost(self, error: Exception) -> BusDisconnected:

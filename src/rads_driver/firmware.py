@@ -31,7 +31,7 @@ import serial
 
 from rads_model.scene import Scene
 
-from .dynamixel_bus import SERIAL_FAILURES, BusDisconnected
+from .dynamixel_bus import SERIAL_FAILURES, BusDisconnected, close_serial, open_serial
 
 BAUD = 9600
 RESET_DELAY_S = 2.0
@@ -153,20 +153,13 @@ class FirmwareBackend:
 
     # ---- backend interface ---------------------------------------------------------------
     def connect(self) -> None:
-        try:
-            self._serial = serial.Serial(self.port, self.baud, timeout=0)
-        except SERIAL_FAILURES as error:
-            self._serial = None
-            raise BusDisconnected(f"{self.port}: cannot open: {error}") from None
+        self._serial = None
+        self._serial = open_serial(self.port, self.baud, timeout=0)
         self._opened_at = self.clock()  # the board resets now
         self._pass_done, self._dirty, self._partial = True, True, b""
 
     def close(self) -> None:
-        if self._serial is not None:
-            try:
-                self._serial.close()
-            except SERIAL_FAILURES:
-                pass
+        close_serial(self._serial)
         self._serial = None
 
     def set_torque(self, enabled: bool) -> None:

@@ -18,7 +18,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from rads_control.timing import DeadlineLoop
 from rads_model.commands import CommandRejected
-from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, declare, joint_state, positive, run
+from rads_model.ros_support import (COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, declare, joint_state, node_main,
+                                   positive)
 from rads_model.scene import ServoBus, load_scene
 
 from .backends import make_backend
@@ -111,11 +112,7 @@ class DriverNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv if argv is None else argv
-    if "-h" in argv or "--help" in argv:
-        print(__doc__.strip() + "\n\nusage: python -m rads_driver.node --ros-args -p scene:=FILE [-p port:=DEV]")
-        return 0
-    return run(DriverNode, argv)
+    return node_main(DriverNode, __doc__, "python -m rads_driver.node --ros-args -p scene:=FILE [-p port:=DEV]", argv)
 
 
 if __name__ == "__main__":

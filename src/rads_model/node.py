@@ -22,7 +22,7 @@ from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
 from .plant import ServoPlant
 from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, declare,
-                          joint_state, point_cloud, positive, run)
+                          joint_state, node_main, point_cloud, positive)
 from .scene import load_scene
 from .surface import cell_centres_m
 
@@ -112,11 +112,7 @@ class ModelNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv if argv is None else argv
-    if "-h" in argv or "--help" in argv:
-        print(__doc__.strip() + "\n\nusage: python -m rads_model.node --ros-args -p scene:=FILE [-p mode:=plant]")
-        return 0
-    return run(ModelNode, argv)
+    return node_main(ModelNode, __doc__, "python -m rads_model.node --ros-args -p scene:=FILE [-p mode:=plant]", argv)
 
 
 if __name__ == "__main__":

@@ -118,3 +118,12 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     return 0
+
+
+def node_main(node_factory: Callable[[], Node], doc: str, usage: str, argv: list[str] | None = None) -> int:
+    """A node module's ``main``: ``--help`` prints the module docstring and usage, else run the node."""
+    argv = sys.argv if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(doc.strip() + "\n\nusage: " + usage)
+        return 0
+    return run(node_factory, argv)
