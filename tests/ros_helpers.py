@@ -129,7 +129,7 @@ class Peer:
         self.node = rclpy.create_node("test_peer", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.received: list[JointState] = []
+        self.received: list = []  # messages a test subscription collects
 
     def spin_until(self, condition, timeout: float, what: str):
         end = time.monotonic() + timeout

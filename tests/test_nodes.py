@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import re
 import signal
-import sys
 import time
 
 import numpy as np
@@ -16,7 +15,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from conftest import SCENES
-from ros_helpers import Peer, Process, fresh_domain_id, node_process, ros_env
+from ros_helpers import Peer, fresh_domain_id, node_process, ros_env
 from rads_model.ros_support import RELIABLE_QOS
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")

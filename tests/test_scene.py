@@ -1,7 +1,6 @@
 """Scene files: shipped scenes load; invalid ones fail naming file, field and reason."""
 
 import math
-import textwrap
 
 import pytest
 
