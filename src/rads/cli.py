@@ -188,6 +188,78 @@ def cmd_emulate(args) -> int:
     return 0
 
 
+def _profiles(directory: Path) -> dict:
+    from rads_model.captures import chord_profile, read_motive_csv
+
+    files = sorted(Path(directory).glob("*.csv"))
+    if not files:
+        raise UsageError(f"{directory}: no .csv captures")
+    profiles = {}
+    for path in files:
+        capture = read_motive_csv(path)
+        profiles[capture.name] = chord_profile(capture.name, capture.mean_markers_mm)
+    return profiles
+
+
+def cmd_fit_row(args) -> int:
+    from rads_model.row_model import fit_parameters, save_parameters, validate
+
+    profiles = _profiles(args.captures)
+    flat = profiles.get(args.flat)
+    if flat is None:
+        raise UsageError(f"--flat {args.flat}: no such capture in {args.captures}")
+    missing = [n for n in args.fit if n not in profiles]
+    if missing:
+        raise UsageError(f"--fit: no capture named {', '.join(missing)} in {args.captures}")
+    flat_pitch = flat.arc_mm / (len(flat.along_mm) - 1)
+    print(f"flat pitch {flat_pitch:.3f} mm from {args.flat}; fitting on {', '.join(args.fit)} ...", file=sys.stderr)
+    parameters = fit_parameters(profiles, args.fit, flat_pitch)
+    report = validate({n: profiles[n] for n in args.fit}, parameters)
+    header = (f"Row model parameters, fitted by: rads fit-row --captures {args.captures} --flat {args.flat} "
+              f"--fit {' '.join(args.fit)}\nfit RMS per capture (mm): "
+              + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}" for r in report.rows))
+    save_parameters(parameters, args.out, header)
+    print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, start clamp "
+          f"{parameters.clamp_start_deg:.2f} deg, gravity/bending {parameters.gravity_per_mm:.3g} 1/mm")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    import dataclasses as dc
+
+    from rads_model.row_model import load_parameters, validate
+
+    parameters = load_parameters(args.params)
+    if args.flat_pitch_mm:
+        parameters = dc.replace(parameters, flat_pitch_mm=args.flat_pitch_mm)
+    profiles = _profiles(args.captures)
+    fitting = []
+    if args.reference:
+        reference = _profiles(args.reference)
+        fitting = [reference[n] for n in parameters.fitted_on if n in reference]
+    report = validate(profiles, parameters, fitting)
+    if args.json:
+        print(json.dumps({"captures": [dict(r["model"], in_fit=r["in_fit"], paper_baseline=r["paper"],
+                                            mean_baseline=r["mean"]) for r in report.rows],
+                          "summary": report.summary()}))
+        return 0
+    print(f"parameters {args.params} (fitted on {', '.join(parameters.fitted_on) or '-'})")
+    print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6} | {'paper rms':>9} | {'mean rms':>8}")
+    for r in report.rows:
+        m, p, b = r["model"], r["paper"], r["mean"]
+        mean_text = f"{b['rms_mm']:8.2f}" if b else f"{'-':>8}"
+        print(f"{r['name']:<34} {'fit' if r['in_fit'] else 'test':<5} {m['rms_mm']:7.2f} {m['max_mm']:7.2f} "
+              f"{m['arc_pct']:6.2f} | {p['rms_mm']:9.2f} | {mean_text}")
+    summary = report.summary()
+    print(f"over the {summary['held_out']} captures not used for fitting:")
+    for key in ("model", "paper_baseline", "mean_baseline"):
+        if summary[key]:
+            print(f"{key:<15} mean RMS {summary[key]['mean_rms_mm']:.2f} mm, worst max {summary[key]['worst_max_mm']:.2f} mm")
+    if report.skipped:
+        print(f"skipped (locks unknown from the name): {', '.join(report.skipped)}")
+    return 0
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -270,6 +342,29 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--baud", type=int, help="line rate the emulator paces at (default 1000000 / 9600)")
     emulate.add_argument("--return-delay-us", type=int, default=20, help="DYNAMIXEL return delay (default 20 us)")
     emulate.set_defaults(handler=cmd_emulate)
+
+    fit = commands.add_parser(
+        "fit-row", help="fit the row model's parameters on declared captures",
+        description="Fit the lattice-row model (pitch gain per lock degree, start clamp angle, weight to "
+                    "bending ratio) on the named captures and write a versioned parameter file.")
+    fit.add_argument("--captures", required=True, help="folder of Motive CSV captures")
+    fit.add_argument("--flat", required=True, help="name of the flat capture (gives the flat pitch)")
+    fit.add_argument("--fit", nargs="+", required=True, help="capture names to fit on")
+    fit.add_argument("--out", required=True, help="parameter file to write")
+    fit.set_defaults(handler=cmd_fit_row)
+
+    validate = commands.add_parser(
+        "validate", help="score the row model on captures it was not fitted on",
+        description="Predict every capture in DIR (names tN_<9 lock angles>, lockD_columnK, flat...) with the "
+                    "stored parameters, fitting nothing on DIR; print height RMS / max error at the markers and "
+                    "arc-length error, next to the paper's relations and a no-physics mean.")
+    validate.add_argument("--captures", required=True, help="folder of Motive CSV captures")
+    validate.add_argument("--params", default=str(Path(__file__).resolve().parents[2] / "params" / "row_v1.yaml"),
+                          help="parameter file (default: params/row_v1.yaml)")
+    validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
+    validate.add_argument("--flat-pitch-mm", type=_positive_float, help="flat pitch of this bench, if not the fitted one")
+    validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    validate.set_defaults(handler=cmd_validate)
 
     bag = commands.add_parser("bag", help="inspect recorded bags", description="Inspect recorded bags.")
     bag_commands = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)

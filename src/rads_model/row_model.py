@@ -1,0 +1,223 @@
+"""Predicting the height profile of a locked lattice row, its fitted parameters, and baselines.
+
+A row of ``cells`` cells; locks set the angle of some columns.  Pitch per
+cell: ``flat_pitch_mm + pitch_gain_mm_per_deg * lock angle`` (unlocked cells
+keep the flat pitch).  The shape is the chain equilibrium of
+``profile_solver`` between the row's end cells, held where the bench holds
+them (the measured positions of the first and last chord markers: a boundary
+condition of the bench, not a fitted value), the low-x end clamped at
+``clamp_start_deg`` to the table and the other end at ``clamp_end_deg``.
+
+Parameters live in a versioned YAML file (``params/row_v1.yaml``), written by
+``fit_parameters`` (``rads fit-row``) and read by ``rads validate``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import yaml
+from scipy.optimize import minimize
+
+from .captures import Profile, lock_angles_from_name
+from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
+from .schema import SchemaError, build
+
+
+@dataclass(frozen=True)
+class RowParameters:
+    flat_pitch_mm: float
+    pitch_gain_mm_per_deg: float
+    clamp_start_deg: float
+    gravity_per_mm: float
+    clamp_end_deg: float = 0.0
+    dead_band_deg: float = 0.0
+    cells: int = 11
+    lock_columns: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8, 9)
+    version: int = 1
+    fitted_on: tuple[str, ...] = ()
+    note: str = "-"
+
+    def pitches_mm(self, locks_deg: dict[int, float]) -> np.ndarray:
+        pitch = np.full(self.cells, self.flat_pitch_mm)
+        for column, angle in locks_deg.items():
+            pitch[column] += self.pitch_gain_mm_per_deg * angle
+        return pitch
+
+
+def load_parameters(path: str | Path) -> RowParameters:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+        return build(RowParameters, data)
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read: {error.strerror or error}") from None
+    except (SchemaError, yaml.YAMLError) as error:
+        raise ValueError(f"{path}: {error}") from None
+
+
+def save_parameters(parameters: RowParameters, path: str | Path, header: str) -> None:
+    data = dataclasses.asdict(parameters)
+    data["lock_columns"] = list(parameters.lock_columns)
+    data["fitted_on"] = list(parameters.fitted_on)
+    Path(path).write_text("# " + header.replace("\n", "\n# ") + "\n" + yaml.safe_dump(data, sort_keys=False))
+
+
+_SINGLE_LOCK = re.compile(r"^lock(\d+)_column(\d+)")
+
+
+def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, float]]:
+    """Lock angle per column (0-based) from a capture name; {} for flat; None if unknown."""
+    angles = lock_angles_from_name(name)
+    if angles is not None:
+        return dict(zip(parameters.lock_columns, angles))
+    single = _SINGLE_LOCK.match(name)
+    if single:  # columns counted from 1 in these names
+        return {int(single.group(2)) - 1: float(single.group(1))}
+    if name.startswith("flat"):
+        return {}
+    return None
+
+
+def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_mm: float,
+            end_height_mm: float = 0.0, previous: Optional[ChainShape] = None) -> ChainShape:
+    """Row shape with its first cell at (0, 0) and its last held at (end_to_end, end_height)."""
+    lengths = row_lengths_mm(parameters.pitches_mm(locks_deg))
+    span = min(end_to_end_mm, math.sqrt(max(lengths.sum() ** 2 - end_height_mm ** 2, 0.0)) - 1e-9)
+    return solve_chain(lengths, span, math.radians(parameters.clamp_start_deg),
+                       math.radians(parameters.clamp_end_deg), math.radians(parameters.dead_band_deg),
+                       parameters.gravity_per_mm, end_height_mm, previous)
+
+
+def predict_profile(parameters: RowParameters, locks_deg: dict[int, float], profile: Profile,
+                    previous: Optional[ChainShape] = None) -> tuple[np.ndarray, ChainShape]:
+    """Predicted heights at the profile's markers, ends held at the measured end markers."""
+    start_x, start_y = profile.along_mm[0], profile.height_mm[0]
+    shape = predict(parameters, locks_deg, profile.chord_mm, profile.height_mm[-1] - start_y, previous)
+    return shape.heights_at(profile.along_mm - start_x) + start_y, shape
+
+
+def _arc(along: np.ndarray, height: np.ndarray) -> float:
+    return float(np.hypot(np.diff(along), np.diff(height)).sum())
+
+
+@dataclass
+class Score:
+    name: str
+    rms_mm: float
+    max_mm: float
+    arc_pct: float
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "rms_mm": round(self.rms_mm, 3), "max_mm": round(self.max_mm, 3),
+                "arc_pct": round(self.arc_pct, 3)}
+
+
+def score(name: str, profile: Profile, predicted_heights: np.ndarray) -> Score:
+    error = predicted_heights - profile.height_mm
+    arc_measured = _arc(profile.along_mm, profile.height_mm)
+    arc_predicted = _arc(profile.along_mm, predicted_heights)
+    return Score(name, float(np.sqrt(np.mean(error ** 2))), float(np.abs(error).max()),
+                 100.0 * (arc_predicted - arc_measured) / arc_measured)
+
+
+def paper_baseline(profile: Profile, locks_deg: dict[int, float], cells: int, side_mm: float = 35.0) -> np.ndarray:
+    """The paper's relations: pitch L + 10 (alpha - 1) mm, alpha = (theta + 60)/70, a circular arc."""
+    theta = np.zeros(cells)
+    for column, angle in locks_deg.items():
+        theta[column] = angle
+    arc = float(np.sum(side_mm + 10.0 * ((theta + 60.0) / 70.0 - 1.0)))
+    chord = profile.end_to_end_mm
+    if arc <= chord + 1e-9:
+        return np.zeros_like(profile.height_mm)
+    # the paper's cells are side-length squares: the arc spans the lattice end to end
+    # circular arc of length `arc` over chord `chord`: solve sin(a)/a = chord/arc for the half angle a
+    from scipy.optimize import brentq
+
+    half = brentq(lambda a: math.sin(a) / a - chord / arc, 1e-9, math.pi - 1e-9)
+    radius = arc / (2 * half)
+    centre_height = -radius * math.cos(half)
+    x = profile.along_mm - chord / 2
+    return np.sqrt(np.maximum(radius ** 2 - x ** 2, 0.0)) + centre_height
+
+
+def mean_baseline(profile: Profile, fitting: Sequence[Profile]) -> np.ndarray:
+    """No physics: the mean of the fitting profiles, resampled at this profile's markers."""
+    return np.mean([np.interp(profile.along_mm, p.along_mm, p.height_mm) for p in fitting], axis=0)
+
+
+def fit_parameters(profiles: dict[str, Profile], fit_names: Sequence[str], flat_pitch_mm: float,
+                   start: RowParameters | None = None) -> RowParameters:
+    """Fit pitch gain, start clamp and gravity ratio on ``fit_names`` (least height RMS)."""
+    base = start or RowParameters(flat_pitch_mm=flat_pitch_mm, pitch_gain_mm_per_deg=0.12, clamp_start_deg=30.0,
+                                  gravity_per_mm=1e-3)
+    base = dataclasses.replace(base, flat_pitch_mm=flat_pitch_mm)
+    cases = []
+    for name in fit_names:
+        locks = locks_from_name(name, base)
+        if locks is None:
+            raise ValueError(f"{name}: cannot tell the locks from the capture name")
+        cases.append([profiles[name], locks, None])
+
+    def candidate(v) -> RowParameters:
+        return dataclasses.replace(base, pitch_gain_mm_per_deg=float(v[0]), clamp_start_deg=float(v[1]),
+                                   gravity_per_mm=float(abs(v[2]) * 1e-3))
+
+    def cost(v) -> float:
+        parameters = candidate(v)
+        total = 0.0
+        for case in cases:
+            profile, locks, previous = case
+            try:
+                heights, case[2] = predict_profile(parameters, locks, profile, previous)  # warm start
+            except (SolverError, ValueError):
+                return 1e6
+            total += float(np.mean((heights - profile.height_mm) ** 2))
+        return total / len(cases)
+
+    x0 = [base.pitch_gain_mm_per_deg, base.clamp_start_deg, base.gravity_per_mm * 1e3]
+    result = minimize(cost, x0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 200})
+    return dataclasses.replace(candidate(result.x), fitted_on=tuple(fit_names))
+
+
+@dataclass
+class Validation:
+    rows: list[dict] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """Mean RMS and worst max per predictor, over the captures not used for fitting."""
+        held_out = [r for r in self.rows if not r["in_fit"]]
+
+        def stats(key: str) -> dict:
+            values = [r[key] for r in held_out if r.get(key) is not None]
+            if not values:
+                return {}
+            return {"mean_rms_mm": round(float(np.mean([v["rms_mm"] for v in values])), 3),
+                    "worst_max_mm": round(float(np.max([v["max_mm"] for v in values])), 3)}
+        return {"held_out": len(held_out), "fitted": len(self.rows) - len(held_out), "model": stats("model"),
+                "paper_baseline": stats("paper"), "mean_baseline": stats("mean"), "skipped": self.skipped}
+
+
+def validate(profiles: dict[str, Profile], parameters: RowParameters,
+             fitting: Sequence[Profile] = ()) -> Validation:
+    """Score every profile with known locks: the model and both baselines (the mean needs ``fitting``)."""
+    report = Validation()
+    for name, profile in profiles.items():
+        locks = locks_from_name(name, parameters)
+        if locks is None:
+            report.skipped.append(name)
+            continue
+        heights, _shape = predict_profile(parameters, locks, profile)
+        row = {"name": name, "in_fit": name in parameters.fitted_on,
+               "model": score(name, profile, heights).as_dict(),
+               "paper": score(name, profile, paper_baseline(profile, locks, parameters.cells)).as_dict(),
+               "mean": score(name, profile, mean_baseline(profile, fitting)).as_dict() if fitting else None}
+        report.rows.append(row)
+    return report

@@ -1,0 +1,125 @@
+"""Capture readers, the chain equilibrium solver, and the row model against the authors' captures."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from rads_model.captures import CaptureError, chord_profile, read_markerxyz, read_motive_csv
+from rads_model.profile_solver import SolverError, solve_chain
+from rads_model.row_model import load_parameters, locks_from_name, predict_profile
+
+DATA = ROOT / "data"
+MULTIFORM = DATA / "optitrack" / "multiform"
+
+
+def test_both_motive_csv_forms_read_to_the_same_layout():
+    headerless = read_motive_csv(MULTIFORM / "t4_48_45_40_40_38_22_30_40_45.csv")
+    full = read_motive_csv(MULTIFORM / "flat_20240414.csv")  # v1.24 with its 7 header lines
+    assert headerless.frames.shape[1:] == (17, 3) and full.frames.shape[1:] == (17, 3)
+    assert full.frames.shape[0] == 68  # "Total Exported Frames,68" in its header
+    # markers are static: frame-to-frame spread far below a millimetre
+    assert np.nanstd(headerless.frames, axis=0).max() < 0.1
+
+
+def test_chord_row_split_and_missing_marker():
+    full = chord_profile("t4", read_motive_csv(MULTIFORM / "t4_48_45_40_40_38_22_30_40_45.csv").mean_markers_mm)
+    missing = chord_profile("t1", read_motive_csv(MULTIFORM / "t1_45_45_40_40_35_30_30_40_45.csv").mean_markers_mm)
+    assert len(full.along_mm) == 11 and full.edge_markers == 6
+    assert len(missing.along_mm) == 10 and missing.edge_markers == 6
+    assert 383 < full.chord_mm < 386 and 406 < full.arc_mm < 412  # as the data description states
+    assert 3 <= int(np.argmax(full.height_mm)) <= 4  # peak near the 4th cell
+    march = read_motive_csv(DATA / "optitrack" / "march_2024" / "lock45_column4_20240319.csv")
+    bump = chord_profile("march", march.mean_markers_mm)  # chord along Z in this session
+    assert len(bump.along_mm) == 11 and int(np.argmax(bump.height_mm)) == 3
+
+
+def test_strand_table():
+    states = read_markerxyz(DATA / "lock_strand" / "markerxyz_public.csv")
+    assert len(states) == 27 and all(s.shape == (12, 3) for s in states.values())
+
+
+@pytest.mark.parametrize("content, message", [
+    ("0,0.0,1,2,3\n1,0.01,1,2\n", r"bad.csv: line 2: expected frame, time and X,Y,Z triples, got 4 fields"),
+    ("0,0.0,1,2,3\n1,0.01,1,x,3\n", r"bad.csv: line 2: not a number: 'x'"),
+    ("0,0.0,1,2,3,4,5,6\n1,0.01,1,2,3\n", r"bad.csv: line 2: 5 fields where earlier rows have 8"),
+    ("Format Version,1.24\nnothing else\n", r"bad.csv: line 2: Motive header without a 'Frame,Time' line"),
+    ("", r"bad.csv: no frames"),
+])
+def test_malformed_captures_name_file_and_line(tmp_path, content, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    with pytest.raises(CaptureError, match=message):
+        read_motive_csv(path)
+
+
+def test_malformed_strand_table(tmp_path):
+    path = tmp_path / "strand.csv"
+    path.write_text("file,marker,mean_x,mean_y,mean_z\na.csv,1,1,2\n")
+    with pytest.raises(CaptureError, match=r"strand.csv: line 2: expected 5 fields, got 4"):
+        read_markerxyz(path)
+
+
+def test_solver_holds_the_ends_and_the_table_and_keeps_length():
+    lengths = np.full(10, 40.0)
+    shape = solve_chain(lengths, 380.0, math.radians(30))
+    assert shape.x_mm[0] == 0 and shape.y_mm[0] == 0
+    assert shape.x_mm[-1] == pytest.approx(380.0, abs=1e-3) and shape.y_mm[-1] == pytest.approx(0.0, abs=1e-3)
+    assert shape.y_mm.min() >= -1e-6
+    np.testing.assert_allclose(np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm)), lengths, rtol=1e-9)
+
+
+def test_mirrored_scene_gives_the_mirrored_shape():
+    lengths = np.full(10, 40.0)
+    shape = solve_chain(lengths, 380.0, math.radians(30), 0.0)
+    mirror = solve_chain(lengths, 380.0, 0.0, math.radians(-30))  # the same bench seen from the other end
+    assert mirror.energy == pytest.approx(shape.energy, rel=1e-6)
+    np.testing.assert_allclose(mirror.y_mm, shape.y_mm[::-1], atol=1e-3)
+
+
+def test_equilibrium_is_a_minimum_and_warm_start_agrees():
+    lengths = np.full(10, 40.0)
+    shape = solve_chain(lengths, 380.0, math.radians(30))
+    warm = solve_chain(lengths, 380.0, math.radians(30), previous=shape)
+    assert warm.energy == pytest.approx(shape.energy, rel=1e-6)
+    assert warm.iterations <= shape.iterations
+
+
+def test_solver_failure_and_bad_input_are_clear():
+    with pytest.raises(ValueError, match="cannot stretch"):
+        solve_chain(np.full(10, 40.0), 450.0, 0.3)
+    with pytest.raises(ValueError, match="finite"):
+        solve_chain(np.full(10, 40.0), 380.0, math.nan)
+    with pytest.raises(SolverError, match="did not converge"):
+        solve_chain(np.full(10, 40.0), 380.0, math.radians(30), max_iterations=1)
+
+
+def test_stored_parameters_predict_held_out_captures():
+    parameters = load_parameters(ROOT / "params" / "row_v1.yaml")
+    assert set(parameters.fitted_on) == {"t1_45_45_40_40_35_30_30_40_45", "t4_48_45_40_40_38_22_30_40_45"}
+    for name in ("t3_45_45_40_40_38_22_30_40_45", "t5_48_45_42_40_38_22_25_40_45", "t6_48_45_42_40_38_22_25_38_45"):
+        profile = chord_profile(name, read_motive_csv(MULTIFORM / f"{name}.csv").mean_markers_mm)
+        heights, _ = predict_profile(parameters, locks_from_name(name, parameters), profile)
+        error = heights - profile.height_mm
+        assert np.sqrt(np.mean(error ** 2)) < 5.0 and np.abs(error).max() < 8.5
+    flat = chord_profile("flat", read_motive_csv(MULTIFORM / "flat_20240414.csv").mean_markers_mm)
+    heights, _ = predict_profile(parameters, {}, flat)
+    assert np.abs(heights - flat.height_mm).max() < 1.0
+
+
+def test_validate_command_json(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--captures", str(MULTIFORM),
+                             "--reference", str(MULTIFORM), "--json"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    names = {c["name"] for c in report["captures"]}
+    assert len(names) == 6 and {"rms_mm", "max_mm", "arc_pct"} <= set(report["captures"][0])
+    summary = report["summary"]
+    assert summary["held_out"] == 4 and summary["fitted"] == 2
+    assert summary["model"]["mean_rms_mm"] < summary["paper_baseline"]["mean_rms_mm"] / 3
