@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -123,3 +124,44 @@ def test_validate_command_json(tmp_path):
     summary = report["summary"]
     assert summary["held_out"] == 4 and summary["fitted"] == 2
     assert summary["model"]["mean_rms_mm"] < summary["paper_baseline"]["mean_rms_mm"] / 3
+
+
+def test_inverse_design_recovers_a_reachable_target():
+    from rads_model.design import design_locks
+
+    parameters = load_parameters(ROOT / "params" / "row_v1.yaml")
+    wanted = dict(zip(parameters.lock_columns, [48, 45, 42, 40, 38, 22, 25, 40, 45]))
+    target = predict_profile_shape(parameters, wanted)
+    design = design_locks(parameters, target.x_mm, target.y_mm, 384.0)
+    assert design.rms_mm < 1.0  # the lock set can make it: the search finds a row that close
+    assert set(design.locks_deg.values()) <= {22.0, 25.0, 30.0, 35.0, 38.0, 40.0, 42.0, 45.0, 48.0}
+
+
+def predict_profile_shape(parameters, locks):
+    from rads_model.row_model import predict
+
+    return predict(parameters, locks, 384.0)
+
+
+def test_design_command_on_an_airfoil(tmp_path):
+    png = tmp_path / "design.png"
+    result = subprocess.run([sys.executable, "-m", "rads.cli", "design", "--target",
+                             str(DATA / "naca_profiles" / "naca0018.dat"), "--scene",
+                             str(ROOT / "scenes" / "lattice_8x11_airfoil.yaml"), "--out", str(png)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    rms = float(re.search(r"RMS ([\d.]+) mm", result.stdout).group(1))
+    assert rms < 8.0 and png.read_bytes()[:4] == b"\x89PNG"
+    assert len(re.findall(r"^\s+\d+\s+\d+$", result.stdout, re.M)) == 9  # one crown per locked column
+
+
+def test_bad_target_files(tmp_path):
+    from rads_model.design import TargetError, read_target
+
+    path = tmp_path / "t.dat"
+    path.write_text("name\n0 0\n1 x\n")
+    with pytest.raises(TargetError, match=r"t.dat: line 3: not a pair of numbers"):
+        read_target(path, 384.0)
+    path.write_text("0 0\n")
+    with pytest.raises(TargetError, match="fewer than 3 points"):
+        read_target(path, 384.0)

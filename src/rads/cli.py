@@ -260,6 +260,51 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_design(args) -> int:
+    import dataclasses as dc
+
+    from rads_model.design import LOCK_CROWNS_DEG, design_locks, read_target
+    from rads_model.row_model import load_parameters
+
+    scene = load_scene(args.scene)
+    if scene.boundary.end_to_end_mm is None:
+        raise UsageError(f"{args.scene}: boundary.end_to_end_mm: design needs the held end-to-end length")
+    parameters = load_parameters(args.params)
+    columns = sorted({lock.cell[1] for lock in scene.locks}) or list(parameters.lock_columns)
+    parameters = dc.replace(parameters, cells=scene.lattice.cols, lock_columns=tuple(columns))
+    chord = scene.boundary.end_to_end_mm
+    along, height = read_target(args.target, chord)
+    crowns = [float(c) for c in args.crowns.split(",")] if args.crowns else LOCK_CROWNS_DEG
+    started = time.perf_counter()
+    design = design_locks(parameters, along, height, chord, crowns)
+    seconds = time.perf_counter() - started
+    print(f"target {args.target} on {scene.name} (chord {chord:g} mm), lock crowns {', '.join(f'{c:g}' for c in crowns)}")
+    print("column  lock [deg]")
+    for column, angle in sorted(design.locks_deg.items()):
+        print(f"{column:>6}  {angle:g}")
+    print(f"predicted conformity at the cell centres: RMS {design.rms_mm:.2f} mm, max {design.max_mm:.2f} mm "
+          f"({design.solves} forward solves, {seconds:.2f} s)")
+    if args.out:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axis = plt.subplots(figsize=(8, 3.2))
+        axis.plot(along, height, "k--", label="target")
+        axis.plot(design.shape.x_mm, design.shape.y_mm, "o-", label="predicted row (cell centres)")
+        axis.set_xlabel("along the chord [mm]")
+        axis.set_ylabel("height [mm]")
+        axis.set_aspect("equal", adjustable="datalim")
+        axis.set_title(f"{Path(args.target).name}: RMS {design.rms_mm:.2f} mm, max {design.max_mm:.2f} mm")
+        axis.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.out, dpi=110)
+        plt.close(fig)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -365,6 +410,19 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--flat-pitch-mm", type=_positive_float, help="flat pitch of this bench, if not the fitted one")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
+
+    design = commands.add_parser(
+        "design", help="choose lock angles so a row conforms to a target profile",
+        description="Inverse design through the forward row solver: pick a lock crown per locked column of the "
+                    "scene so the predicted row matches the target (NACA .dat, upper surface, or an x y polyline "
+                    "in mm); print the angles and the predicted RMS/max error, optionally plot.")
+    design.add_argument("--target", required=True, help="NACA .dat file or x y polyline (mm)")
+    design.add_argument("--scene", required=True, help="scene with locks and boundary.end_to_end_mm")
+    design.add_argument("--params", default=str(Path(__file__).resolve().parents[2] / "params" / "row_v1.yaml"),
+                        help="row parameter file (default: params/row_v1.yaml)")
+    design.add_argument("--crowns", help="available lock angles in deg, comma separated (default: 22..48 set)")
+    design.add_argument("--out", help="PNG comparing target and prediction")
+    design.set_defaults(handler=cmd_design)
 
     bag = commands.add_parser("bag", help="inspect recorded bags", description="Inspect recorded bags.")
     bag_commands = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
