@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from rads_model.lattice_model import LatticeModel
 from rads_model.report import angle_table, pinned_marks, state_summary
 from rads_model.scene import Lock, load_scene
@@ -212,12 +214,34 @@ def cmd_fit_row(args) -> int:
     if missing:
         raise UsageError(f"--fit: no capture named {', '.join(missing)} in {args.captures}")
     flat_pitch = flat.arc_mm / (len(flat.along_mm) - 1)
+    lines = []
+    if args.leave_one_out:
+        if len(args.fit) < 3:
+            raise UsageError("--leave-one-out needs at least 3 captures in --fit")
+        print(f"leave-one-out over {len(args.fit)} captures (each held out, fitted on the others):", flush=True)
+        print(f"{'held out':<34} {'rms mm':>7} {'max mm':>7} {'arc %':>6}   fitted gain / clamp / gravity", flush=True)
+        scores = []
+        for held in args.fit:
+            others = [n for n in args.fit if n != held]
+            fold = fit_parameters(profiles, others, flat_pitch)
+            row = validate({held: profiles[held]}, fold).rows[0]["model"]
+            scores.append(row)
+            line = (f"{held:<34} {row['rms_mm']:7.2f} {row['max_mm']:7.2f} {row['arc_pct']:6.2f}   "
+                    f"{fold.pitch_gain_mm_per_deg:.4f} mm/deg / {fold.clamp_start_deg:.2f} deg / "
+                    f"{fold.gravity_per_mm:.3g} 1/mm")
+            print(line, flush=True)
+            lines.append(line)
+        summary = (f"leave-one-out: mean RMS {np.mean([r['rms_mm'] for r in scores]):.2f} mm, "
+                   f"worst max {np.max([r['max_mm'] for r in scores]):.2f} mm")
+        print(summary, flush=True)
+        lines.append(summary)
     print(f"flat pitch {flat_pitch:.3f} mm from {args.flat}; fitting on {', '.join(args.fit)} ...", file=sys.stderr)
     parameters = fit_parameters(profiles, args.fit, flat_pitch)
     report = validate({n: profiles[n] for n in args.fit}, parameters)
-    header = (f"Row model parameters, fitted by: rads fit-row --captures {args.captures} --flat {args.flat} "
-              f"--fit {' '.join(args.fit)}\nfit RMS per capture (mm): "
-              + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}" for r in report.rows))
+    header = "\n".join([f"Row model parameters, fitted by: rads fit-row --captures {args.captures} --flat {args.flat} "
+                        f"--fit {' '.join(args.fit)}{' --leave-one-out' if args.leave_one_out else ''}",
+                        "fit RMS per capture (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
+                                                             for r in report.rows), *lines])
     save_parameters(parameters, args.out, header)
     print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, start clamp "
           f"{parameters.clamp_start_deg:.2f} deg, gravity/bending {parameters.gravity_per_mm:.3g} 1/mm")
@@ -396,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--flat", required=True, help="name of the flat capture (gives the flat pitch)")
     fit.add_argument("--fit", nargs="+", required=True, help="capture names to fit on")
     fit.add_argument("--out", required=True, help="parameter file to write")
+    fit.add_argument("--leave-one-out", action="store_true",
+                     help="first score each --fit capture with parameters fitted on the others")
     fit.set_defaults(handler=cmd_fit_row)
 
     validate = commands.add_parser(

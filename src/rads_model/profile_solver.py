@@ -12,7 +12,8 @@ node heights and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
 (y_i >= the lower end).  Solved with SLSQP (scipy); a run that does not converge to
 ``tolerance`` raises ``SolverError``.  ``previous`` warm-starts a stream of
-solves.
+solves by following the previous equilibrium; a cold solve returns the lowest-energy
+equilibrium found from several starts.
 """
 
 from __future__ import annotations
@@ -82,21 +83,26 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
                                                     nodes(psi)[1][-1] - end_height_mm])},
         {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - min(0.0, end_height_mm)},
     ]
-    starts = [previous.angles_rad] if previous is not None and len(previous.angles_rad) == len(lengths) else []
-    # cold starts: a bump leaving at the start clamp, then a gentler and a steeper one
     ramp = np.linspace(1.0, -1.0, len(lengths))
-    starts += [ramp * abs(clamp_start_rad) * 0.8, ramp * 0.2, np.sin(np.linspace(0, np.pi, len(lengths))) * 0.3]
+    cold_starts = [ramp * abs(clamp_start_rad) * 0.8, ramp * 0.2, np.sin(np.linspace(0, np.pi, len(lengths))) * 0.3]
+    warm = previous is not None and len(previous.angles_rad) == len(lengths)
+    # warm: follow the previous equilibrium (streaming); cold: the lowest-energy equilibrium of several starts
+    candidates = []
     messages = []
-    for start in starts:
+    for start in ([previous.angles_rad] if warm else []) + cold_starts:
         result = minimize(energy, start, method="SLSQP", constraints=constraints,
                           options={"maxiter": max_iterations, "ftol": tolerance})
         x, y = nodes(result.x)
         closure = max(abs(x[-1] - end_to_end_mm), abs(y[-1] - end_height_mm))
         if result.success and closure <= 1e-3:
-            break
-        messages.append(f"{result.message} after {result.nit} iterations (closure {closure:.1e} mm)")
-    else:
+            candidates.append((result.fun, result, x, y))
+            if warm:
+                break
+        else:
+            messages.append(f"{result.message} after {result.nit} iterations (closure {closure:.1e} mm)")
+    if not candidates:
         raise SolverError("chain equilibrium did not converge from any start: " + "; ".join(messages))
+    _energy, result, x, y = min(candidates, key=lambda c: c[0])
     return ChainShape(x, y, result.x, float(result.fun), int(result.nit))
 
 

@@ -169,21 +169,33 @@ def fit_parameters(profiles: dict[str, Profile], fit_names: Sequence[str], flat_
         return dataclasses.replace(base, pitch_gain_mm_per_deg=float(v[0]), clamp_start_deg=float(v[1]),
                                    gravity_per_mm=float(abs(v[2]) * 1e-3))
 
-    def cost(v) -> float:
+    def cost(v, warm: bool) -> float:
         parameters = candidate(v)
         total = 0.0
         for case in cases:
             profile, locks, previous = case
             try:
-                heights, case[2] = predict_profile(parameters, locks, profile, previous)  # warm start
+                heights, shape = predict_profile(parameters, locks, profile, previous if warm else None)
             except (SolverError, ValueError):
                 return 1e6
+            if warm:
+                case[2] = shape  # follow the equilibrium while the parameters move
             total += float(np.mean((heights - profile.height_mm) ** 2))
         return total / len(cases)
 
-    x0 = [base.pitch_gain_mm_per_deg, base.clamp_start_deg, base.gravity_per_mm * 1e3]
-    result = minimize(cost, x0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 200})
-    return dataclasses.replace(candidate(result.x), fitted_on=tuple(fit_names))
+    # Search with warm-started solves (fast), from three starts; judge the results with cold solves
+    # (the lowest-energy equilibrium, as a prediction finds it) so a fit never rests on another branch.
+    starts = [[base.pitch_gain_mm_per_deg, base.clamp_start_deg, base.gravity_per_mm * 1e3],
+              [0.10, 25.0, 0.02], [0.12, 35.0, 0.1]]
+    results = []
+    for x0 in starts:
+        for case in cases:
+            case[2] = None
+        found = minimize(cost, x0, args=(True,), method="Nelder-Mead",
+                         options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 200})
+        results.append((cost(found.x, False), found.x))
+    _cost, best_x = min(results, key=lambda r: r[0])
+    return dataclasses.replace(candidate(best_x), fitted_on=tuple(fit_names))
 
 
 @dataclass
