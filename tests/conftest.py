@@ -21,12 +21,10 @@ def _no_process_outlives_its_test():
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _clean_fast_dds_shared_memory():
-    """Nodes killed on purpose leave Fast DDS shared-memory files; remove the stale ones at the end."""
-    yield
-    import subprocess
-    import sys
+def _no_stale_fast_dds_shared_memory():
+    """Stale Fast DDS files (from processes killed earlier, on purpose or not) slow discovery down."""
+    from rads.shm import remove_stale_fast_dds_files
 
-    tool = Path(sys.executable).parent / "fastdds"
-    if tool.exists():
-        subprocess.run([str(tool), "shm", "clean"], capture_output=True, timeout=60)
+    remove_stale_fast_dds_files()
+    yield
+    remove_stale_fast_dds_files()

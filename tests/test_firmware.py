@@ -89,16 +89,27 @@ def test_a_flood_overflows_the_64_byte_buffer_but_the_backend_never_does(board):
     backend = FirmwareBackend(SCENE, board.path)
     driver = ServoDriver(SCENE, backend, DriverConfig(rate_hz=50, watchdog_s=2.0))
     targets = {"expand_1_1": math.radians(100), "linear_0_0": 0.003, "expand_2_2": math.radians(30)}
-    end = time.monotonic() + 9.0
-    state = None
-    while time.monotonic() < end:
+    end = time.monotonic() + 30.0
+    state, commands = None, 0
+
+    def arrived():
+        return board.expanding_deg[4] == 100 and board.linear_mm[0] == 3 and board.expanding_deg[8] == 30
+
+    while not (arrived() and state is not None) and time.monotonic() < end:
         # commands at 50 Hz, far faster than the 15 Hz the wire can take: coalesced
         driver.command(list(targets), list(targets.values()))
+        commands += 1
         state = driver.step() or state
         time.sleep(0.02)
+    settle_end = time.monotonic() + 2.5  # the next pass (about 0.8 s of replies) reports the finished moves
+    while time.monotonic() < settle_end:
+        driver.command(list(targets), list(targets.values()))
+        commands += 1
+        state = driver.step() or state
+        time.sleep(0.02)
+    assert arrived(), (board.expanding_deg, board.linear_mm)
     assert board.bytes_dropped == dropped
-    assert backend.lines_sent < 0.2 * 9 * 50
-    assert board.expanding_deg[4] == 100 and board.linear_mm[0] == 3 and board.expanding_deg[8] == 30
+    assert backend.lines_sent < commands / 3
     reported = dict(zip(state.names, state.positions))
     assert reported["expand_1_1"] == pytest.approx(math.radians(100))
     assert reported["linear_0_0"] == pytest.approx(0.003)

@@ -79,10 +79,16 @@ def test_killed_recorder_leaves_a_readable_mcap_file(tmp_path):
     bag = tmp_path / "bag"
     run = rads_process(["launch", BALL, "--sim", "--record", str(bag)], env)
     run.wait_for(r"recording \d+ topics", timeout=30)
-    time.sleep(4.0)
+    deadline = time.monotonic() + 30
+    flushed = 0
+    while flushed <= 100:  # wait until the recorder has flushed real traffic, however long discovery took
+        assert time.monotonic() < deadline, run.output()
+        time.sleep(0.5)
+        files = list(bag.glob("*.mcap"))
+        flushed = streamed_messages(files[0]) if files else 0
     os.kill(started_pids(run.output())["rads_recorder"], signal.SIGKILL)
     run.wait_for(r"node rads_recorder killed by SIGKILL unexpectedly", timeout=10)
     run.finish(sig=signal.SIGINT)
     assert not (bag / "metadata.yaml").exists()  # written at close, which never came
     (mcap_file,) = bag.glob("*.mcap")
-    assert streamed_messages(mcap_file) > 100  # only the unfinished chunk is lost
+    assert streamed_messages(mcap_file) >= flushed  # what was flushed before the kill survives it

@@ -57,14 +57,17 @@ def plant(request, tmp_path):
 def test_bench_records_a_complete_bag(tmp_path, env, plant):
     bag = tmp_path / "bag"
     shm_before = shm_files()
-    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "6"], env)
+    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "8"], env)
     assert run.finish(timeout=90) == 0, run.output()
     assert "all nodes stopped cleanly" in run.output()
     topics = read_bag(bag)
     assert {"/rads/servo/command", "/rads/servo/state", "/rads/model/surface", "/rads/run_info"} <= set(topics)
     commands, states, surfaces = topics["/rads/servo/command"], topics["/rads/servo/state"], topics["/rads/model/surface"]
-    # ~5 s of a 100 Hz sequencer and model, 10 Hz surface (discovery takes the first second or so)
-    assert 250 <= len(commands) <= 700 and 300 <= len(states) <= 700 and 25 <= len(surfaces) <= 70
+    # rates, not counts: Fast DDS discovery takes 1-4 s of the 8 s before the sequencer starts
+    for messages, rate_hz in ((commands, 100.0), (states, 100.0), (surfaces, 10.0)):
+        assert len(messages) >= 2 * rate_hz, run.output()
+        span_s = (messages[-1][0] - messages[0][0]) / 1e9
+        assert (len(messages) - 1) / span_s == pytest.approx(rate_hz, rel=0.1), run.output()
     published = int(re.search(r"published (\d+) commands", run.output()).group(1))
     assert len(commands) == published  # the recorder kept every command
     for messages in (commands, states, surfaces):
@@ -87,7 +90,7 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
 
 def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env):
     bag = tmp_path / "bag"
-    run = rads_process(["launch", BALL, "--record", str(bag), "--duration", "3"], env)
+    run = rads_process(["launch", BALL, "--record", str(bag), "--duration", "6"], env)
     assert run.finish(timeout=60) == 0, run.output()
     (mcap_file,) = bag.glob("*.mcap")
     with open(mcap_file, "rb") as stream:

@@ -7,7 +7,7 @@ own is reported, and restarted when the scene's ``launch.restart_on_crash``
 asks (at most ``max_restarts`` times).  Shutdown is ordered: SIGINT to the
 nodes that publish, then to the recorder once they are gone (so it keeps their
 last messages), SIGKILL for any node that does not exit in time, and finally
-the Fast DDS shared-memory files of dead processes are removed.  Children get
+the Fast DDS shared-memory files no live process uses are removed.  Children get
 SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG).
 """
 
@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import TextIO
 
 import yaml
+
+from .shm import remove_stale_fast_dds_files
 
 PR_SET_PDEATHSIG = 1
 
@@ -169,6 +171,9 @@ class Launcher:
         tool = Path(sys.executable).parent / "fastdds"
         if tool.exists():
             subprocess.run([str(tool), "shm", "clean"], env=self.env, capture_output=True, timeout=30)
+        removed = remove_stale_fast_dds_files()
+        if removed:
+            self.say(f"removed {removed} stale Fast DDS shared-memory files")
 
 
 def run_launch(specs: list[NodeSpec], duration_s: float | None, env: dict[str, str], restart_on_crash: bool,
