@@ -20,7 +20,9 @@ from rads_model.lattice_model import LatticeModel
 from rads_model.report import angle_table, pinned_marks, state_summary
 from rads_model.scene import Lock, load_scene
 
-DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "lattice_11x15_ball.yaml"
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
+DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
 
 
 class UsageError(ValueError):
@@ -430,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "stored parameters, fitting nothing on DIR; print height RMS / max error at the markers and "
                     "arc-length error, next to the paper's relations and a no-physics mean.")
     validate.add_argument("--captures", required=True, help="folder of Motive CSV captures")
-    validate.add_argument("--params", default=str(Path(__file__).resolve().parents[2] / "params" / "row_v1.yaml"),
+    validate.add_argument("--params", default=str(DEFAULT_ROW_PARAMETERS),
                           help="parameter file (default: params/row_v1.yaml)")
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
     validate.add_argument("--flat-pitch-mm", type=_positive_float, help="flat pitch of this bench, if not the fitted one")
@@ -444,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "in mm); print the angles and the predicted RMS/max error, optionally plot.")
     design.add_argument("--target", required=True, help="NACA .dat file or x y polyline (mm)")
     design.add_argument("--scene", required=True, help="scene with locks and boundary.end_to_end_mm")
-    design.add_argument("--params", default=str(Path(__file__).resolve().parents[2] / "params" / "row_v1.yaml"),
+    design.add_argument("--params", default=str(DEFAULT_ROW_PARAMETERS),
                         help="row parameter file (default: params/row_v1.yaml)")
     design.add_argument("--crowns", help="available lock angles in deg, comma separated (default: 22..48 set)")
     design.add_argument("--out", help="PNG comparing target and prediction")

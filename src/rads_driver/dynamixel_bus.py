@@ -11,7 +11,7 @@ from __future__ import annotations
 import struct
 import termios
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import serial
@@ -52,7 +52,6 @@ class BusStats:
     status_errors: int = 0
     disconnects: int = 0
     last_error: str = ""
-    extra: dict = field(default_factory=dict)
 
 
 def open_serial(port: str, baud: int, **options) -> serial.Serial:

@@ -41,10 +41,6 @@ class ChainShape:
     def heights_at(self, along_mm: np.ndarray) -> np.ndarray:
         return np.interp(along_mm, self.x_mm, self.y_mm)
 
-    @property
-    def arc_mm(self) -> float:
-        return float(np.hypot(np.diff(self.x_mm), np.diff(self.y_mm)).sum())
-
 
 def _dead_zone(bend: np.ndarray, band: float) -> np.ndarray:
     return np.maximum(0.0, bend - band) + np.minimum(0.0, bend + band)
