@@ -137,6 +137,16 @@ class Peer:
             assert time.monotonic() < end, f"timed out waiting for {what}"
             self.executor.spin_once(timeout_sec=0.05)
 
+    def drain(self, quiet_s: float, timeout: float, what: str):
+        """Spin until no message has arrived in `received` for `quiet_s` seconds."""
+        end = time.monotonic() + timeout
+        count, quiet_since = len(self.received), time.monotonic()
+        while time.monotonic() - quiet_since < quiet_s:
+            assert time.monotonic() < end, f"{what}: messages kept arriving for {timeout} s"
+            self.executor.spin_once(timeout_sec=0.02)
+            if len(self.received) != count:
+                count, quiet_since = len(self.received), time.monotonic()
+
     def call(self, client, request, timeout=10.0):
         self.spin_until(lambda: client.service_is_ready(), timeout, f"service {client.srv_name}")
         future = client.call_async(request)

@@ -90,13 +90,12 @@ def test_sequencer_parameters_and_services_at_run_time(domain):
         assert 0 < swing <= 10.0 + 1e-6  # +/-5 deg now, not +/-15
         stop = peer.node.create_client(Trigger, "/rads_sequencer/stop")
         assert peer.call(stop, Trigger.Request()).success
-        time.sleep(0.3)
-        peer.executor.spin_once(timeout_sec=0.1)
+        stopped_at_ns = time.time_ns()
+        # Messages already in flight are delivered; then the stream must go quiet.
+        peer.drain(quiet_s=0.5, timeout=5.0, what="after ~/stop")
         count = len(peer.received)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            peer.executor.spin_once(timeout_sec=0.05)
-        assert len(peer.received) == count  # stopped: nothing more is sent
+        last = peer.received[-1].header.stamp
+        assert last.sec * 10**9 + last.nanosec <= stopped_at_ns  # nothing stamped after the stop reply
         reverse = peer.node.create_client(Trigger, "/rads_sequencer/reverse")
         reply = peer.call(reverse, Trigger.Request())
         assert reply.success and reply.message == "travelling_backward"

@@ -73,24 +73,26 @@ class SequencerNode(Node):
                                f"+/-{seq.amplitude_deg:g} deg, {len(seq.rows)} rows, {rate_hz:g} Hz commands")
 
     def tick(self, deadline_monotonic: float) -> None:
-        """Called by the deadline loop once per period; publishes one command."""
-        if not self._running.is_set():
-            self._t0 = None
-            return
+        """Called by the deadline loop once per period; publishes one command.
+
+        Runs under the lock so that ~/stop, once answered, is never followed by a command.
+        """
         if self.publisher.get_subscription_count() < self.wait_for:
             return
         with self._lock:
+            if not self._running.is_set():
+                self._t0 = None
+                return
             if self._t0 is None:
                 self._t0 = deadline_monotonic
-            schedule = self.schedule
-        t = deadline_monotonic - self._t0
-        if schedule.finished(t):
-            self._running.clear()
-            self.get_logger().info(f"sequence finished after {t:.2f} s")
-            return
-        stamp = self.get_clock().now().to_msg()
-        self.publisher.publish(joint_state(stamp, schedule.names, schedule.targets_array(t)))
-        self.published += 1
+            t = deadline_monotonic - self._t0
+            if self.schedule.finished(t):
+                self._running.clear()
+                self.get_logger().info(f"sequence finished after {t:.2f} s")
+                return
+            stamp = self.get_clock().now().to_msg()
+            self.publisher.publish(joint_state(stamp, self.schedule.names, self.schedule.targets_array(t)))
+            self.published += 1
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
@@ -118,7 +120,8 @@ class SequencerNode(Node):
         return response
 
     def on_stop(self, _request, response):
-        self._running.clear()
+        with self._lock:
+            self._running.clear()
         response.success, response.message = True, f"stopped after {self.published} commands"
         return response
 
