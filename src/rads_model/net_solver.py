@@ -43,6 +43,8 @@ from scipy.sparse.linalg import splu
 SIDES = ("x_min", "x_max", "y_min", "y_max")
 #: Largest move of any coordinate in one Newton step, in frame pitches.
 MAX_STEP_PITCHES = 0.25
+#: Width of the smoothed band edge, as a fraction of the band.
+SMOOTHING = 0.05
 #: Relative energy change below which a step counts as not raising the energy (float round-off).
 ROUNDOFF = 1e-13
 #: After a convex step, retry exact Newton once the largest force has fallen by this factor.
@@ -102,7 +104,9 @@ class NetSolver:
     """Equilibria of one lattice topology and boundary; build once, solve many times."""
 
     def __init__(self, rows: int, cols: int, boundary: Mapping[str, str], frame_pitch_mm: float,
-                 parameters: NetParameters = NetParameters(), end_to_end_mm: Optional[float] = None):
+                 parameters: NetParameters = NetParameters(), end_to_end_mm: Optional[float] = None,
+                 held_cells: tuple[tuple[int, int], ...] = ()):
+        """``held_cells``: cells whose height each solve sets (linear stages), free in the plane."""
         if rows < 1 or cols < 1 or rows * cols < 2:
             raise ValueError(f"a net needs at least two nodes, got {rows}x{cols}")
         if not (math.isfinite(frame_pitch_mm) and frame_pitch_mm > 0):
@@ -150,6 +154,8 @@ class NetSolver:
                 ghost_positions.extend(frame[side_nodes[side]] + offset)
                 ghost_parents.extend(side_nodes[side])
                 bends.append(_pairs(ids, side_nodes[side], inner[side]))
+        self._held = np.array([index[tuple(cell)] for cell in held_cells], dtype=int)
+        fixed[self._held, 2] = True
         self._ghost_parents = np.array(ghost_parents, dtype=int)
         self.node_count = n + len(ghost_parents)
         self.frame_mm = np.vstack([frame, np.reshape(ghost_positions, (-1, 3))])
@@ -218,9 +224,19 @@ class NetSolver:
         norm_safe = np.maximum(norm, 1e-12)
         scale = 1.0 / bend_rest ** 2
         band = 2 * bend_rest * math.sin(p.dead_band_rad / 2)
-        excess = np.maximum(0.0, norm - band)
-        energy += float(np.sum(scale * (excess ** 2 + p.floppy * norm ** 2)))
-        g_kappa = (2 * scale * (excess / norm_safe + p.floppy))[:, None] * kappa
+        # (|k| - c)_+^2 with a cubic onset over the first SMOOTHING * c beyond the band: C2, so
+        # Newton converges fast where bends sit at the band edge; flat (no cone) at k = 0
+        over = norm - band
+        width = SMOOTHING * band
+        onset = (over > 0) & (over < width)
+        beyond = over >= width
+        safe_width = np.maximum(width, 1e-300)
+        bend_energy = np.where(beyond, over ** 2 - width * over + width ** 2 / 3,
+                               np.where(onset, over ** 3 / (3 * safe_width), 0.0))
+        d_energy = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
+        dd_energy = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
+        energy += float(np.sum(scale * (bend_energy + p.floppy * norm ** 2)))
+        g_kappa = (scale * (d_energy / norm_safe + 2 * p.floppy))[:, None] * kappa
         gradient += self._scatter(self._bends, (g_kappa, -2 * g_kappa, g_kappa))
 
         z = X[:, 2]
@@ -242,9 +258,8 @@ class NetSolver:
 
         n_hat = kappa / norm_safe[:, None]
         nn = n_hat[:, :, None] * n_hat[:, None, :]
-        active = (excess > 0)[:, None, None]
-        ratio = (excess / norm_safe)[:, None, None]
-        h_kappa = (2 * scale)[:, None, None] * (active * (nn + ratio * (eye - nn)) + p.floppy * eye)
+        h_kappa = scale[:, None, None] * (dd_energy[:, None, None] * nn
+                                          + (d_energy / norm_safe)[:, None, None] * (eye - nn) + 2 * p.floppy * eye)
         w = np.array([1.0, -2.0, 1.0])
         bend_blocks = (np.outer(w, w).ravel()[None, :, None, None] * h_kappa[:, None]).ravel()
         diagonal = np.zeros((self.node_count, 3))
@@ -271,17 +286,21 @@ class NetSolver:
         nr = len(self._row_bars)
         row_rest = along[:nr].reshape(self.rows, self.cols - 1)
         col_rest = along[nr:].reshape(self.rows - 1, self.cols)
-        diagonal = np.hypot(np.concatenate([row_rest[:-1].ravel(), row_rest[1:].ravel()]),
-                            np.concatenate([col_rest[:, :-1].ravel(), col_rest[:, 1:].ravel()]))
+        # both diagonals of a quad: the hypotenuse of its mean side lengths (mirror-symmetric)
+        quad = np.hypot((row_rest[:-1] + row_rest[1:]) / 2, (col_rest[:, :-1] + col_rest[:, 1:]) / 2).ravel()
+        diagonal = np.concatenate([quad, quad])
         bar_rest = np.concatenate([along, diagonal])
         a, m, b = self._bends.T
         bend_rest = (flat[a] + 2 * flat[m] + flat[b]) / 4
         return bar_rest, bend_rest
 
     def solve(self, pitch_mm: np.ndarray, previous: Optional[NetShape] = None,
-              start_heights_mm: Optional[np.ndarray] = None, tolerance: float = 1e-8,
-              max_iterations: int = 200) -> NetShape:
-        """Equilibrium for a per-cell pitch (rows, cols) in mm; see the module docstring."""
+              start_heights_mm: Optional[np.ndarray] = None, held_heights_mm: Optional[np.ndarray] = None,
+              tolerance: float = 1e-8, max_iterations: int = 200) -> NetShape:
+        """Equilibrium for a per-cell pitch (rows, cols) in mm; see the module docstring.
+
+        ``held_heights_mm``: one height per held cell (default 0).
+        """
         if not (math.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
         bar_rest, bend_rest = self.rest_lengths(pitch_mm)
@@ -296,6 +315,11 @@ class NetSolver:
             if lift.shape != (self.rows * self.cols,) or not np.isfinite(lift).all():
                 raise ValueError(f"start_heights_mm must be a finite ({self.rows}, {self.cols}) array")
             X[: self.rows * self.cols, 2] += np.where(self.free.reshape(-1, 3)[: self.rows * self.cols, 2], lift, 0.0)
+        if held_heights_mm is not None:
+            held = np.asarray(held_heights_mm, dtype=float).reshape(-1)
+            if held.shape != self._held.shape or not np.isfinite(held).all():
+                raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
+            X[self._held, 2] = held
         free = self._free_index
         energy, gradient, (hessian, convex) = self._terms(X, bar_rest, bend_rest, True)
         energies = [energy]

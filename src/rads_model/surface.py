@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .net_solver import NetParameters, NetSolver
+from .relations import bend_limit_rad
 from .scene import Scene
 
 #: The paper's pitch growth per unit of dilation, metres.
@@ -28,3 +30,49 @@ def cell_centres_m(scene: Scene, cell_angles_rad: np.ndarray, stage_heights_m: d
         if actuator.kind == "linear" and stage_heights_m and actuator.name in stage_heights_m:
             z[actuator.cell] = stage_heights_m[actuator.name]
     return np.stack([x, y, z], axis=-1)
+
+
+#: Surface fidelity levels, fastest first: the geometric layout, the net solved to a coarse
+#: force tolerance, and the net solved tight.
+FIDELITIES = ("geometric", "net_coarse", "net")
+NET_TOLERANCE = {"net_coarse": 1e-4, "net": 1e-8}
+
+
+def pitch_mm(scene: Scene, cell_angles_rad: np.ndarray) -> np.ndarray:
+    """Per-cell pitch from the cell angles (the paper's law), mm."""
+    alpha = np.asarray(scene.angle_law.alpha(cell_angles_rad), dtype=float)
+    return scene.cell.side_mm + PITCH_GAIN_M * 1e3 * (alpha - 1.0)
+
+
+def net_for_scene(scene: Scene, parameters: NetParameters | None = None) -> NetSolver:
+    """The net of a scene: its boundary, its frame at the initial cell angle, its linear stages."""
+    if parameters is None:
+        parameters = NetParameters(dead_band_rad=float(bend_limit_rad(scene.cell.backlash_mm,
+                                                                      scene.cell.thickness_mm)))
+    boundary = scene.boundary
+    frame = float(pitch_mm(scene, np.array(scene.cell.initial_angle_rad)))
+    stages = tuple(a.cell for a in scene.actuators if a.kind == "linear")
+    return NetSolver(scene.lattice.rows, scene.lattice.cols,
+                     {side: getattr(boundary, side) for side in ("x_min", "x_max", "y_min", "y_max")},
+                     frame, parameters, boundary.end_to_end_mm, stages)
+
+
+class SurfaceModel:
+    """Cell centres at a chosen fidelity level, warm-starting the net from the last solve."""
+
+    def __init__(self, scene: Scene, fidelity: str = "geometric"):
+        if fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {fidelity!r}")
+        self.scene, self.fidelity = scene, fidelity
+        self.net = net_for_scene(scene) if fidelity != "geometric" else None
+        self._stages = [a.name for a in scene.actuators if a.kind == "linear"]
+        self.last = None
+
+    def centres_m(self, cell_angles_rad: np.ndarray, stage_heights_m: dict | None = None) -> np.ndarray:
+        """(rows, cols, 3) cell centres, metres; raises NetSolverError if the net does not converge."""
+        if self.net is None:
+            return cell_centres_m(self.scene, cell_angles_rad, stage_heights_m)
+        heights = [1e3 * (stage_heights_m or {}).get(name, 0.0) for name in self._stages]
+        self.last = self.net.solve(pitch_mm(self.scene, cell_angles_rad), previous=self.last,
+                                   held_heights_mm=heights, tolerance=NET_TOLERANCE[self.fidelity])
+        return self.last.positions_mm * 1e-3

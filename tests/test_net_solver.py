@@ -1,0 +1,138 @@
+"""The lattice net: convergence and its failure path, energy descent, symmetry, boundaries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import SCENES
+from rads_model.lattice_model import LatticeModel
+from rads_model.net_solver import NetParameters, NetSolver, NetSolverError
+from rads_model.profile_solver import row_lengths_mm, solve_chain
+from rads_model.scene import load_scene
+from rads_model.surface import SurfaceModel
+
+PINNED = {"x_min": "pinned", "x_max": "pinned", "y_min": "pinned", "y_max": "pinned"}
+
+
+def _bump(rows=9, cols=11, grow_mm=2.0):
+    pitch = np.full((rows, cols), 37.0)
+    pitch[rows // 2 - 1:rows // 2 + 2, cols // 2 - 1:cols // 2 + 2] += grow_mm
+    return pitch
+
+
+@pytest.fixture(scope="module")
+def pinned_net():
+    return NetSolver(9, 11, PINNED, 37.0, NetParameters(dead_band_rad=math.radians(5), gravity=1e-3))
+
+
+def test_expanded_centre_buckles_and_converges_with_energy_decreasing(pinned_net):
+    shape = pinned_net.solve(_bump(), start_heights_mm=-np.ones((9, 11)))
+    assert shape.max_force <= 1e-8
+    energies = np.array(shape.energies)
+    assert np.all(np.diff(energies) <= 1e-12 * np.abs(energies[:-1]))  # every accepted step lowers E
+    assert energies[-1] < energies[0]
+    assert shape.heights_mm.min() < -10.0  # the 2 mm of extra pitch per centre cell goes out of plane, down
+    # the free coordinates really are in equilibrium: a small random move raises the energy
+    rng = np.random.default_rng(1)
+    bar, bend = pinned_net.rest_lengths(_bump())
+    X = pinned_net.frame_mm.copy()
+    X[:99] = shape.positions_mm.reshape(-1, 3)
+    base = pinned_net._terms(X, bar, bend, False)[0]
+    for _ in range(5):
+        moved = X.copy()
+        moved.ravel()[pinned_net.free] += 1e-3 * rng.standard_normal(pinned_net.free.sum())
+        assert pinned_net._terms(moved, bar, bend, False)[0] > base
+
+
+def test_symmetric_scene_gives_a_symmetric_shape():
+    # a net in tension sagging under its weight has one equilibrium (a compressed one may
+    # buckle into asymmetric wrinkles of lower energy, as a plate does)
+    net = NetSolver(9, 11, PINNED, 37.0, NetParameters(gravity=1e-3))
+    shape = net.solve(_bump(grow_mm=-0.1) - 0.1)
+    assert shape.heights_mm.min() < -0.05
+    z = shape.heights_mm
+    assert np.allclose(z, z[::-1, :], atol=1e-5)
+    assert np.allclose(z, z[:, ::-1], atol=1e-5)
+    x = shape.positions_mm[..., 0]
+    assert np.allclose(x + x[:, ::-1], x[0, 0] + x[0, -1], atol=1e-5)  # mirror in x about the centre
+
+
+def test_pinned_sides_stay_on_the_frame(pinned_net):
+    shape = pinned_net.solve(_bump(), start_heights_mm=-np.ones((9, 11)))
+    frame = pinned_net.frame_mm[:99].reshape(9, 11, 3)
+    for edge in (np.s_[0, :], np.s_[-1, :], np.s_[:, 0], np.s_[:, -1]):
+        assert np.array_equal(shape.positions_mm[edge], frame[edge])
+
+
+def test_warm_start_follows_the_previous_equilibrium(pinned_net):
+    cold = pinned_net.solve(_bump(), start_heights_mm=-np.ones((9, 11)))
+    again = pinned_net.solve(_bump(), previous=cold)
+    assert again.iterations == 0  # already in equilibrium
+    nudged = pinned_net.solve(_bump(grow_mm=2.1), previous=cold)
+    assert nudged.iterations < cold.iterations
+    assert nudged.heights_mm.min() < cold.heights_mm.min()  # more pitch, deeper dimple
+
+
+def test_clamp_holds_a_cantilever_that_a_pin_lets_hang():
+    parameters = NetParameters(gravity=1e-4)
+    clamped = NetSolver(1, 5, {"x_min": "clamped"}, 37.0, parameters).solve(np.full((1, 5), 37.0))
+    pinned = NetSolver(1, 5, {"x_min": "pinned"}, 37.0, parameters).solve(
+        np.full((1, 5), 37.0), start_heights_mm=-np.arange(5.0)[None] * 5, max_iterations=1000)
+    root_angle = math.atan2(-clamped.heights_mm[0, 1], clamped.positions_mm[0, 1, 0])
+    assert 0 < root_angle < math.radians(2)  # the root tangent stays near the clamp angle (0)
+    assert clamped.heights_mm[0, -1] > -20.0
+    assert pinned.heights_mm[0, -1] < -140.0  # free to rotate at the pin: it hangs down (4 bars of 37 mm)
+
+
+def test_a_strip_matches_the_row_chain_solver():
+    """A 1 x 11 net between clamps reproduces the independent angle-coordinate chain (SLSQP)."""
+    pitch = np.full(11, 37.0)
+    pitch[1:10] += 4.5
+    lengths = row_lengths_mm(pitch)
+    gravity, clamp = 2.6e-5, math.radians(28.0)
+    chain = solve_chain(lengths, 384.0, clamp, 0.0, 0.0, gravity)
+    net = NetSolver(1, 11, {"x_min": "clamped", "x_max": "clamped"}, 37.0,
+                    NetParameters(gravity=gravity * lengths.mean(), floor_mm=0.0,
+                                  clamp_angles_rad={"x_min": clamp}), end_to_end_mm=384.0)
+    shape = net.solve(pitch[None], start_heights_mm=60 * np.sin(np.linspace(0, np.pi, 11))[None])
+    assert np.abs(shape.heights_mm[0] - chain.y_mm).max() < 0.5
+    assert np.abs(shape.positions_mm[0, :, 0] - chain.x_mm).max() < 0.5
+
+
+def test_failure_to_converge_raises_a_clear_error(pinned_net):
+    with pytest.raises(NetSolverError, match=r"did not converge in 2 iterations: largest force"):
+        pinned_net.solve(_bump(), start_heights_mm=-np.ones((9, 11)), max_iterations=2)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda p: p * np.nan, "finite positive"), (lambda p: p[:, :3], r"\(9, 11\)"), (lambda p: -p, "positive")])
+def test_bad_pitch_is_rejected(pinned_net, bad, match):
+    with pytest.raises(ValueError, match=match):
+        pinned_net.solve(bad(_bump()))
+
+
+def test_bad_configuration_is_rejected():
+    with pytest.raises(ValueError, match="x_min: 'glued'"):
+        NetSolver(3, 3, {"x_min": "glued"}, 37.0)
+    with pytest.raises(ValueError, match="every node is held"):
+        NetSolver(1, 2, {"x_min": "pinned", "x_max": "pinned"}, 37.0)
+    with pytest.raises(ValueError, match="NetParameters.gravity"):
+        NetParameters(gravity=math.inf)
+
+
+def test_surface_levels_agree_on_the_ball_bench():
+    scene = load_scene(SCENES / "lattice_11x15_ball.yaml")
+    model = LatticeModel(scene)
+    model.command({"row1_centre": math.radians(50)})
+    coarse, tight = SurfaceModel(scene, "net_coarse"), SurfaceModel(scene, "net")
+    z_coarse = coarse.centres_m(model.cell_angles_rad)[..., 2]
+    z_tight = tight.centres_m(model.cell_angles_rad)[..., 2]
+    assert np.abs(z_tight).max() > 1e-3  # the expanded cells raise or sink the skin by mm
+    assert np.abs(z_coarse - z_tight).max() < 1e-4  # coarse is within 0.1 mm of the tight solve
+    geometric = SurfaceModel(scene, "geometric").centres_m(model.cell_angles_rad)
+    assert np.all(geometric[..., 2] == 0)
+    with pytest.raises(ValueError, match="fidelity must be one of"):
+        SurfaceModel(scene, "exact")
