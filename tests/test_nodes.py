@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
 from conftest import SCENES
@@ -107,3 +107,24 @@ def test_sequencer_parameters_and_services_at_run_time(domain):
     assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
     assert "sequence changed: {'amplitude_deg': 5.0}" in sequencer.output()
     assert re.search(r"send lateness p50 [\d.]+ ms, p99 [\d.]+ ms", sequencer.output())
+
+
+def test_model_node_publishes_the_solved_net_surface(domain):
+    domain_id, env = domain
+    model = node_process("rads_model.node", env, f"scene:={BALL}", "mode:=plant", "fidelity:=net")
+    peer = Peer(domain_id)
+    clouds: list = []
+    try:
+        publisher = peer.node.create_publisher(JointState, "/rads/servo/command", RELIABLE_QOS)
+        peer.node.create_subscription(PointCloud2, "/rads/model/surface", clouds.append, RELIABLE_QOS)
+        peer.spin_until(lambda: publisher.get_subscription_count() >= 1 and clouds, 30, "the model's surface")
+        publisher.publish(command(["row1_centre"], [math.radians(55)]))
+        fields = lambda cloud: np.frombuffer(bytes(cloud.data), np.float32).reshape(-1, len(cloud.fields))  # noqa: E731
+        peer.spin_until(lambda: np.abs(fields(clouds[-1])[:, 2]).max() > 1e-3, 20, "the skin to move out of plane")
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    z = fields(clouds[-1])[:, 2].reshape(11, 15)
+    assert np.isfinite(z).all()
+    assert np.all(z[0] == 0) and np.all(z[:, 0] == 0)  # the suspended sides stay on the frame
+    assert "unsolved surfaces 0" in model.output()

@@ -6,7 +6,8 @@ subscribes the measured ``/rads/servo/state`` and publishes the surface only.
 
 Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
 ``rate_hz`` (model step and state rate, default 100), ``surface_rate_hz``
-(default 10), ``fidelity`` (geometric).
+(default 10), ``fidelity`` (geometric | net_coarse | net: the surface level, see
+``rads_model.surface``; the net levels solve the lattice net, warm-started).
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from .plant import ServoPlant
 from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, declare,
                           joint_state, node_main, point_cloud, positive)
 from .scene import load_scene
-from .surface import cell_centres_m
+from .net_solver import NetSolverError
+from .surface import FIDELITIES, SurfaceModel
 
 MODES = ("plant", "predictor")
-FIDELITIES = ("geometric",)
 
 
 class ModelNode(Node):
@@ -38,9 +39,11 @@ class ModelNode(Node):
                             lambda v: v in MODES, f"must be one of {MODES}")
         rate_hz = declare(self, "rate_hz", 100.0, "model step / state publish rate [Hz]", positive, "must be > 0")
         surface_hz = declare(self, "surface_rate_hz", 10.0, "surface publish rate [Hz]", positive, "must be > 0")
-        declare(self, "fidelity", "geometric", "surface fidelity level", lambda v: v in FIDELITIES,
-                f"must be one of {FIDELITIES}")
+        fidelity = declare(self, "fidelity", "geometric", "surface fidelity level", lambda v: v in FIDELITIES,
+                           f"must be one of {FIDELITIES}")
         self.scene = load_scene(scene_path)
+        self.surface = SurfaceModel(self.scene, fidelity)
+        self.unsolved = 0
         self.model = LatticeModel(self.scene)
         self.validator = CommandValidator(self.scene)
         self.plant = ServoPlant(self.scene)
@@ -88,7 +91,9 @@ class ModelNode(Node):
             self.state_pub.publish(joint_state(stamp, self.plant.names, self.plant.positions, self.plant.velocities))
         self.steps += 1
         if self.steps % self._surface_every == 0:
-            self.surface_pub.publish(self._surface(stamp))
+            cloud = self._surface(stamp)
+            if cloud is not None:
+                self.surface_pub.publish(cloud)
 
     def _step_model(self) -> None:
         angles = {a.name: self.plant.position(a.name) for a in self.model.servos}
@@ -101,14 +106,21 @@ class ModelNode(Node):
 
     def _surface(self, stamp):
         stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
-        centres = cell_centres_m(self.scene, self.model.cell_angles_rad, stages)
+        try:
+            centres = self.surface.centres_m(self.model.cell_angles_rad, stages)
+        except NetSolverError as error:
+            self.unsolved += 1
+            self.get_logger().warning(f"surface not solved ({self.unsolved} times), not published: {error}",
+                                      throttle_duration_sec=1.0)
+            return None
         return point_cloud(stamp, LATTICE_FRAME, {
             "x": centres[..., 0], "y": centres[..., 1], "z": centres[..., 2],
             "angle": self.model.cell_angles_rad, "alpha": self.model.dilation()})
 
     def close(self, logger) -> None:
         logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
-                               f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}")
+                               f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
+                    f"unsolved surfaces {self.unsolved}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -69,10 +69,14 @@ class SurfaceModel:
         self.last = None
 
     def centres_m(self, cell_angles_rad: np.ndarray, stage_heights_m: dict | None = None) -> np.ndarray:
-        """(rows, cols, 3) cell centres, metres; raises NetSolverError if the net does not converge."""
+        """(rows, cols, 3) cell centres, metres.
+
+        Raises ``NetSolverError`` if the net does not converge; the next call then starts cold.
+        """
         if self.net is None:
             return cell_centres_m(self.scene, cell_angles_rad, stage_heights_m)
         heights = [1e3 * (stage_heights_m or {}).get(name, 0.0) for name in self._stages]
-        self.last = self.net.solve(pitch_mm(self.scene, cell_angles_rad), previous=self.last,
+        previous, self.last = self.last, None
+        self.last = self.net.solve(pitch_mm(self.scene, cell_angles_rad), previous=previous,
                                    held_heights_mm=heights, tolerance=NET_TOLERANCE[self.fidelity])
         return self.last.positions_mm * 1e-3
