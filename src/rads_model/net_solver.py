@@ -36,9 +36,8 @@ from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
 import numpy as np
-from scipy.sparse import csc_matrix, identity
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from scipy.sparse.linalg import splu
+
+from .banded import BandedCholesky
 
 SIDES = ("x_min", "x_max", "y_min", "y_max")
 #: Largest move of any coordinate in one Newton step, in frame pitches.
@@ -63,7 +62,7 @@ class NetParameters:
     dead_band_rad: float = 0.0  # free bend per joint
     stretch: float = 1e4  # bar stiffness relative to bending
     shear: float = 1e-2  # diagonal bars, relative to ``stretch``
-    floppy: float = 1e-6  # bend stiffness inside the dead band, relative to beyond it
+    floppy: float = 1e-4  # bend stiffness inside the dead band, relative to beyond it
     gravity: float = 1e-4  # weight per node, energy per mm of height
     floor_mm: Optional[float] = None  # a table under the net, or None
     floor_stiffness: float = 10.0
@@ -193,6 +192,7 @@ class NetSolver:
         self._indices = (keys % size).astype(np.int32)
         self._indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
         self._size = size
+        self._banded = BandedCholesky(self._indices, self._indptr, size)
 
     def _scatter(self, elements: np.ndarray, per_node: tuple) -> np.ndarray:
         """Sum per-element node vectors into an (nodes, 3) array."""
@@ -202,9 +202,9 @@ class NetSolver:
 
     # -- energy, gradient, Hessian -------------------------------------------------------
     def _terms(self, X: np.ndarray, bar_rest: np.ndarray, bend_rest: np.ndarray, hessian: bool):
-        """Energy, gradient and (if ``hessian``) the free-free Hessian and its convex part, sparse.
-
-        The convex part leaves out the negative geometric stiffness of compressed bars.
+        """Energy, gradient and (if ``hessian``) the free-free Hessian's CSC values: the exact
+        Hessian and a function giving its convex part, which leaves out the negative geometric
+        stiffness of compressed bars.
         """
         p = self.parameters
         weights = np.concatenate([np.full(len(self._row_bars) + len(self._col_bars), p.stretch),
@@ -265,14 +265,12 @@ class NetSolver:
         diagonal = np.zeros((self.node_count, 3))
         diagonal[:, 2] = 2 * p.floor_stiffness * (below < 0)
 
-        matrices = []
-        for t in (tension, np.maximum(0.0, tension)):
+        def values(t: np.ndarray) -> np.ndarray:
             k_bar = stiffness * (uu + t[:, None, None] * (eye - uu))
             bar_blocks = np.stack([k_bar, -k_bar, -k_bar, k_bar], axis=1)  # (aa, ab, ba, bb)
-            values = np.concatenate([bar_blocks.ravel(), bend_blocks, diagonal.ravel()])[self._keep]
-            data = np.bincount(self._slot, weights=values, minlength=len(self._indices))
-            matrices.append(csc_matrix((data, self._indices, self._indptr), shape=(self._size, self._size)))
-        return energy, gradient, tuple(matrices)
+            entries = np.concatenate([bar_blocks.ravel(), bend_blocks, diagonal.ravel()])[self._keep]
+            return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
+        return energy, gradient, (values(tension), lambda: values(np.maximum(0.0, tension)))
 
     # -- public --------------------------------------------------------------------------
     def rest_lengths(self, pitch_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -321,7 +319,7 @@ class NetSolver:
                 raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
             X[self._held, 2] = held
         free = self._free_index
-        energy, gradient, (hessian, convex) = self._terms(X, bar_rest, bend_rest, True)
+        energy, gradient, (hessian, convex_part) = self._terms(X, bar_rest, bend_rest, True)
         energies = [energy]
         try_exact, previous_force = True, math.inf
         shift = 1e-9
@@ -336,16 +334,17 @@ class NetSolver:
                 break
             accepted = None
             if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
-                solve = _cholesky(hessian)
+                solve = self._banded.factor(hessian)
                 if solve is not None:
                     accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
             if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
-                scale = float(convex.diagonal().mean())
+                convex = convex_part()
+                scale = float(convex[self._banded.diagonal_slots].mean())
                 while accepted is None:
                     if shift > 1e6:
                         raise NetSolverError(f"no descent step found after {iteration} iterations "
                                              f"(largest force {max_force:.3g})")
-                    solve = _cholesky(convex + identity(self._size, format="csc") * (shift * scale))
+                    solve = self._banded.factor(convex, shift * scale)
                     if solve is not None:
                         accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
                     shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
@@ -355,7 +354,7 @@ class NetSolver:
             previous_force = max_force
             X, energy = accepted
             energies.append(energy)
-            energy, gradient, (hessian, convex) = self._terms(X, bar_rest, bend_rest, True)
+            energy, gradient, (hessian, convex_part) = self._terms(X, bar_rest, bend_rest, True)
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
 
@@ -381,27 +380,3 @@ class NetSolver:
         positions = X[: self.rows * self.cols].reshape(self.rows, self.cols, 3).copy()
         return NetShape(positions, float(energy), iterations, max_force, tuple(energies))
 
-
-
-
-#: Up to this many unknowns a dense Cholesky factorization is the faster one.
-DENSE_LIMIT = 1200
-
-
-def _cholesky(matrix):
-    """A solve function for a symmetric positive definite matrix, or None if it is not."""
-    if matrix.shape[0] <= DENSE_LIMIT:
-        try:
-            factor = cho_factor(matrix.toarray(), check_finite=False)
-        except LinAlgError:
-            return None
-        return lambda b: cho_solve(factor, b, check_finite=False)
-    try:
-        lu = splu(matrix.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options={"SymmetricMode": True})
-    except RuntimeError:  # exactly singular
-        return None
-    # symmetric pivoting (perm_r == perm_c): U's diagonal signs are the matrix's inertia
-    if not (np.array_equal(lu.perm_r, lu.perm_c) and (lu.U.diagonal() > 0).all()):
-        return None
-    return lu.solve
