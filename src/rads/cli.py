@@ -23,6 +23,7 @@ from rads_model.scene import Lock, load_scene
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
 DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
+DEFAULT_STRAND_PARAMETERS = PROJECT_ROOT / "params" / "strand_v1.yaml"
 
 
 class UsageError(ValueError):
@@ -250,32 +251,72 @@ def cmd_fit_row(args) -> int:
     return 0
 
 
+def _strand_profiles(path: Path) -> dict:
+    from rads_model.captures import read_markerxyz
+    from rads_model.strand_model import strand_profile
+
+    return {name.removesuffix(".csv"): strand_profile(name, markers)
+            for name, markers in read_markerxyz(path).items()}
+
+
+def cmd_fit_strand(args) -> int:
+    from rads_model.strand_model import fit_strand, save_strand_parameters, validate_strand
+
+    profiles = _strand_profiles(args.strand)
+    missing = [n for n in args.fit if n not in profiles]
+    if missing:
+        raise UsageError(f"--fit: no state named {', '.join(missing)} in {args.strand}")
+    print(f"fitting on {len(args.fit)} states of {args.strand} ...", file=sys.stderr)
+    parameters = fit_strand(profiles, args.fit)
+    report = validate_strand({n: profiles[n] for n in args.fit}, parameters)
+    header = "\n".join([f"Strand parameters, fitted by: rads fit-strand --strand {args.strand} --fit {' '.join(args.fit)}",
+                        "fit RMS per state (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
+                                                            for r in report.rows)])
+    save_strand_parameters(parameters, args.out, header)
+    print(f"wrote {args.out}: flat pitch {parameters.flat_pitch_mm:.2f} mm, gain {parameters.pitch_gain_mm_per_deg:.4f} "
+          f"mm/deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm")
+    return 0
+
+
 def cmd_validate(args) -> int:
     import dataclasses as dc
 
-    from rads_model.row_model import load_parameters, validate
+    if args.strand:
+        from rads_model.strand_model import load_strand_parameters, validate_strand
 
-    parameters = load_parameters(args.params)
-    if args.flat_pitch_mm:
-        parameters = dc.replace(parameters, flat_pitch_mm=args.flat_pitch_mm)
-    profiles = _profiles(args.captures)
-    fitting = []
-    if args.reference:
-        reference = _profiles(args.reference)
-        fitting = [reference[n] for n in parameters.fitted_on if n in reference]
-    report = validate(profiles, parameters, fitting)
+        params_path = args.params or DEFAULT_STRAND_PARAMETERS
+        parameters = load_strand_parameters(params_path)
+        report = validate_strand(_strand_profiles(args.strand), parameters)
+    else:
+        from rads_model.row_model import load_parameters, validate
+
+        params_path = args.params or DEFAULT_ROW_PARAMETERS
+        parameters = load_parameters(params_path)
+        if args.flat_pitch_mm:
+            parameters = dc.replace(parameters, flat_pitch_mm=args.flat_pitch_mm)
+        profiles = _profiles(args.captures)
+        fitting = []
+        if args.reference:
+            reference = _profiles(args.reference)
+            fitting = [reference[n] for n in parameters.fitted_on if n in reference]
+        report = validate(profiles, parameters, fitting)
     if args.json:
         print(json.dumps({"captures": [dict(r["model"], in_fit=r["in_fit"], paper_baseline=r["paper"],
                                             mean_baseline=r["mean"]) for r in report.rows],
                           "summary": report.summary()}))
         return 0
-    print(f"parameters {args.params} (fitted on {', '.join(parameters.fitted_on) or '-'})")
-    print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6} | {'paper rms':>9} | {'mean rms':>8}")
+    print(f"parameters {params_path} (fitted on {', '.join(parameters.fitted_on) or '-'})")
+    state = " state" if args.strand else ""
+    print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6}{state} | {'paper rms':>9} | "
+          f"{'mean rms':>8}")
     for r in report.rows:
         m, p, b = r["model"], r["paper"], r["mean"]
         mean_text = f"{b['rms_mm']:8.2f}" if b else f"{'-':>8}"
+        matched = f" {m['state_rank'] + 1:>2}/{m['states']}" if args.strand else ""
         print(f"{r['name']:<34} {'fit' if r['in_fit'] else 'test':<5} {m['rms_mm']:7.2f} {m['max_mm']:7.2f} "
-              f"{m['arc_pct']:6.2f} | {p['rms_mm']:9.2f} | {mean_text}")
+              f"{m['arc_pct']:6.2f}{matched} | {p['rms_mm']:9.2f} | {mean_text}")
+    if args.strand:
+        print("state: energy rank of the nearest predicted stable state / stable states found")
     summary = report.summary()
     print(f"over the {summary['held_out']} captures not used for fitting:")
     for key in ("model", "paper_baseline", "mean_baseline"):
@@ -427,17 +468,30 @@ def build_parser() -> argparse.ArgumentParser:
     fit.set_defaults(handler=cmd_fit_row)
 
     validate = commands.add_parser(
-        "validate", help="score the row model on captures it was not fitted on",
-        description="Predict every capture in DIR (names tN_<9 lock angles>, lockD_columnK, flat...) with the "
-                    "stored parameters, fitting nothing on DIR; print height RMS / max error at the markers and "
-                    "arc-length error, next to the paper's relations and a no-physics mean.")
-    validate.add_argument("--captures", required=True, help="folder of Motive CSV captures")
-    validate.add_argument("--params", default=str(DEFAULT_ROW_PARAMETERS),
-                          help="parameter file (default: params/row_v1.yaml)")
+        "validate", help="score the row or strand model on captures it was not fitted on",
+        description="Predict every capture with the stored parameters, fitting nothing on them, and print height "
+                    "RMS / max error at the markers and arc-length error, next to the paper's relations and a "
+                    "no-physics mean.  --captures DIR: Motive CSV row captures (names tN_<9 lock angles>, "
+                    "lockD_columnK, flat...).  --strand FILE: strand states in the markerxyz format, each scored "
+                    "against the nearest predicted stable state.")
+    source = validate.add_mutually_exclusive_group(required=True)
+    source.add_argument("--captures", help="folder of Motive CSV captures")
+    source.add_argument("--strand", help="markerxyz file of strand states")
+    validate.add_argument("--params", help="parameter file (default: params/row_v1.yaml, or params/strand_v1.yaml "
+                                           "with --strand)")
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
     validate.add_argument("--flat-pitch-mm", type=_positive_float, help="flat pitch of this bench, if not the fitted one")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
+
+    fit_strand = commands.add_parser(
+        "fit-strand", help="fit the strand model's parameters on declared states",
+        description="Fit the strand model (flat pitch and pitch gain per lock degree from the arc lengths, then "
+                    "the weight to bending ratio) on the named states and write a versioned parameter file.")
+    fit_strand.add_argument("--strand", required=True, help="markerxyz file of strand states")
+    fit_strand.add_argument("--fit", nargs="+", required=True, help="state names to fit on")
+    fit_strand.add_argument("--out", required=True, help="parameter file to write")
+    fit_strand.set_defaults(handler=cmd_fit_strand)
 
     design = commands.add_parser(
         "design", help="choose lock angles so a row conforms to a target profile",

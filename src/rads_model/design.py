@@ -3,10 +3,11 @@
 Targets are NACA ``.dat`` files (Selig order: trailing edge over the upper
 surface to the leading edge and back; the upper surface is used, leading edge
 at the clamped low-x end) scaled to the row's end-to-end length, or any
-two-column polyline in mm.  The search is coordinate descent over the lock
-columns through the forward solver (``row_model.predict``, warm-started),
-each column taking only angles from the available lock crowns, so the result
-is already quantized to the lock set.
+two-column polyline in mm.  The search runs through the forward solver
+(``row_model.predict``, warm-started): a continuous least-squares fit of the
+lock angles, rounded to the available lock crowns, then polished by
+coordinate descent over neighbouring crowns, so the result is quantized to
+the lock set.
 """
 
 from __future__ import annotations
@@ -16,12 +17,18 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from .profile_solver import ChainShape, SolverError
 from .row_model import RowParameters, predict
 
 #: The lock crowns of the authors' benches (deg).
 LOCK_CROWNS_DEG = (22.0, 25.0, 30.0, 35.0, 38.0, 40.0, 42.0, 45.0, 48.0)
+
+
+#: Relative step tolerance and Jacobian budget of the continuous stage.
+CONTINUOUS_XTOL = 3e-3
+CONTINUOUS_EVALUATIONS = 10
 
 
 class TargetError(ValueError):
@@ -70,36 +77,59 @@ class Design:
 
 def design_locks(parameters: RowParameters, target_along: np.ndarray, target_height: np.ndarray,
                  end_to_end_mm: float, crowns: Sequence[float] = LOCK_CROWNS_DEG, passes: int = 3) -> Design:
-    """Lock angle per lock column (from ``crowns``) minimizing the height RMS at the cell centres."""
+    """Lock angle per lock column (from ``crowns``) minimizing the height RMS at the cell centres.
+
+    First a continuous least-squares fit of the lock angles within the crowns' range
+    (finite-difference Jacobian of warm-started forward solves), then each angle rounded to
+    the nearest crown, then coordinate descent over the neighbouring crowns (``passes``
+    sweeps at most).
+    """
     crowns = sorted(float(c) for c in crowns)
     if not crowns:
         raise ValueError("crowns: at least one lock angle is needed")
-    locks = {column: crowns[len(crowns) // 2] for column in parameters.lock_columns}
+    columns = list(parameters.lock_columns)
     solves = 0
-    best_shape = None
+    warm: list[ChainShape | None] = [None]
 
-    def evaluate(candidate, previous):
+    def solve(angles) -> tuple[float, ChainShape]:
         nonlocal solves
         solves += 1
-        shape = predict(parameters, candidate, end_to_end_mm, previous=previous)
-        error = shape.y_mm - np.interp(shape.x_mm, target_along, target_height)
-        return float(np.sqrt(np.mean(error ** 2))), shape
+        shape = predict(parameters, dict(zip(columns, angles)), end_to_end_mm, previous=warm[0])
+        warm[0] = shape
+        return shape
 
-    best_rms, best_shape = evaluate(locks, None)
+    def residual(angles) -> np.ndarray:
+        shape = solve(angles)
+        return shape.y_mm - np.interp(shape.x_mm, target_along, target_height)
+
+    middle = np.full(len(columns), crowns[len(crowns) // 2])
+    if len(crowns) > 1:
+        # the crowns are degrees apart, so a tenth of a degree is precise enough before rounding
+        fitted = least_squares(residual, middle, bounds=(crowns[0], crowns[-1]), diff_step=1e-3, xtol=CONTINUOUS_XTOL,
+                               ftol=1e-3, max_nfev=CONTINUOUS_EVALUATIONS)
+        start = fitted.x
+    else:
+        start = middle
+    locks = [min(crowns, key=lambda c: abs(c - a)) for a in start]
+    best_rms = float(np.sqrt(np.mean(residual(locks) ** 2)))
+    best_shape = warm[0]
     for _ in range(passes):
         improved = False
-        for column in parameters.lock_columns:
-            for angle in crowns:
-                if angle == locks[column]:
+        for i in range(len(columns)):
+            k = crowns.index(locks[i])
+            for neighbour in (k - 1, k + 1):
+                if not 0 <= neighbour < len(crowns):
                     continue
-                candidate = {**locks, column: angle}
+                candidate = locks[:i] + [crowns[neighbour]] + locks[i + 1:]
+                warm[0] = best_shape
                 try:
-                    rms, shape = evaluate(candidate, best_shape)
+                    rms = float(np.sqrt(np.mean(residual(candidate) ** 2)))
                 except SolverError:
                     continue
                 if rms < best_rms - 1e-9:
-                    best_rms, best_shape, locks, improved = rms, shape, candidate, True
+                    best_rms, best_shape, locks, improved = rms, warm[0], candidate, True
+                    k = neighbour
         if not improved:
             break
     error = best_shape.y_mm - np.interp(best_shape.x_mm, target_along, target_height)
-    return Design(locks, best_shape, best_rms, float(np.abs(error).max()), solves)
+    return Design(dict(zip(columns, locks)), best_shape, best_rms, float(np.abs(error).max()), solves)

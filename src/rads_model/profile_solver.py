@@ -26,6 +26,10 @@ import numpy as np
 from scipy.optimize import minimize
 
 
+#: Two equilibria whose node heights differ by less than this are the same state, mm.
+DISTINCT_MM = 2.0
+
+
 class SolverError(RuntimeError):
     """The equilibrium solve failed to converge; the message says why."""
 
@@ -46,14 +50,21 @@ def _dead_zone(bend: np.ndarray, band: float) -> np.ndarray:
     return np.maximum(0.0, bend - band) + np.minimum(0.0, bend + band)
 
 
-def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_rad: float,
-                clamp_end_rad: float = 0.0, dead_band_rad: float = 0.0, gravity_per_mm: float = 1e-3,
+def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_rad: Optional[float],
+                clamp_end_rad: Optional[float] = 0.0, dead_band_rad: float = 0.0, gravity_per_mm: float = 1e-3,
                 end_height_mm: float = 0.0,
                 previous: Optional[ChainShape] = None, tolerance: float = 1e-10,
-                max_iterations: int = 500) -> ChainShape:
-    """Equilibrium of the held chain; see the module docstring for the energy."""
+                max_iterations: int = 500, starts: Optional[Sequence[np.ndarray]] = None,
+                all_states: bool = False):
+    """Equilibrium of the held chain; see the module docstring for the energy.
+
+    A clamp angle of None leaves that end free to rotate (pinned).  ``starts``: segment
+    angles to start the cold solves from (default: three generic shapes).  With
+    ``all_states`` the result is every distinct equilibrium found, lowest energy first.
+    """
     lengths = np.asarray(lengths_mm, dtype=float)
-    values = [end_to_end_mm, clamp_start_rad, clamp_end_rad, dead_band_rad, gravity_per_mm, end_height_mm]
+    values = [end_to_end_mm, dead_band_rad, gravity_per_mm, end_height_mm]
+    values += [v for v in (clamp_start_rad, clamp_end_rad) if v is not None]
     if lengths.ndim != 1 or len(lengths) < 2 or not np.isfinite(lengths).all() or (lengths <= 0).any():
         raise ValueError(f"lengths_mm must be >= 2 positive finite lengths, got {lengths_mm!r}")
     if not all(np.isfinite(v) for v in values):
@@ -69,24 +80,43 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
         y = np.concatenate([[0.0], np.cumsum(lengths * np.sin(psi))])
         return x, y
 
+    head = [] if clamp_start_rad is None else [clamp_start_rad]
+    tail = [] if clamp_end_rad is None else [clamp_end_rad]
+
+    n = len(lengths)
+    offset = len(head)
+    weight = gravity_per_mm * lengths.mean()
+    below = n - 1 - np.arange(n)  # interior nodes after each segment (a segment lifts those)
+    lower = np.tril(np.ones((n - 1, n)))  # node k (1..n-1) is lifted by segments j < k
+
     def energy(psi):
-        bends = np.diff(np.concatenate([[clamp_start_rad], psi, [clamp_end_rad]]))
-        return float(np.sum(_dead_zone(bends, dead_band_rad) ** 2) + gravity_per_mm * np.sum(nodes(psi)[1][1:-1])
-                     * lengths.mean())
+        bends = np.diff(np.concatenate([head, psi, tail]))
+        return float(np.sum(_dead_zone(bends, dead_band_rad) ** 2) + weight * np.sum(nodes(psi)[1][1:-1]))
+
+    def energy_gradient(psi):
+        bends = np.diff(np.concatenate([head, psi, tail]))
+        # d f(beta)^2 / d beta (f' = 1 outside the band), padded: psi_i ends bend offset + i - 1
+        # and starts bend offset + i
+        torque = np.concatenate([[0.0], 2 * _dead_zone(bends, dead_band_rad), [0.0]])
+        index = offset + np.arange(n)
+        return weight * lengths * np.cos(psi) * below + torque[index] - torque[index + 1]
 
     constraints = [
         {"type": "eq", "fun": lambda psi: np.array([nodes(psi)[0][-1] - end_to_end_mm,
-                                                    nodes(psi)[1][-1] - end_height_mm])},
-        {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - min(0.0, end_height_mm)},
+                                                    nodes(psi)[1][-1] - end_height_mm]),
+         "jac": lambda psi: np.vstack([-lengths * np.sin(psi), lengths * np.cos(psi)])},
+        {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - min(0.0, end_height_mm),
+         "jac": lambda psi: lower * (lengths * np.cos(psi))},
     ]
     ramp = np.linspace(1.0, -1.0, len(lengths))
-    cold_starts = [ramp * abs(clamp_start_rad) * 0.8, ramp * 0.2, np.sin(np.linspace(0, np.pi, len(lengths))) * 0.3]
+    cold_starts = list(starts) if starts is not None else [
+        ramp * abs(clamp_start_rad or 0.5) * 0.8, ramp * 0.2, np.sin(np.linspace(0, np.pi, len(lengths))) * 0.3]
     warm = previous is not None and len(previous.angles_rad) == len(lengths)
     # warm: follow the previous equilibrium (streaming); cold: the lowest-energy equilibrium of several starts
     candidates = []
     messages = []
     for start in ([previous.angles_rad] if warm else []) + cold_starts:
-        result = minimize(energy, start, method="SLSQP", constraints=constraints,
+        result = minimize(energy, start, jac=energy_gradient, method="SLSQP", constraints=constraints,
                           options={"maxiter": max_iterations, "ftol": tolerance})
         x, y = nodes(result.x)
         closure = max(abs(x[-1] - end_to_end_mm), abs(y[-1] - end_height_mm))
@@ -98,8 +128,15 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
             messages.append(f"{result.message} after {result.nit} iterations (closure {closure:.1e} mm)")
     if not candidates:
         raise SolverError("chain equilibrium did not converge from any start: " + "; ".join(messages))
-    _energy, result, x, y = min(candidates, key=lambda c: c[0])
-    return ChainShape(x, y, result.x, float(result.fun), int(result.nit))
+    candidates.sort(key=lambda c: c[0])
+    shapes = [ChainShape(x, y, result.x, float(result.fun), int(result.nit)) for _e, result, x, y in candidates]
+    if not all_states:
+        return shapes[0]
+    distinct: list[ChainShape] = []
+    for shape in shapes:  # the same state reached from two starts counts once
+        if all(np.abs(shape.y_mm - kept.y_mm).max() > DISTINCT_MM for kept in distinct):
+            distinct.append(shape)
+    return distinct
 
 
 def row_lengths_mm(pitches_mm: Sequence[float]) -> np.ndarray:

@@ -23,7 +23,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 import yaml
-from scipy.optimize import minimize
+from scipy.optimize import brentq, minimize
 
 from .captures import Profile, lock_angles_from_name
 from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
@@ -127,24 +127,29 @@ def score(name: str, profile: Profile, predicted_heights: np.ndarray) -> Score:
                  100.0 * (arc_predicted - arc_measured) / arc_measured)
 
 
+def paper_pitch_mm(angles_deg: np.ndarray, side_mm: float = 35.0) -> np.ndarray:
+    """The paper's pitch law L + 10 (alpha - 1) mm, alpha = (theta + 60) / 70."""
+    return side_mm + 10.0 * ((np.asarray(angles_deg, dtype=float) + 60.0) / 70.0 - 1.0)
+
+
+def circular_arc(along_mm: np.ndarray, start_mm: float, end_mm: float, arc_mm: float) -> np.ndarray:
+    """Heights above the chord [start, end] of a circular arc of length ``arc_mm`` (0 if it is taut)."""
+    chord = end_mm - start_mm
+    if arc_mm <= chord + 1e-9:
+        return np.zeros_like(along_mm, dtype=float)
+    # solve sin(a)/a = chord/arc for the half angle a
+    half = brentq(lambda a: math.sin(a) / a - chord / arc_mm, 1e-9, math.pi - 1e-9)
+    radius = arc_mm / (2 * half)
+    x = along_mm - (start_mm + end_mm) / 2
+    return np.sqrt(np.maximum(radius ** 2 - x ** 2, 0.0)) - radius * math.cos(half)
+
+
 def paper_baseline(profile: Profile, locks_deg: dict[int, float], cells: int, side_mm: float = 35.0) -> np.ndarray:
-    """The paper's relations: pitch L + 10 (alpha - 1) mm, alpha = (theta + 60)/70, a circular arc."""
+    """The paper's relations: its pitch law over the row, a circular arc spanning the lattice end to end."""
     theta = np.zeros(cells)
     for column, angle in locks_deg.items():
         theta[column] = angle
-    arc = float(np.sum(side_mm + 10.0 * ((theta + 60.0) / 70.0 - 1.0)))
-    chord = profile.end_to_end_mm
-    if arc <= chord + 1e-9:
-        return np.zeros_like(profile.height_mm)
-    # the paper's cells are side-length squares: the arc spans the lattice end to end
-    # circular arc of length `arc` over chord `chord`: solve sin(a)/a = chord/arc for the half angle a
-    from scipy.optimize import brentq
-
-    half = brentq(lambda a: math.sin(a) / a - chord / arc, 1e-9, math.pi - 1e-9)
-    radius = arc / (2 * half)
-    centre_height = -radius * math.cos(half)
-    x = profile.along_mm - chord / 2
-    return np.sqrt(np.maximum(radius ** 2 - x ** 2, 0.0)) + centre_height
+    return circular_arc(profile.along_mm, 0.0, profile.end_to_end_mm, float(paper_pitch_mm(theta, side_mm).sum()))
 
 
 def mean_baseline(profile: Profile, fitting: Sequence[Profile]) -> np.ndarray:

@@ -1,0 +1,20 @@
+# Strand parameters, fitted by: rads fit-strand --strand data/lock_strand/markerxyz_public.csv --fit AOM_L3_1_4_7_303030_1 AOM_L3_1_4_7_303030_2 AOM_L3_2_5_7_303030_1 AOM_L3_2_5_7_303030_2 AOM_L3_3_4_9_303030_1 AOM_L3_3_4_9_303030_2 AOM_L3_4_5_6_303030_1 AOM_L3_4_5_6_303030_2 AOM_L0_1
+# fit RMS per state (mm): AOM_L3_1_4_7_303030_1 3.84, AOM_L3_1_4_7_303030_2 5.71, AOM_L3_2_5_7_303030_1 5.16, AOM_L3_2_5_7_303030_2 6.87, AOM_L3_3_4_9_303030_1 0.66, AOM_L3_3_4_9_303030_2 6.83, AOM_L3_4_5_6_303030_1 9.42, AOM_L3_4_5_6_303030_2 7.49, AOM_L0_1 8.85
+flat_pitch_mm: 37.34116147777045
+pitch_gain_mm_per_deg: 0.25597360417458226
+gravity_per_mm: 1.2856559256870625e-05
+dead_band_deg: 8.02386474609375
+cells: 12
+tolerance_deg: 11.536959032815489
+version: 1
+fitted_on:
+- AOM_L3_1_4_7_303030_1
+- AOM_L3_1_4_7_303030_2
+- AOM_L3_2_5_7_303030_1
+- AOM_L3_2_5_7_303030_2
+- AOM_L3_3_4_9_303030_1
+- AOM_L3_3_4_9_303030_2
+- AOM_L3_4_5_6_303030_1
+- AOM_L3_4_5_6_303030_2
+- AOM_L0_1
+note: '-'
