@@ -26,6 +26,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 
+#: Iterations a warm start gets before the solve falls back to the cold starts.
+WARM_ITERATIONS = 40
 #: Two equilibria whose node heights differ by less than this are the same state, mm.
 DISTINCT_MM = 2.0
 
@@ -115,9 +117,11 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     # warm: follow the previous equilibrium (streaming); cold: the lowest-energy equilibrium of several starts
     candidates = []
     messages = []
-    for start in ([previous.angles_rad] if warm else []) + cold_starts:
+    for index, start in enumerate(([previous.angles_rad] if warm else []) + cold_starts):
+        # a warm start far from the new equilibrium is given up early: the cold starts are cheaper
+        budget = min(max_iterations, WARM_ITERATIONS) if warm and index == 0 else max_iterations
         result = minimize(energy, start, jac=energy_gradient, method="SLSQP", constraints=constraints,
-                          options={"maxiter": max_iterations, "ftol": tolerance})
+                          options={"maxiter": budget, "ftol": tolerance})
         x, y = nodes(result.x)
         closure = max(abs(x[-1] - end_to_end_mm), abs(y[-1] - end_height_mm))
         if result.success and closure <= 1e-3:
