@@ -46,6 +46,8 @@ MAX_STEP_PITCHES = 0.25
 SMOOTHING = 0.05
 #: Relative energy change below which a step counts as not raising the energy (float round-off).
 ROUNDOFF = 1e-13
+#: A factorization is reused for the next step while each step cuts the largest force by this factor.
+REUSE_BELOW = 0.25
 #: After a convex step, retry exact Newton once the largest force has fallen by this factor.
 EXACT_BELOW = 0.5
 HELD = ("pinned", "suspended", "clamped")
@@ -319,9 +321,10 @@ class NetSolver:
                 raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
             X[self._held, 2] = held
         free = self._free_index
-        energy, gradient, (hessian, convex_part) = self._terms(X, bar_rest, bend_rest, True)
+        energy, gradient, _ = self._terms(X, bar_rest, bend_rest, False)
         energies = [energy]
         try_exact, previous_force = True, math.inf
+        reuse = None  # the last positive definite factorization, kept while it keeps converging fast
         shift = 1e-9
         for iteration in range(max_iterations + 1):
             g = gradient.ravel()[free]
@@ -332,33 +335,39 @@ class NetSolver:
                 return self._shape(X, energy, iteration, max_force, energies)
             if iteration == max_iterations:
                 break
-            accepted = None
-            if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
-                solve = self._banded.factor(hessian)
-                if solve is not None:
-                    accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
-            if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
-                convex = convex_part()
-                scale = float(convex[self._banded.diagonal_slots].mean())
-                while accepted is None:
-                    if shift > 1e6:
-                        raise NetSolverError(f"no descent step found after {iteration} iterations "
-                                             f"(largest force {max_force:.3g})")
-                    solve = self._banded.factor(convex, shift * scale)
+            if reuse is not None and max_force > REUSE_BELOW * previous_force:
+                reuse = None  # the old factorization no longer converges fast enough
+            accepted = self._line_search(X, reuse(-g), g, energy, bar_rest, bend_rest, halvings=2) if reuse else None
+            if accepted is None:
+                reuse = None
+                hessian, convex_part = self._terms(X, bar_rest, bend_rest, True)[2]
+                if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
+                    solve = self._banded.factor(hessian)
                     if solve is not None:
                         accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
-                    shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
-                try_exact = max_force < EXACT_BELOW * previous_force
-            else:
-                try_exact = True
+                        reuse = solve if accepted is not None else None
+                if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
+                    convex = convex_part()
+                    scale = float(convex[self._banded.diagonal_slots].mean())
+                    while accepted is None:
+                        if shift > 1e6:
+                            raise NetSolverError(f"no descent step found after {iteration} iterations "
+                                                 f"(largest force {max_force:.3g})")
+                        solve = self._banded.factor(convex, shift * scale)
+                        if solve is not None:
+                            accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
+                        shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
+                    try_exact = max_force < EXACT_BELOW * previous_force
+                else:
+                    try_exact = True
             previous_force = max_force
-            X, energy = accepted
+            X, energy, gradient = accepted
             energies.append(energy)
-            energy, gradient, (hessian, convex_part) = self._terms(X, bar_rest, bend_rest, True)
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
 
-    def _line_search(self, X, step, g, energy, bar_rest, bend_rest):
+    def _line_search(self, X, step, g, energy, bar_rest, bend_rest, halvings: int = 30):
+        """(positions, energy, gradient) after a step along ``step`` that lowers the energy, or None."""
         longest = float(np.abs(step).max()) if np.isfinite(step).all() else math.inf
         if longest > self._max_step_mm:  # trust region: no node moves more than a fraction of a cell per step
             step = step * (self._max_step_mm / longest)
@@ -366,13 +375,13 @@ class NetSolver:
         if not (np.isfinite(step).all() and slope < 0):
             return None
         t = 1.0
-        for _ in range(30):
+        for _ in range(halvings + 1):
             trial = X.copy()
             trial.ravel()[self._free_index] += t * step
-            trial_energy = self._terms(trial, bar_rest, bend_rest, False)[0]
+            trial_energy, trial_gradient, _ = self._terms(trial, bar_rest, bend_rest, False)
             # Armijo sufficient decrease, with room for round-off once the forces are tiny
             if math.isfinite(trial_energy) and trial_energy <= energy + 1e-4 * t * slope + ROUNDOFF * abs(energy):
-                return trial, trial_energy
+                return trial, trial_energy, trial_gradient
             t *= 0.5
         return None
 
