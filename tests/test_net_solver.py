@@ -136,3 +136,22 @@ def test_surface_levels_agree_on_the_ball_bench():
     assert np.all(geometric[..., 2] == 0)
     with pytest.raises(ValueError, match="fidelity must be one of"):
         SurfaceModel(scene, "exact")
+
+
+@pytest.mark.parametrize("parameters", [
+    NetParameters(dead_band_rad=math.radians(80)),  # huge backlash: only the skin stiffness bends
+    NetParameters(gravity=0.0),  # weightless
+    NetParameters(gravity=1.0, dead_band_rad=0.0),  # very heavy
+    NetParameters(stretch=1e7),  # nearly inextensible bars
+], ids=["huge-backlash", "weightless", "heavy", "stiff-bars"])
+def test_extreme_parameters_still_converge_to_finite_shapes(parameters):
+    net = NetSolver(7, 9, PINNED, 37.0, parameters)
+    shape = net.solve(_bump(7, 9), start_heights_mm=-np.ones((7, 9)), max_iterations=400)
+    assert np.isfinite(shape.positions_mm).all() and shape.max_force <= 1e-8
+    assert np.all(np.diff(shape.energies) <= 1e-12 * np.abs(np.array(shape.energies[:-1])))
+
+
+def test_a_taut_weightless_net_stays_flat():
+    net = NetSolver(5, 6, PINNED, 37.0, NetParameters(gravity=0.0))
+    shape = net.solve(np.full((5, 6), 37.0))
+    assert shape.iterations == 0 and np.all(shape.heights_mm == 0.0)
