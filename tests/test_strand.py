@@ -95,3 +95,14 @@ def test_validate_strand_command(tmp_path):
     broken = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(bad)],
                             capture_output=True, text=True, timeout=60)
     assert broken.returncode != 0 and "bad.csv: line 1" in broken.stderr
+
+
+def test_stored_strand_parameters_load_and_bad_files_are_named(tmp_path):
+    from rads_model.strand_model import load_strand_parameters
+
+    stored = load_strand_parameters(ROOT / "params" / "strand_v1.yaml")
+    assert stored.fitted_on and stored.dead_band_deg > 0 and stored.gravity_per_mm > 0
+    bad = tmp_path / "strand.yaml"
+    bad.write_text("flat_pitch_mm: 37\npitch_gain_mm_per_deg: 0.2\ngravity_per_mm: 1e-5\nwobble: 1\n")
+    with pytest.raises(ValueError, match=r"strand.yaml: wobble: unknown key"):
+        load_strand_parameters(bad)

@@ -22,12 +22,11 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-import yaml
 from scipy.optimize import brentq, minimize
 
 from .captures import Profile, lock_angles_from_name
 from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
-from .schema import SchemaError, build
+from .schema import load_yaml, save_yaml
 
 
 @dataclass(frozen=True)
@@ -52,21 +51,11 @@ class RowParameters:
 
 
 def load_parameters(path: str | Path) -> RowParameters:
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-        return build(RowParameters, data)
-    except OSError as error:
-        raise ValueError(f"{path}: cannot read: {error.strerror or error}") from None
-    except (SchemaError, yaml.YAMLError) as error:
-        raise ValueError(f"{path}: {error}") from None
+    return load_yaml(RowParameters, path)
 
 
 def save_parameters(parameters: RowParameters, path: str | Path, header: str) -> None:
-    data = dataclasses.asdict(parameters)
-    data["lock_columns"] = list(parameters.lock_columns)
-    data["fitted_on"] = list(parameters.fitted_on)
-    Path(path).write_text("# " + header.replace("\n", "\n# ") + "\n" + yaml.safe_dump(data, sort_keys=False))
+    save_yaml(parameters, path, header)
 
 
 _SINGLE_LOCK = re.compile(r"^lock(\d+)_column(\d+)")

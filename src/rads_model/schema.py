@@ -14,7 +14,10 @@ import dataclasses
 import math
 import types
 import typing
+from pathlib import Path
 from typing import Any, Literal, Union
+
+import yaml
 
 
 class SchemaError(ValueError):
@@ -110,3 +113,21 @@ def build(cls: type, data: Any, path: str = "") -> Any:
         if field in fields and reason:
             raise SchemaError(prefix + field, reason) from None
         raise SchemaError(path, str(error)) from None
+
+
+def load_yaml(cls: type, path: str | Path) -> Any:
+    """``build(cls, ...)`` from a YAML file; errors name the file (ValueError)."""
+    path = Path(path)
+    try:
+        return build(cls, yaml.safe_load(path.read_text()))
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read: {error.strerror or error}") from None
+    except (SchemaError, yaml.YAMLError) as error:
+        raise ValueError(f"{path}: {error}") from None
+
+
+def save_yaml(instance: Any, path: str | Path, header: str) -> None:
+    """Write a dataclass as YAML (tuples as lists) under a ``#`` comment header."""
+    data = {key: list(value) if isinstance(value, tuple) else value
+            for key, value in dataclasses.asdict(instance).items()}
+    Path(path).write_text("# " + header.replace("\n", "\n# ") + "\n" + yaml.safe_dump(data, sort_keys=False))

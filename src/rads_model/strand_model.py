@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-import yaml
 from scipy.optimize import minimize
 
 from .captures import Profile
@@ -32,7 +31,7 @@ from .kinematics import BacklashLattice, LatticeGraph, PlayOperator
 from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
 from .relations import neighbour_tolerance_rad
 from .row_model import Score, Validation, circular_arc, mean_baseline, paper_pitch_mm, score
-from .schema import SchemaError, build
+from .schema import load_yaml, save_yaml
 
 #: ``AOM_L0_k`` (no locks) and ``AOM_L3_a_b_c_303030_k`` (crown angles, 2 digits each; k: state).
 STRAND_NAME = re.compile(r"^AOM_L(?P<count>\d+)(?:_(?P<cells>(?:\d+_)*\d+)_(?P<angles>\d+))?_(?P<state>\d+)$")
@@ -54,19 +53,11 @@ class StrandParameters:
 
 
 def load_strand_parameters(path: str | Path) -> StrandParameters:
-    path = Path(path)
-    try:
-        return build(StrandParameters, yaml.safe_load(path.read_text()))
-    except OSError as error:
-        raise ValueError(f"{path}: cannot read: {error.strerror or error}") from None
-    except (SchemaError, yaml.YAMLError) as error:
-        raise ValueError(f"{path}: {error}") from None
+    return load_yaml(StrandParameters, path)
 
 
 def save_strand_parameters(parameters: StrandParameters, path: str | Path, header: str) -> None:
-    data = dataclasses.asdict(parameters)
-    data["fitted_on"] = list(parameters.fitted_on)
-    Path(path).write_text("# " + header.replace("\n", "\n# ") + "\n" + yaml.safe_dump(data, sort_keys=False))
+    save_yaml(parameters, path, header)
 
 
 def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
