@@ -128,3 +128,26 @@ def test_model_node_publishes_the_solved_net_surface(domain):
     assert np.isfinite(z).all()
     assert np.all(z[0] == 0) and np.all(z[:, 0] == 0)  # the suspended sides stay on the frame
     assert "unsolved surfaces 0" in model.output()
+
+
+def test_latest_worker_runs_the_newest_item_and_drops_the_rest():
+    import threading
+
+    from rads_model.ros_support import LatestWorker
+
+    done, release = [], threading.Event()
+
+    def job(item):
+        release.wait(5)
+        done.append(item)
+    worker = LatestWorker(job, "test")
+    worker.submit(0)  # starts at once, then blocks on release
+    time.sleep(0.1)
+    for item in range(1, 6):
+        worker.submit(item)  # each replaces the one before: only 5 survives
+    release.set()
+    end = time.monotonic() + 5
+    while len(done) < 2 and time.monotonic() < end:
+        time.sleep(0.01)
+    worker.stop()
+    assert done == [0, 5] and worker.dropped == 4

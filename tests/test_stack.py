@@ -57,7 +57,8 @@ def plant(request, tmp_path):
 def test_bench_records_a_complete_bag(tmp_path, env, plant):
     bag = tmp_path / "bag"
     shm_before = shm_files()
-    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "8"], env)
+    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "8", "--fidelity", "net_coarse"],
+                       env)
     assert run.finish(timeout=90) == 0, run.output()
     assert "all nodes stopped cleanly" in run.output()
     topics = read_bag(bag)
@@ -82,8 +83,11 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
     assert np.max(np.abs(last_state - last_command)) < np.radians(5)
     cloud = surfaces[-1][1]
     assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
+    z = np.frombuffer(bytes(cloud.data), np.float32).reshape(165, -1)[:, 2]
+    assert np.isfinite(z).all() and np.abs(z).max() > 1e-3  # the solved net: the skin leaves the plane
     run_info = topics["/rads/run_info"][0][1].data
     assert f'"mode": "{plant[0][2:]}"' in run_info and "lattice_11x15_ball" in run_info
+    assert '"fidelity": "net_coarse"' in run_info
     left = shm_files() - shm_before
     assert not left, f"shared-memory files left behind: {left}"
 

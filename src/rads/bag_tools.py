@@ -145,7 +145,8 @@ def plot(path: Path, out: Path) -> Path:
         bottom.fill_between(t_surface - start, angle.min(axis=1), angle.max(axis=1), alpha=0.25,
                             label="cell angle range [deg]")
         bottom.plot(t_surface - start, angle.mean(axis=1), label="mean cell angle [deg]")
-    bottom.plot(t_surface - start, z.max(axis=1), label="max height [mm] (0 at the geometric level: no out-of-plane solver yet)")
+    bottom.plot(t_surface - start, z.max(axis=1), label="max height [mm]")
+    bottom.plot(t_surface - start, z.min(axis=1), label="min height [mm] (0 at the geometric level)")
     bottom.set_xlabel("time [s]")
     bottom.set_title("predicted surface")
     bottom.legend(fontsize=7)

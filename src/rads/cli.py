@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from rads_model.lattice_model import LatticeModel
-from rads_model.report import angle_table, pinned_marks, state_summary
+from rads_model.report import grid_table, pinned_marks, state_summary
 from rads_model.scene import Lock, load_scene
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
+FIDELITIES = ("geometric", "net_coarse", "net")  # rads_model.surface.FIDELITIES, without importing scipy here
 DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
 DEFAULT_STRAND_PARAMETERS = PROJECT_ROOT / "params" / "strand_v1.yaml"
 
@@ -96,7 +97,7 @@ def cmd_predict(args) -> int:
 
     print(f"Predicted cell angles [deg] for {scene.name} after {len(args.step or [])} command(s) "
           f"(* servo, L lock):")
-    print(angle_table(np.degrees(model.cell_angles_rad), pinned_marks(model)))
+    print(grid_table(np.degrees(model.cell_angles_rad), pinned_marks(model)))
     print(f"dphi = {math.degrees(model.operator.tolerance_rad):.3f} deg, die-off {model.operator.die_off_cells:g} cells")
     return 0
 
@@ -126,7 +127,8 @@ def cmd_launch(args) -> int:
     record = Path(args.record) if args.record else None
     if record is not None and record.exists():
         raise UsageError(f"--record {record}: exists already; a bag is never overwritten")
-    options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port)
+    options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port,
+                           fidelity=args.fidelity)
     specs = node_specs(scene, options)
     env = ros_environment(args.domain_id, localhost_only=not args.network)
     return run_launch(specs, args.duration, env, scene.launch.restart_on_crash, scene.launch.max_restarts)
@@ -431,6 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--duration", type=_positive_float, help="stop after S seconds (default: until Ctrl-C)")
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    launch.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
+                        help="the model node's surface level (default: geometric)")
     launch.set_defaults(handler=cmd_launch)
 
     record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",

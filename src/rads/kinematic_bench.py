@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rads_model.lattice_model import LatticeModel
-from rads_model.report import angle_table, pinned_marks, write_heatmap
+from rads_model.report import grid_table, pinned_marks, write_heatmap
 from rads_model.scene import Scene
 
 
@@ -69,7 +69,7 @@ def run_wave(scene: Scene, run: WaveRun, out_dir: Path, stream=sys.stdout) -> di
                         [("final cell angles [deg]", final_deg, True), ("angle travel over the run [deg]", travel_deg, False)],
                         model, f"{scene.name}: travelling wave {run.frequency_hz} Hz, +/-{run.amplitude_deg} deg")
     print(f"\nPredicted cell angles [deg] at t = {steps / run.rate_hz:.2f} s (* servo, L lock):", file=stream)
-    print(angle_table(final_deg, pinned_marks(model)), file=stream)
+    print(grid_table(final_deg, pinned_marks(model)), file=stream)
     moved = int(np.count_nonzero(travel_deg > 1e-9))
     print(f"\nneighbour tolerance dphi = {math.degrees(model.operator.tolerance_rad):.3f} deg, "
           f"die-off distance = {model.operator.die_off_cells:g} cells, "

@@ -1,7 +1,7 @@
 """The main job: the simulated bench, end to end through the ROS stack.
 
-Model node as plant, sequencer running the scene's travelling wave over the
-servo rows, recorder writing a bag; afterwards a PNG of the run and the
+Model node as plant (surface at the ``net_coarse`` level), sequencer running
+the scene's travelling wave over the servo rows, recorder writing a bag; afterwards a PNG of the run and the
 predicted cell angles at the end of the run.
 """
 
@@ -13,12 +13,15 @@ from pathlib import Path
 import numpy as np
 
 from rads_model.lattice_model import LatticeModel
-from rads_model.report import angle_table, pinned_marks
+from rads_model.report import grid_table, pinned_marks
 from rads_model.scene import load_scene
 
 from .bag_tools import format_info, plot, surface_series
 from .launcher import run_launch
 from .stack import StackOptions, node_specs, ros_environment
+
+#: The bench streams the solved net (within microns of the tight solve, at about half its cost).
+FIDELITY = "net_coarse"
 
 
 def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, domain_id: int | None,
@@ -28,7 +31,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, doma
         raise ValueError(f"{out_dir}: run folder exists already")
     out_dir.mkdir(parents=True)
     bag = out_dir / "bag"
-    specs = node_specs(scene, StackOptions(scene_path, record_dir=bag))
+    specs = node_specs(scene, StackOptions(scene_path, record_dir=bag, fidelity=FIDELITY))
     print(f"[bench] {scene.name}: simulated bench (model as plant) for {duration_s:g} s, recording to {bag}",
           file=stream, flush=True)
     status = run_launch(specs, duration_s, ros_environment(domain_id), scene.launch.restart_on_crash,
@@ -43,6 +46,9 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, doma
     model = LatticeModel(scene)
     print(f"\nPredicted cell angles [deg] at the end of the run (* servo, L lock); "
           f"die-off {model.operator.die_off_cells:g} cells:", file=stream)
-    print(angle_table(angles_deg, pinned_marks(model)), file=stream)
+    print(grid_table(angles_deg, pinned_marks(model)), file=stream)
+    heights_mm = clouds[-1][:, 2].reshape(scene.lattice.rows, scene.lattice.cols) * 1e3
+    print(f"\nPredicted skin heights [mm] at the end of the run ({FIDELITY} surface, sides suspended):", file=stream)
+    print(grid_table(heights_mm, pinned_marks(model)), file=stream)
     print(f"\nbag:  {bag.resolve()}\nplot: {png.resolve()}", file=stream)
     return status

@@ -21,6 +21,7 @@ class StackOptions:
     port: Optional[str] = None
     model_rate_hz: float = 100.0
     sequencer: bool = True
+    fidelity: str = "geometric"  # the model node's surface level
 
 
 def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
@@ -35,13 +36,16 @@ def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
             driver["port"] = options.port
         specs.append(NodeSpec("rads_driver", "rads_driver.node", driver))
         specs.append(NodeSpec("rads_model", "rads_model.node",
-                              {"scene": scene_file, "mode": "predictor", "rate_hz": options.model_rate_hz}))
+                              {"scene": scene_file, "mode": "predictor", "rate_hz": options.model_rate_hz,
+                               "fidelity": options.fidelity}))
     else:
         specs.append(NodeSpec("rads_model", "rads_model.node",
-                              {"scene": scene_file, "mode": "plant", "rate_hz": options.model_rate_hz}))
+                              {"scene": scene_file, "mode": "plant", "rate_hz": options.model_rate_hz,
+                               "fidelity": options.fidelity}))
     if options.record_dir is not None:
         command_subscribers += 1
         run_info = {"mode": "driver" if options.driver else "sim", "scene_name": scene.name,
+                    "fidelity": options.fidelity,
                     "model_rate_hz": options.model_rate_hz, "host": os.uname().nodename}
         specs.append(NodeSpec("rads_recorder", "rads.recorder",
                               {"bag": str(options.record_dir), "scene": scene_file, "run_info": json.dumps(run_info)},

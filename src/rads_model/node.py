@@ -22,8 +22,8 @@ from .commands import CommandRejected, CommandValidator
 from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
 from .plant import ServoPlant
-from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, declare,
-                          joint_state, node_main, point_cloud, positive)
+from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, LatestWorker,
+                          declare, joint_state, node_main, point_cloud, positive)
 from .scene import load_scene
 from .net_solver import NetSolverError
 from .surface import FIDELITIES, SurfaceModel
@@ -49,7 +49,6 @@ class ModelNode(Node):
         self.plant = ServoPlant(self.scene)
         self.infeasible = 0
         self.steps = 0
-        self._surface_every = max(1, round(rate_hz / surface_hz))
         self._last_step = time.monotonic()
         self.surface_pub = self.create_publisher(PointCloud2, SURFACE_TOPIC, RELIABLE_QOS)
         if self.mode == "plant":
@@ -58,6 +57,8 @@ class ModelNode(Node):
         else:
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
         self.create_timer(1.0 / rate_hz, self.on_tick)
+        self.surface_worker = LatestWorker(self._publish_surface, "surface")
+        self.create_timer(1.0 / surface_hz, self.on_surface_tick)
         self.get_logger().info(f"scene {self.scene.name}: {self.mode} mode, {rate_hz:g} Hz, "
                                f"{len(self.plant.names)} joints")
 
@@ -90,10 +91,12 @@ class ModelNode(Node):
         if self.mode == "plant":
             self.state_pub.publish(joint_state(stamp, self.plant.names, self.plant.positions, self.plant.velocities))
         self.steps += 1
-        if self.steps % self._surface_every == 0:
-            cloud = self._surface(stamp)
-            if cloud is not None:
-                self.surface_pub.publish(cloud)
+
+    def on_surface_tick(self) -> None:
+        """Snapshot the lattice for the surface worker (the solve runs off the executor thread)."""
+        stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
+        self.surface_worker.submit((self.get_clock().now().to_msg(), self.model.cell_angles_rad.copy(),
+                                    self.model.dilation(), stages))
 
     def _step_model(self) -> None:
         angles = {a.name: self.plant.position(a.name) for a in self.model.servos}
@@ -104,23 +107,28 @@ class ModelNode(Node):
             self.get_logger().warning(f"lattice cannot follow the servos ({self.infeasible} steps): {error}",
                                       throttle_duration_sec=1.0)
 
-    def _surface(self, stamp):
-        stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
+    def _publish_surface(self, snapshot) -> None:
+        stamp, angles, dilation, stages = snapshot
         try:
-            centres = self.surface.centres_m(self.model.cell_angles_rad, stages)
+            centres = self.surface.centres_m(angles, stages)
         except NetSolverError as error:
             self.unsolved += 1
             self.get_logger().warning(f"surface not solved ({self.unsolved} times), not published: {error}",
                                       throttle_duration_sec=1.0)
-            return None
-        return point_cloud(stamp, LATTICE_FRAME, {
-            "x": centres[..., 0], "y": centres[..., 1], "z": centres[..., 2],
-            "angle": self.model.cell_angles_rad, "alpha": self.model.dilation()})
+            return
+        cloud = point_cloud(stamp, LATTICE_FRAME, {
+            "x": centres[..., 0], "y": centres[..., 1], "z": centres[..., 2], "angle": angles, "alpha": dilation})
+        try:
+            self.surface_pub.publish(cloud)
+        except Exception:  # noqa: BLE001 - the context went away under a solve that finished during shutdown
+            if not self.surface_worker.stopping:
+                raise
 
     def close(self, logger) -> None:
+        self.surface_worker.stop()
         logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
-                               f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
-                    f"unsolved surfaces {self.unsolved}")
+                    f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
+                    f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}")
 
 
 def main(argv: list[str] | None = None) -> int:

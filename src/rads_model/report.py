@@ -9,14 +9,14 @@ import numpy as np
 from .lattice_model import LatticeModel
 
 
-def angle_table(angles_deg: np.ndarray, marks: dict[tuple[int, int], str] | None = None) -> str:
-    """Grid of angles (deg) with row/column headers; ``marks`` suffix cells (e.g. servo '*')."""
+def grid_table(values: np.ndarray, marks: dict[tuple[int, int], str] | None = None) -> str:
+    """Grid of values (one decimal: deg, mm) with row/column headers; ``marks`` suffix cells (servo "*")."""
     marks = marks or {}
-    rows, cols = angles_deg.shape
+    rows, cols = values.shape
     header = "row\\col " + "".join(f"{c:>7d}" for c in range(cols))
     lines = [header]
     for r in range(rows):
-        cells = "".join(f"{angles_deg[r, c]:>6.1f}{marks.get((r, c), ' ')}" for c in range(cols))
+        cells = "".join(f"{values[r, c]:>6.1f}{marks.get((r, c), ' ')}" for c in range(cols))
         lines.append(f"{r:>7d} {cells}")
     return "\n".join(lines)
 

@@ -6,6 +6,7 @@ This module imports rclpy; the library cores never import it.
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Callable, Sequence
 
 import numpy as np
@@ -88,6 +89,50 @@ def cloud_columns(message: PointCloud2) -> dict[str, np.ndarray]:
     count = len(message.fields)
     data = np.frombuffer(bytes(message.data), dtype=np.float32).reshape(-1, count)
     return {field.name: data[:, i] for i, field in enumerate(message.fields)}
+
+
+class LatestWorker:
+    """A thread that runs ``job(item)`` on the latest submitted item; older unstarted items are dropped.
+
+    Keeps slow work (a surface solve) off the executor thread so the fixed-rate callbacks keep
+    their rate; ``dropped`` counts items replaced before they started.
+    """
+
+    def __init__(self, job: Callable[[object], None], name: str):
+        self._job = job
+        self._item = None
+        self._stopping = False
+        self._ready = threading.Condition()
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
+    def submit(self, item) -> None:
+        with self._ready:
+            if self._item is not None:
+                self.dropped += 1
+            self._item = item
+            self._ready.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._ready:
+                while self._item is None and not self._stopping:
+                    self._ready.wait()
+                if self._stopping:
+                    return
+                item, self._item = self._item, None
+            self._job(item)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        with self._ready:
+            self._stopping = True
+            self._ready.notify()
+        self._thread.join(timeout_s)
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
