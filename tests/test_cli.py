@@ -48,6 +48,17 @@ def test_predict_json_shows_hysteresis():
     assert up["die_off_cells"] == 5 and up["servo_targets_deg"]["row1_centre"] == pytest.approx(30.0)
 
 
+def test_predict_surface_heights():
+    result = json.loads(rads("predict", BALL, "--step", "row1_centre=50", "--fidelity", "net", "--json").stdout)
+    heights = np.array(result["heights_mm"])
+    assert heights.shape == (11, 15) and result["units"]["heights"] == "mm"
+    assert heights.min() == heights[5, 7] < -5.0  # the opened servo cell is the bottom of a dimple
+    assert np.all(heights[[0, -1], :] == 0) and np.all(heights[:, [0, -1]] == 0)  # suspended sides
+    assert np.allclose(heights, heights[::-1], atol=1e-3)  # the scene is mirror-symmetric about row 5
+    table = rads("predict", BALL, "--step", "row1_centre=50", "--fidelity", "net_coarse").stdout
+    assert "Predicted heights [mm] (net_coarse surface)" in table
+
+
 def test_predict_with_lock_and_bad_arguments():
     result = json.loads(rads("predict", BALL, "--lock", "0,0=50", "--json").stdout)
     assert result["cell_angles_deg"][0][0] == pytest.approx(50.0)

@@ -88,10 +88,23 @@ def cmd_predict(args) -> int:
     if args.lock:
         scene = dataclasses.replace(scene, locks=scene.locks + tuple(_parse_lock(s) for s in args.lock))
     model = LatticeModel(scene)
-    for spec in args.step or []:
-        model.command({name: math.radians(deg) for name, deg in _parse_assignments(spec).items()})
+    surface = None
+    if args.fidelity != "geometric":
+        from rads_model.surface import SurfaceModel
+
+        surface = SurfaceModel(scene, args.fidelity)
+    heights_mm = None
+    for spec in args.step or [None]:
+        if spec is not None:
+            model.command({name: math.radians(deg) for name, deg in _parse_assignments(spec).items()})
+        if surface is not None:  # the net follows the whole history, warm from step to step
+            heights_mm = surface.centres_m(model.cell_angles_rad)[..., 2] * 1e3
     if args.json:
-        print(json.dumps(state_summary(model)))
+        summary = state_summary(model)
+        if heights_mm is not None:
+            summary["heights_mm"] = heights_mm.round(4).tolist()
+            summary["units"]["heights"] = "mm"
+        print(json.dumps(summary))
         return 0
     import numpy as np
 
@@ -99,6 +112,9 @@ def cmd_predict(args) -> int:
           f"(* servo, L lock):")
     print(grid_table(np.degrees(model.cell_angles_rad), pinned_marks(model)))
     print(f"dphi = {math.degrees(model.operator.tolerance_rad):.3f} deg, die-off {model.operator.die_off_cells:g} cells")
+    if heights_mm is not None:
+        print(f"\nPredicted heights [mm] ({args.fidelity} surface):")
+        print(grid_table(heights_mm, pinned_marks(model)))
     return 0
 
 
@@ -403,6 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--step", action="append", metavar="NAME=DEG[,NAME=DEG...]",
                          help="servo angles in degrees for one command; repeat for a history")
     predict.add_argument("--lock", action="append", metavar="ROW,COL=DEG", help="add a lock (repeatable)")
+    predict.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
+                         help="also solve the surface at this level and print the heights (default: angles only)")
     predict.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     predict.set_defaults(handler=cmd_predict)
 
