@@ -5,15 +5,15 @@ lengths in mm) of node positions X is
 
     E = stretch * sum_bars ((|x_b - x_a| - l) / l)^2            bars along rows/columns
       + shear * stretch * sum_diagonals (same form)            keeps the plane from shearing
-      + sum_bends max(0, |k| - c)^2 / l^2 + floppy * |k|^2 / l^2
+      + sum_bends max(0, |k| - c)^2 / l^2 + band_stiffness * |k|^2 / l^2   (cubic onset just past c)
       + gravity * sum_nodes z
       + floor_stiffness * sum_nodes min(0, z - floor)^2        only with a floor
 
 with ``k = x_a - 2 x_m + x_b`` the discrete curvature of three consecutive nodes along a
 row or column and ``c = 2 l sin(dead_band / 2)``: a joint bends freely up to the dead band
 (the paper's phi = arctan(b/t)) and stiffly beyond; ``|k| / l`` is the bend angle for small
-bends, so the bend term is the chain model's f(beta)^2.  ``floppy`` is a tiny stiffness
-inside the dead band that makes the equilibrium unique.
+bends, so the bend term is the chain model's f(beta)^2.  ``band_stiffness`` is a small stiffness
+(the skin's) inside the dead band that makes the equilibrium unique.
 
 Boundary conditions per side (x_min: column 0, x_max: last column, y_min: row 0, y_max:
 last row): ``free``; ``pinned`` and ``suspended`` hold the side's nodes at the frame, free to
@@ -21,12 +21,16 @@ rotate; ``clamped`` also holds the tangent across the side at a clamp angle, thr
 ghost nodes one bar beyond the side.  The frame is the layout at the reference pitch, with
 the x span set to ``end_to_end_mm`` when the scene gives one.
 
-The equilibrium is found by Newton's method with a sparse LU factorization (scipy) of a
-positive semi-definite Hessian approximation plus an adaptive Levenberg shift, and a
-backtracking line search, so the energy decreases at every accepted step.  It has converged
+The equilibrium is found by Newton's method.  The sparse Hessian fills a pattern built
+once; ``banded.BandedCholesky`` (reverse Cuthill-McKee ordering, LAPACK banded Cholesky)
+factors it and tells whether it is positive definite.  Where it is not (a compressed net
+before it buckles), the step uses its convex part (compressed bars' negative geometric
+stiffness left out) with an adaptive Levenberg shift.  A trust region caps each step, a
+backtracking (Armijo) line search makes every accepted step lower the energy, and a
+factorization is reused while it keeps cutting the force fast.  The solve has converged
 when the largest force on a free coordinate is below ``tolerance``; otherwise
-``NetSolverError`` is raised.  A solve starts from ``previous`` (warm, for streaming) or from
-the flat frame layout lifted by ``start_heights_mm``.
+``NetSolverError`` is raised.  A solve starts from ``previous`` (warm, for streaming) or
+from the flat frame layout lifted by ``start_heights_mm``.
 """
 
 from __future__ import annotations
@@ -64,19 +68,19 @@ class NetParameters:
     dead_band_rad: float = 0.0  # free bend per joint
     stretch: float = 1e4  # bar stiffness relative to bending
     shear: float = 1e-2  # diagonal bars, relative to ``stretch``
-    floppy: float = 1e-4  # bend stiffness inside the dead band, relative to beyond it
+    band_stiffness: float = 1e-4  # bend stiffness inside the dead band, relative to beyond it
     gravity: float = 1e-4  # weight per node, energy per mm of height
     floor_mm: Optional[float] = None  # a table under the net, or None
     floor_stiffness: float = 10.0
     clamp_angles_rad: Mapping[str, float] = field(default_factory=dict)  # per clamped side, default 0
 
     def __post_init__(self):
-        for name in ("dead_band_rad", "stretch", "shear", "floppy", "gravity", "floor_stiffness"):
+        for name in ("dead_band_rad", "stretch", "shear", "band_stiffness", "gravity", "floor_stiffness"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"NetParameters.{name} must be a finite number >= 0, got {value!r}")
-        if self.stretch <= 0 or self.floppy <= 0:
-            raise ValueError("NetParameters.stretch and .floppy must be > 0")
+        if self.stretch <= 0 or self.band_stiffness <= 0:
+            raise ValueError("NetParameters.stretch and .band_stiffness must be > 0")
         if self.floor_mm is not None and not math.isfinite(self.floor_mm):
             raise ValueError(f"NetParameters.floor_mm must be finite or None, got {self.floor_mm!r}")
         for side, angle in self.clamp_angles_rad.items():
@@ -237,8 +241,8 @@ class NetSolver:
                                np.where(onset, over ** 3 / (3 * safe_width), 0.0))
         d_energy = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
         dd_energy = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
-        energy += float(np.sum(scale * (bend_energy + p.floppy * norm ** 2)))
-        g_kappa = (scale * (d_energy / norm_safe + 2 * p.floppy))[:, None] * kappa
+        energy += float(np.sum(scale * (bend_energy + p.band_stiffness * norm ** 2)))
+        g_kappa = (scale * (d_energy / norm_safe + 2 * p.band_stiffness))[:, None] * kappa
         gradient += self._scatter(self._bends, (g_kappa, -2 * g_kappa, g_kappa))
 
         z = X[:, 2]
@@ -260,8 +264,8 @@ class NetSolver:
 
         n_hat = kappa / norm_safe[:, None]
         nn = n_hat[:, :, None] * n_hat[:, None, :]
-        h_kappa = scale[:, None, None] * (dd_energy[:, None, None] * nn
-                                          + (d_energy / norm_safe)[:, None, None] * (eye - nn) + 2 * p.floppy * eye)
+        h_kappa = scale[:, None, None] * (dd_energy[:, None, None] * nn + (d_energy / norm_safe)[:, None, None]
+                                          * (eye - nn) + 2 * p.band_stiffness * eye)
         w = np.array([1.0, -2.0, 1.0])
         bend_blocks = (np.outer(w, w).ravel()[None, :, None, None] * h_kappa[:, None]).ravel()
         diagonal = np.zeros((self.node_count, 3))
