@@ -155,3 +155,24 @@ def test_a_taut_weightless_net_stays_flat():
     net = NetSolver(5, 6, PINNED, 37.0, NetParameters(gravity=0.0))
     shape = net.solve(np.full((5, 6), 37.0))
     assert shape.iterations == 0 and np.all(shape.heights_mm == 0.0)
+
+
+def test_surface_model_starts_cold_after_a_failed_solve():
+    scene = load_scene(SCENES / "lattice_11x15_ball.yaml")
+    model = LatticeModel(scene)
+    model.command({"row1_centre": math.radians(50)})
+    surface = SurfaceModel(scene, "net")
+    surface.centres_m(model.cell_angles_rad)
+    assert surface.last is not None  # the next solve would start warm from here
+    real_solve, seen = surface.net.solve, []
+
+    def failing_once(*args, **kwargs):
+        seen.append(kwargs["previous"])
+        if len(seen) == 1:
+            raise NetSolverError("did not converge in 200 iterations")
+        return real_solve(*args, **kwargs)
+    surface.net.solve = failing_once
+    with pytest.raises(NetSolverError):
+        surface.centres_m(model.cell_angles_rad)
+    surface.centres_m(model.cell_angles_rad)
+    assert seen[0] is not None and seen[1] is None  # warm, then cold after the failure
