@@ -37,14 +37,11 @@ def test_expanded_centre_buckles_and_converges_with_energy_decreasing(pinned_net
     assert shape.heights_mm.min() < -10.0  # the 2 mm of extra pitch per centre cell goes out of plane, down
     # the free coordinates really are in equilibrium: a small random move raises the energy
     rng = np.random.default_rng(1)
-    bar, bend = pinned_net.rest_lengths(_bump())
-    X = pinned_net.frame_mm.copy()
-    X[:99] = shape.positions_mm.reshape(-1, 3)
-    base = pinned_net._terms(X, bar, bend, False)[0]
+    base = pinned_net.energy(_bump(), shape.positions_mm)
+    assert base == pytest.approx(shape.energy, rel=1e-12)
     for _ in range(5):
-        moved = X.copy()
-        moved.ravel()[pinned_net.free] += 1e-3 * rng.standard_normal(pinned_net.free.sum())
-        assert pinned_net._terms(moved, bar, bend, False)[0] > base
+        moved = shape.positions_mm + 1e-3 * rng.standard_normal(shape.positions_mm.shape)
+        assert pinned_net.energy(_bump(), moved) > base  # held nodes stay on the frame
 
 
 def test_symmetric_scene_gives_a_symmetric_shape():

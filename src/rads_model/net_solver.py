@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Optional
+from typing import Mapping, NamedTuple, Optional
 
 import numpy as np
 
@@ -99,6 +99,15 @@ class NetShape:
     @property
     def heights_mm(self) -> np.ndarray:
         return self.positions_mm[..., 2]
+
+
+class _Rest(NamedTuple):
+    bar_rest: np.ndarray  # mm
+    bar_weight: np.ndarray  # stiffness / rest^2 per bar
+    bend_scale: np.ndarray  # 1 / rest^2 per bend
+    band: np.ndarray  # |k| at the dead band's edge, mm
+    width: np.ndarray  # the cubic onset's width, mm
+    safe_width: np.ndarray  # width, never 0 (no division by zero without a band)
 
 
 def _pairs(*groups: np.ndarray) -> np.ndarray:
@@ -200,50 +209,60 @@ class NetSolver:
         self._size = size
         self._banded = BandedCholesky(self._indices, self._indptr, size)
 
-    def _scatter(self, elements: np.ndarray, per_node: tuple) -> np.ndarray:
-        """Sum per-element node vectors into an (nodes, 3) array."""
-        ids = (3 * elements.T[:, :, None] + np.arange(3)).ravel()
-        total = np.bincount(ids, weights=np.stack(per_node).ravel(), minlength=3 * self.node_count)
-        return total.reshape(-1, 3)
+        # gradient scatter: bar ends (a, b), then bend nodes (a, m, b), each with 3 coordinates
+        self._gradient_ids = np.concatenate([(3 * self._bars.T[:, :, None] + np.arange(3)).ravel(),
+                                             (3 * self._bends.T[:, :, None] + np.arange(3)).ravel()])
+        p = self.parameters
+        self._bar_weights = np.concatenate([np.full(len(self._row_bars) + len(self._col_bars), p.stretch),
+                                            np.full(len(self._diagonals), p.stretch * p.shear)])
 
     # -- energy, gradient, Hessian -------------------------------------------------------
-    def _terms(self, X: np.ndarray, bar_rest: np.ndarray, bend_rest: np.ndarray, hessian: bool):
+    def _rest(self, pitch_mm: np.ndarray) -> _Rest:
+        """Per-solve constants from the pitch: rest lengths and the bend band."""
+        bar_rest, bend_rest = self.rest_lengths(pitch_mm)
+        band = 2 * bend_rest * math.sin(self.parameters.dead_band_rad / 2)
+        return _Rest(bar_rest, self._bar_weights / bar_rest ** 2, 1.0 / bend_rest ** 2, band, SMOOTHING * band,
+                     np.maximum(SMOOTHING * band, 1e-300))
+
+    def energy(self, pitch_mm: np.ndarray, positions_mm: np.ndarray) -> float:
+        """The net's energy for a pitch and (rows, cols, 3) node positions (held nodes at the frame)."""
+        X = self.frame_mm.copy()
+        X[: self.rows * self.cols] = np.where(self.free[: 3 * self.rows * self.cols].reshape(-1, 3),
+                                              np.asarray(positions_mm, dtype=float).reshape(-1, 3),
+                                              X[: self.rows * self.cols])
+        return self._terms(X, self._rest(pitch_mm), False)[0]
+
+    def _terms(self, X: np.ndarray, rest: _Rest, hessian: bool):
         """Energy, gradient and (if ``hessian``) the free-free Hessian's CSC values: the exact
         Hessian and a function giving its convex part, which leaves out the negative geometric
         stiffness of compressed bars.
         """
         p = self.parameters
-        weights = np.concatenate([np.full(len(self._row_bars) + len(self._col_bars), p.stretch),
-                                  np.full(len(self._diagonals), p.stretch * p.shear)])
         d = X[self._bars[:, 1]] - X[self._bars[:, 0]]
-        length = np.linalg.norm(d, axis=1)
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
         length_safe = np.maximum(length, 1e-12)
         u = d / length_safe[:, None]
-        strain = (length - bar_rest) / bar_rest
-        energy = float(np.sum(weights * strain ** 2))
-        force = (2 * weights * strain / bar_rest)[:, None] * u  # dE/dx_b
-        gradient = self._scatter(self._bars, (-force, force))
+        stretch = length - rest.bar_rest
+        energy = float(rest.bar_weight @ stretch ** 2)
+        force = (2 * rest.bar_weight * stretch)[:, None] * u  # dE/dx_b
 
         a, m, b = self._bends.T
         kappa = X[a] - 2 * X[m] + X[b]
-        norm = np.linalg.norm(kappa, axis=1)
+        norm = np.sqrt(np.einsum("ij,ij->i", kappa, kappa))
         norm_safe = np.maximum(norm, 1e-12)
-        scale = 1.0 / bend_rest ** 2
-        band = 2 * bend_rest * math.sin(p.dead_band_rad / 2)
         # (|k| - c)_+^2 with a cubic onset over the first SMOOTHING * c beyond the band: C2, so
         # Newton converges fast where bends sit at the band edge; flat (no cone) at k = 0
-        over = norm - band
-        width = SMOOTHING * band
+        over = norm - rest.band
+        width, safe_width = rest.width, rest.safe_width
         onset = (over > 0) & (over < width)
         beyond = over >= width
-        safe_width = np.maximum(width, 1e-300)
         bend_energy = np.where(beyond, over ** 2 - width * over + width ** 2 / 3,
                                np.where(onset, over ** 3 / (3 * safe_width), 0.0))
         d_energy = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
-        dd_energy = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
-        energy += float(np.sum(scale * (bend_energy + p.band_stiffness * norm ** 2)))
-        g_kappa = (scale * (d_energy / norm_safe + 2 * p.band_stiffness))[:, None] * kappa
-        gradient += self._scatter(self._bends, (g_kappa, -2 * g_kappa, g_kappa))
+        energy += float(rest.bend_scale @ (bend_energy + p.band_stiffness * norm ** 2))
+        g_kappa = (rest.bend_scale * (d_energy / norm_safe + 2 * p.band_stiffness))[:, None] * kappa
+        per_node = np.concatenate([-force, force, g_kappa, -2 * g_kappa, g_kappa]).ravel()
+        gradient = np.bincount(self._gradient_ids, weights=per_node, minlength=3 * self.node_count).reshape(-1, 3)
 
         z = X[:, 2]
         energy += p.gravity * float(np.sum(z[: self.rows * self.cols]))
@@ -259,13 +278,14 @@ class NetSolver:
 
         eye = np.eye(3)
         uu = u[:, :, None] * u[:, None, :]
-        tension = 1.0 - bar_rest / length_safe  # < 0 in compression: may make the Hessian indefinite
-        stiffness = (2 * weights / bar_rest ** 2)[:, None, None]
+        tension = 1.0 - rest.bar_rest / length_safe  # < 0 in compression: may make the Hessian indefinite
+        stiffness = 2 * rest.bar_weight[:, None, None]
+        dd_energy = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
 
         n_hat = kappa / norm_safe[:, None]
         nn = n_hat[:, :, None] * n_hat[:, None, :]
-        h_kappa = scale[:, None, None] * (dd_energy[:, None, None] * nn + (d_energy / norm_safe)[:, None, None]
-                                          * (eye - nn) + 2 * p.band_stiffness * eye)
+        h_kappa = rest.bend_scale[:, None, None] * (dd_energy[:, None, None] * nn + 2 * p.band_stiffness * eye
+                                                    + (d_energy / norm_safe)[:, None, None] * (eye - nn))
         w = np.array([1.0, -2.0, 1.0])
         bend_blocks = (np.outer(w, w).ravel()[None, :, None, None] * h_kappa[:, None]).ravel()
         diagonal = np.zeros((self.node_count, 3))
@@ -307,7 +327,7 @@ class NetSolver:
         """
         if not (math.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
-        bar_rest, bend_rest = self.rest_lengths(pitch_mm)
+        rest = self._rest(pitch_mm)
         X = self.frame_mm.copy()
         if previous is not None:
             if previous.positions_mm.shape != (self.rows, self.cols, 3):
@@ -325,7 +345,7 @@ class NetSolver:
                 raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
             X[self._held, 2] = held
         free = self._free_index
-        energy, gradient, _ = self._terms(X, bar_rest, bend_rest, False)
+        energy, gradient, _ = self._terms(X, rest, False)
         energies = [energy]
         try_exact, previous_force = True, math.inf
         reuse = None  # the last positive definite factorization, kept while it keeps converging fast
@@ -341,14 +361,14 @@ class NetSolver:
                 break
             if reuse is not None and max_force > REUSE_BELOW * previous_force:
                 reuse = None  # the old factorization no longer converges fast enough
-            accepted = self._line_search(X, reuse(-g), g, energy, bar_rest, bend_rest, halvings=2) if reuse else None
+            accepted = self._line_search(X, reuse(-g), g, energy, rest, halvings=2) if reuse else None
             if accepted is None:
                 reuse = None
-                hessian, convex_part = self._terms(X, bar_rest, bend_rest, True)[2]
+                hessian, convex_part = self._terms(X, rest, True)[2]
                 if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
                     solve = self._banded.factor(hessian)
                     if solve is not None:
-                        accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
+                        accepted = self._line_search(X, solve(-g), g, energy, rest)
                         reuse = solve if accepted is not None else None
                 if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
                     convex = convex_part()
@@ -359,7 +379,7 @@ class NetSolver:
                                                  f"(largest force {max_force:.3g})")
                         solve = self._banded.factor(convex, shift * scale)
                         if solve is not None:
-                            accepted = self._line_search(X, solve(-g), g, energy, bar_rest, bend_rest)
+                            accepted = self._line_search(X, solve(-g), g, energy, rest)
                         shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
                     try_exact = max_force < EXACT_BELOW * previous_force
                 else:
@@ -370,7 +390,7 @@ class NetSolver:
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
 
-    def _line_search(self, X, step, g, energy, bar_rest, bend_rest, halvings: int = 30):
+    def _line_search(self, X, step, g, energy, rest: _Rest, halvings: int = 30):
         """(positions, energy, gradient) after a step along ``step`` that lowers the energy, or None."""
         longest = float(np.abs(step).max()) if np.isfinite(step).all() else math.inf
         if longest > self._max_step_mm:  # trust region: no node moves more than a fraction of a cell per step
@@ -382,7 +402,7 @@ class NetSolver:
         for _ in range(halvings + 1):
             trial = X.copy()
             trial.ravel()[self._free_index] += t * step
-            trial_energy, trial_gradient, _ = self._terms(trial, bar_rest, bend_rest, False)
+            trial_energy, trial_gradient, _ = self._terms(trial, rest, False)
             # Armijo sufficient decrease, with room for round-off once the forces are tiny
             if math.isfinite(trial_energy) and trial_energy <= energy + 1e-4 * t * slope + ROUNDOFF * abs(energy):
                 return trial, trial_energy, trial_gradient
