@@ -346,14 +346,22 @@ def cmd_validate(args) -> int:
 
 
 def cmd_design(args) -> int:
+    scene = load_scene(args.scene)
+    if scene.locks:
+        if scene.boundary.end_to_end_mm is None:
+            raise UsageError(f"{args.scene}: boundary.end_to_end_mm: lock design needs the held end-to-end length")
+        return _design_locks(args, scene)
+    if scene.expanding_actuators:
+        return _design_servos(args, scene)
+    raise UsageError(f"{args.scene}: neither locks nor expanding servos to design with")
+
+
+def _design_locks(args, scene) -> int:
     import dataclasses as dc
 
     from rads_model.design import LOCK_CROWNS_DEG, design_locks, read_target
     from rads_model.row_model import load_parameters
 
-    scene = load_scene(args.scene)
-    if scene.boundary.end_to_end_mm is None:
-        raise UsageError(f"{args.scene}: boundary.end_to_end_mm: design needs the held end-to-end length")
     parameters = load_parameters(args.params)
     columns = sorted({lock.cell[1] for lock in scene.locks}) or list(parameters.lock_columns)
     parameters = dc.replace(parameters, cells=scene.lattice.cols, lock_columns=tuple(columns))
@@ -367,27 +375,61 @@ def cmd_design(args) -> int:
     print("column  lock [deg]")
     for column, angle in sorted(design.locks_deg.items()):
         print(f"{column:>6}  {angle:g}")
-    print(f"predicted conformity at the cell centres: RMS {design.rms_mm:.2f} mm, max {design.max_mm:.2f} mm "
-          f"({design.solves} forward solves, {seconds:.2f} s)")
+    _print_conformity(design.rms_mm, design.max_mm, design.solves, seconds)
     if args.out:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axis = plt.subplots(figsize=(8, 3.2))
-        axis.plot(along, height, "k--", label="target")
-        axis.plot(design.shape.x_mm, design.shape.y_mm, "o-", label="predicted row (cell centres)")
-        axis.set_xlabel("along the chord [mm]")
-        axis.set_ylabel("height [mm]")
-        axis.set_aspect("equal", adjustable="datalim")
-        axis.set_title(f"{Path(args.target).name}: RMS {design.rms_mm:.2f} mm, max {design.max_mm:.2f} mm")
-        axis.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.out, dpi=110)
-        plt.close(fig)
-        print(f"wrote {args.out}")
+        _plot_design(args, [(along, height, "k--", "target"),
+                            (design.shape.x_mm, design.shape.y_mm, "o-", "predicted row (cell centres)")],
+                     design.rms_mm, design.max_mm)
     return 0
+
+
+def _design_servos(args, scene) -> int:
+    from rads_model.design import read_target
+    from rads_model.servo_design import design_servos, profile_target
+    from rads_model.surface import net_for_scene
+
+    frame = net_for_scene(scene).frame_mm[: scene.lattice.cols, 0]
+    span = float(frame.max() - frame.min())
+    along, height = read_target(args.target, span)
+    started = time.perf_counter()
+    design = design_servos(scene, profile_target(along, height))
+    seconds = time.perf_counter() - started
+    print(f"target {args.target} on {scene.name} (along x, {span:g} mm, every row), servos within their limits")
+    print("servo            angle [deg]")
+    for name, angle in design.servo_deg.items():
+        print(f"{name:<16} {angle:7.2f}")
+    _print_conformity(design.rms_mm, design.max_mm, design.solves, seconds)
+    if args.out:
+        x = design.shape.positions_mm[..., 0]
+        curves = [(along + x.min(), height, "k--", "target")]
+        curves += [(x[r], design.shape.heights_mm[r], "-", f"row {r}") for r in range(scene.lattice.rows)]
+        _plot_design(args, curves, design.rms_mm, design.max_mm)
+    return 0
+
+
+def _print_conformity(rms_mm: float, max_mm: float, solves: int, seconds: float) -> None:
+    print(f"predicted conformity at the cell centres: RMS {rms_mm:.2f} mm, max {max_mm:.2f} mm "
+          f"({solves} forward solves, {seconds:.2f} s)")
+
+
+def _plot_design(args, curves, rms_mm: float, max_mm: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axis = plt.subplots(figsize=(8, 3.2))
+    for x, y, style, label in curves:
+        axis.plot(x, y, style, label=label, lw=1)
+    axis.set_xlabel("along x [mm]")
+    axis.set_ylabel("height [mm]")
+    axis.set_aspect("equal", adjustable="datalim")
+    axis.set_title(f"{Path(args.target).name}: RMS {rms_mm:.2f} mm, max {max_mm:.2f} mm")
+    axis.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    plt.close(fig)
+    print(f"wrote {args.out}")
 
 
 def _positive_float(text: str) -> float:
@@ -516,12 +558,15 @@ def build_parser() -> argparse.ArgumentParser:
     fit_strand.set_defaults(handler=cmd_fit_strand)
 
     design = commands.add_parser(
-        "design", help="choose lock angles so a row conforms to a target profile",
-        description="Inverse design through the forward row solver: pick a lock crown per locked column of the "
-                    "scene so the predicted row matches the target (NACA .dat, upper surface, or an x y polyline "
-                    "in mm); print the angles and the predicted RMS/max error, optionally plot.")
+        "design", help="choose lock or servo angles so the surface conforms to a target profile",
+        description="Inverse design through the forward model, for a target profile (NACA .dat, upper surface, or "
+                    "an x y polyline in mm).  A scene with locks: one lock crown per locked column so the predicted "
+                    "row matches (row solver).  A scene with expanding servos and no locks: servo angles within "
+                    "their limits so the lattice net's skin matches the profile along x on every row.  Prints the "
+                    "angles and the predicted RMS/max error, optionally plots.")
     design.add_argument("--target", required=True, help="NACA .dat file or x y polyline (mm)")
-    design.add_argument("--scene", required=True, help="scene with locks and boundary.end_to_end_mm")
+    design.add_argument("--scene", required=True,
+                        help="scene with locks and boundary.end_to_end_mm, or with expanding servos")
     design.add_argument("--params", default=str(DEFAULT_ROW_PARAMETERS),
                         help="row parameter file (default: params/row_v1.yaml)")
     design.add_argument("--crowns", help="available lock angles in deg, comma separated (default: 22..48 set)")

@@ -1,0 +1,61 @@
+"""Inverse design of servo angles through the lattice net."""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import SCENES
+from rads_model.lattice_model import LatticeModel
+from rads_model.scene import load_scene
+from rads_model.servo_design import ServoDesignError, design_servos, profile_target
+from rads_model.surface import net_for_scene, pitch_mm
+
+BALL = SCENES / "lattice_11x15_ball.yaml"
+
+
+def test_a_reachable_height_map_is_recovered():
+    scene = load_scene(BALL)
+    wanted = {"row1_left": 48.0, "row1_centre": 40.0, "row1_right": 20.0, "row0_centre": 35.0}
+    model = LatticeModel(scene)
+    model.command({name: math.radians(angle) for name, angle in wanted.items()})
+    goal = net_for_scene(scene).solve(pitch_mm(scene, model.cell_angles_rad)).heights_mm
+    design = design_servos(scene, lambda _x, _y: goal)
+    assert design.rms_mm < 0.5
+    for name, angle in wanted.items():
+        assert design.servo_deg[name] == pytest.approx(angle, abs=1.0)
+    lower, upper = scene.expanding_limits_deg(scene.actuator("row1_left"))
+    assert all(lower <= angle <= upper for angle in design.servo_deg.values())
+
+
+def test_profile_target_is_the_same_on_every_row():
+    target = profile_target(np.array([0.0, 100.0]), np.array([0.0, -10.0]))
+    x = np.array([[50.0, 150.0], [60.0, 150.0]])
+    heights = target(x, np.zeros_like(x))
+    # one frame for all rows: along x from the lattice's low-x side
+    assert heights[0, 0] == 0.0 and heights[0, 1] == pytest.approx(-10.0) and heights[1, 0] == pytest.approx(-1.0)
+
+
+def test_a_scene_without_servos_is_refused():
+    with pytest.raises(ServoDesignError, match="no expanding servos"):
+        design_servos(load_scene(SCENES / "strand_12.yaml"), lambda x, _y: np.zeros_like(x))
+
+
+def test_design_command_on_the_ball_bench(tmp_path):
+    dip = tmp_path / "dip.txt"  # a groove along x, deepest in the middle: what expanding servos can make
+    x = np.linspace(0.0, 530.0, 12)
+    dip.write_text("\n".join(f"{a:.1f} {-8.0 * math.sin(math.pi * a / 530.0):.3f}" for a in x))
+    png = tmp_path / "design.png"
+    result = subprocess.run([sys.executable, "-m", "rads.cli", "design", "--target", str(dip), "--scene", str(BALL),
+                             "--out", str(png)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    rms = float(re.search(r"RMS ([\d.]+) mm", result.stdout).group(1))
+    flat_rms = math.sqrt(np.mean([(8.0 * math.sin(math.pi * a / 530.0)) ** 2 for a in np.linspace(0, 530, 15)]))
+    assert rms < 0.9 * flat_rms  # better than leaving the servos where they start (the flat skin)
+    assert len(re.findall(r"^row\d_\w+\s+[\d.]+$", result.stdout, re.M)) == 9
+    assert png.read_bytes()[:4] == b"\x89PNG"
