@@ -149,6 +149,11 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except NodeFailure as error:
         rclpy.logging.get_logger("rads").fatal(str(error))
         return 1
+    except RuntimeError:
+        # rclpy can fail to take a message that raced the context's shutdown (SIGINT/SIGTERM):
+        # the node is stopping anyway; anything else while the context is up is a real error
+        if rclpy.ok():
+            raise
     except ValueError as error:  # invalid parameter, scene or sequence: already a clear message
         rclpy.logging.get_logger("rads").fatal(str(error))
         return 2
