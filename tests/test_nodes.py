@@ -135,14 +135,15 @@ def test_latest_worker_runs_the_newest_item_and_drops_the_rest():
 
     from rads_model.ros_support import LatestWorker
 
-    done, release = [], threading.Event()
+    done, started, release = [], threading.Event(), threading.Event()
 
     def job(item):
+        started.set()
         release.wait(5)
         done.append(item)
     worker = LatestWorker(job, "test")
     worker.submit(0)  # starts at once, then blocks on release
-    time.sleep(0.1)
+    assert started.wait(5)
     for item in range(1, 6):
         worker.submit(item)  # each replaces the one before: only 5 survives
     release.set()
