@@ -21,4 +21,4 @@ locks:
   - {cell: [3, 7], angle_deg: 30.0}
   - {cell: [3, 8], angle_deg: 40.0}
   - {cell: [3, 9], angle_deg: 45.0}
-boundary: {x_min: pinned, x_max: pinned, y_min: free, y_max: free, end_to_end_mm: 384.0}
+boundary: {x_min: pinned, x_max: pinned, y_min: free, y_max: free, end_to_end_mm: 384.0, table: true}

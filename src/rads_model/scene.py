@@ -110,6 +110,24 @@ class CellGeometry:
 
 
 @dataclass(frozen=True)
+class PitchLaw:
+    """Cell pitch [mm] = at_unit_dilation_mm + gain_mm * (alpha - 1) (the paper: L + 10 (alpha - 1))."""
+
+    at_unit_dilation_mm: Optional[float] = None  # default: the cell side L
+    gain_mm: float = 10.0
+
+    def __post_init__(self):
+        if self.at_unit_dilation_mm is not None:
+            _require(self.at_unit_dilation_mm > 0, "at_unit_dilation_mm",
+                     f"must be > 0, got {self.at_unit_dilation_mm}")
+        _require(math.isfinite(self.gain_mm), "gain_mm", f"must be finite, got {self.gain_mm}")
+
+    def pitch_mm(self, alpha, side_mm: float):
+        base = side_mm if self.at_unit_dilation_mm is None else self.at_unit_dilation_mm
+        return base + self.gain_mm * (np.asarray(alpha, dtype=float) - 1.0)
+
+
+@dataclass(frozen=True)
 class AngleLaw:
     """theta[deg] = slope_deg * alpha + offset_deg (the paper: 70 alpha - 60)."""
 
@@ -179,6 +197,7 @@ class Boundary:
     y_min: BoundaryKind = "free"
     y_max: BoundaryKind = "free"
     end_to_end_mm: Optional[float] = None
+    table: bool = False  # the lattice rests on a table at the level of its held sides
 
     def __post_init__(self):
         if self.end_to_end_mm is not None:
@@ -288,6 +307,7 @@ class Scene:
     cell: CellGeometry
     description: str = "-"
     angle_law: AngleLaw = field(default_factory=AngleLaw)
+    pitch_law: PitchLaw = field(default_factory=PitchLaw)
     actuators: tuple[Actuator, ...] = ()
     locks: tuple[Lock, ...] = ()
     boundary: Boundary = field(default_factory=Boundary)

@@ -1,9 +1,9 @@
-"""Cell-centre positions of the surface from the cell angles (fast geometric level).
+"""The surface at a chosen fidelity level: cell-centre positions from the cell angles.
 
-The geometric estimate lays cells out in the plane with the paper's pitch law,
-pitch = L + 10 mm (alpha - 1), accumulated along rows and columns, and lifts
-cells driven by linear stages to their stage height.  It is the cheapest
-fidelity level; it has no gravity, bending or boundary mechanics.
+The geometric level lays cells out in the plane with the scene's pitch law (by default
+the paper's, pitch = L + 10 mm (alpha - 1)), accumulated along rows and columns, and
+lifts cells driven by linear stages to their stage height: no gravity, bending or
+boundary mechanics.  The net levels solve the lattice net (``net_solver``).
 """
 
 from __future__ import annotations
@@ -14,14 +14,10 @@ from .net_solver import NetParameters, NetSolver
 from .relations import bend_limit_rad
 from .scene import Scene
 
-#: The paper's pitch growth per unit of dilation, metres.
-PITCH_GAIN_M = 0.010
-
 
 def cell_centres_m(scene: Scene, cell_angles_rad: np.ndarray, stage_heights_m: dict | None = None) -> np.ndarray:
     """(rows, cols, 3) cell centres in the lattice frame (x along columns, y along rows, z up), metres."""
-    alpha = np.asarray(scene.angle_law.alpha(cell_angles_rad), dtype=float)
-    pitch = scene.cell.side_m + PITCH_GAIN_M * (alpha - 1.0)
+    pitch = pitch_mm(scene, cell_angles_rad) * 1e-3
     # A cell's centre sits half its own pitch past the end of the previous cells.
     x = np.cumsum(pitch, axis=1) - pitch / 2
     y = np.cumsum(pitch, axis=0) - pitch / 2
@@ -36,19 +32,21 @@ def cell_centres_m(scene: Scene, cell_angles_rad: np.ndarray, stage_heights_m: d
 #: force tolerance, and the net solved tight.
 FIDELITIES = ("geometric", "net_coarse", "net")
 NET_TOLERANCE = {"net_coarse": 1e-4, "net": 1e-8}
+#: Height of the dome a net on a table starts from when it starts cold, mm.
+TABLE_START_MM = 20.0
 
 
 def pitch_mm(scene: Scene, cell_angles_rad: np.ndarray) -> np.ndarray:
-    """Per-cell pitch from the cell angles (the paper's law), mm."""
-    alpha = np.asarray(scene.angle_law.alpha(cell_angles_rad), dtype=float)
-    return scene.cell.side_mm + PITCH_GAIN_M * 1e3 * (alpha - 1.0)
+    """Per-cell pitch from the cell angles (the scene's pitch law; by default the paper's), mm."""
+    return scene.pitch_law.pitch_mm(scene.angle_law.alpha(cell_angles_rad), scene.cell.side_mm)
 
 
 def net_for_scene(scene: Scene, parameters: NetParameters | None = None) -> NetSolver:
     """The net of a scene: its boundary, its frame at the initial cell angle, its linear stages."""
     if parameters is None:
         parameters = NetParameters(dead_band_rad=float(bend_limit_rad(scene.cell.backlash_mm,
-                                                                      scene.cell.thickness_mm)))
+                                                                      scene.cell.thickness_mm)),
+                                   floor_mm=0.0 if scene.boundary.table else None)
     boundary = scene.boundary
     frame = float(pitch_mm(scene, np.array(scene.cell.initial_angle_rad)))
     stages = tuple(a.cell for a in scene.actuators if a.kind == "linear")
@@ -78,5 +76,15 @@ class SurfaceModel:
         heights = [1e3 * (stage_heights_m or {}).get(name, 0.0) for name in self._stages]
         previous, self.last = self.last, None
         self.last = self.net.solve(pitch_mm(self.scene, cell_angles_rad), previous=previous,
+                                   start_heights_mm=None if previous else self._cold_start_mm(),
                                    held_heights_mm=heights, tolerance=NET_TOLERANCE[self.fidelity])
         return self.last.positions_mm * 1e-3
+
+    def _cold_start_mm(self) -> np.ndarray | None:
+        """On a table, start from a low dome: the flat, compressed net is a saddle the table props up."""
+        if not self.scene.boundary.table:
+            return None
+        rows, cols = self.scene.lattice.rows, self.scene.lattice.cols
+        across = np.sin(np.pi * (np.arange(rows) + 1) / (rows + 1)) if rows > 1 else np.ones(1)
+        along = np.sin(np.pi * np.arange(cols) / max(cols - 1, 1))
+        return TABLE_START_MM * np.outer(across, along)
