@@ -105,3 +105,10 @@ def test_rads_emulate_serves_a_device_until_interrupted(tmp_path):
         assert process.wait(timeout=10) == 0
         process.stdout.close()
     assert not link.exists()
+
+
+def test_the_command_line_offers_the_surface_levels_the_model_has():
+    from rads.cli_common import FIDELITIES
+    from rads_model.surface import FIDELITIES as MODEL_FIDELITIES
+
+    assert FIDELITIES == MODEL_FIDELITIES

@@ -14,21 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from rads_model.lattice_model import LatticeModel
 from rads_model.report import grid_table, pinned_marks, state_summary
 from rads_model.scene import Lock, load_scene
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
-FIDELITIES = ("geometric", "net_coarse", "net")  # rads_model.surface.FIDELITIES, without importing scipy here
-DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
-DEFAULT_STRAND_PARAMETERS = PROJECT_ROOT / "params" / "strand_v1.yaml"
-
-
-class UsageError(ValueError):
-    """A malformed command-line value."""
+from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
+from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
 
 
 def _parse_assignments(spec: str) -> dict[str, float]:
@@ -211,237 +202,6 @@ def cmd_emulate(args) -> int:
     return 0
 
 
-def _profiles(directory: Path) -> dict:
-    from rads_model.captures import chord_profile, read_motive_csv
-
-    files = sorted(Path(directory).glob("*.csv"))
-    if not files:
-        raise UsageError(f"{directory}: no .csv captures")
-    profiles = {}
-    for path in files:
-        capture = read_motive_csv(path)
-        profiles[capture.name] = chord_profile(capture.name, capture.mean_markers_mm)
-    return profiles
-
-
-def cmd_fit_row(args) -> int:
-    from rads_model.row_model import fit_parameters, save_parameters, validate
-
-    profiles = _profiles(args.captures)
-    flat = profiles.get(args.flat)
-    if flat is None:
-        raise UsageError(f"--flat {args.flat}: no such capture in {args.captures}")
-    missing = [n for n in args.fit if n not in profiles]
-    if missing:
-        raise UsageError(f"--fit: no capture named {', '.join(missing)} in {args.captures}")
-    flat_pitch = flat.arc_mm / (len(flat.along_mm) - 1)
-    lines = []
-    if args.leave_one_out:
-        if len(args.fit) < 3:
-            raise UsageError("--leave-one-out needs at least 3 captures in --fit")
-        print(f"leave-one-out over {len(args.fit)} captures (each held out, fitted on the others):", flush=True)
-        print(f"{'held out':<34} {'rms mm':>7} {'max mm':>7} {'arc %':>6}   fitted gain / clamp / gravity", flush=True)
-        scores = []
-        for held in args.fit:
-            others = [n for n in args.fit if n != held]
-            fold = fit_parameters(profiles, others, flat_pitch)
-            row = validate({held: profiles[held]}, fold).rows[0]["model"]
-            scores.append(row)
-            line = (f"{held:<34} {row['rms_mm']:7.2f} {row['max_mm']:7.2f} {row['arc_pct']:6.2f}   "
-                    f"{fold.pitch_gain_mm_per_deg:.4f} mm/deg / {fold.clamp_start_deg:.2f} deg / "
-                    f"{fold.gravity_per_mm:.3g} 1/mm")
-            print(line, flush=True)
-            lines.append(line)
-        summary = (f"leave-one-out: mean RMS {np.mean([r['rms_mm'] for r in scores]):.2f} mm, "
-                   f"worst max {np.max([r['max_mm'] for r in scores]):.2f} mm")
-        print(summary, flush=True)
-        lines.append(summary)
-    print(f"flat pitch {flat_pitch:.3f} mm from {args.flat}; fitting on {', '.join(args.fit)} ...", file=sys.stderr)
-    parameters = fit_parameters(profiles, args.fit, flat_pitch)
-    report = validate({n: profiles[n] for n in args.fit}, parameters)
-    header = "\n".join([f"Row model parameters, fitted by: rads fit-row --captures {args.captures} --flat {args.flat} "
-                        f"--fit {' '.join(args.fit)}{' --leave-one-out' if args.leave_one_out else ''}",
-                        "fit RMS per capture (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
-                                                             for r in report.rows), *lines])
-    save_parameters(parameters, args.out, header)
-    print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, start clamp "
-          f"{parameters.clamp_start_deg:.2f} deg, gravity/bending {parameters.gravity_per_mm:.3g} 1/mm")
-    return 0
-
-
-def _strand_profiles(path: Path) -> dict:
-    from rads_model.captures import read_markerxyz
-    from rads_model.strand_model import strand_profile
-
-    return {name.removesuffix(".csv"): strand_profile(name, markers)
-            for name, markers in read_markerxyz(path).items()}
-
-
-def cmd_fit_strand(args) -> int:
-    from rads_model.strand_model import fit_strand, save_strand_parameters, validate_strand
-
-    profiles = _strand_profiles(args.strand)
-    missing = [n for n in args.fit if n not in profiles]
-    if missing:
-        raise UsageError(f"--fit: no state named {', '.join(missing)} in {args.strand}")
-    print(f"fitting on {len(args.fit)} states of {args.strand} ...", file=sys.stderr)
-    parameters = fit_strand(profiles, args.fit)
-    report = validate_strand({n: profiles[n] for n in args.fit}, parameters)
-    header = "\n".join([f"Strand parameters, fitted by: rads fit-strand --strand {args.strand} --fit {' '.join(args.fit)}",
-                        "fit RMS per state (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
-                                                            for r in report.rows)])
-    save_strand_parameters(parameters, args.out, header)
-    print(f"wrote {args.out}: flat pitch {parameters.flat_pitch_mm:.2f} mm, gain {parameters.pitch_gain_mm_per_deg:.4f} "
-          f"mm/deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm")
-    return 0
-
-
-def cmd_validate(args) -> int:
-    import dataclasses as dc
-
-    if args.strand:
-        from rads_model.strand_model import load_strand_parameters, validate_strand
-
-        params_path = args.params or DEFAULT_STRAND_PARAMETERS
-        parameters = load_strand_parameters(params_path)
-        report = validate_strand(_strand_profiles(args.strand), parameters)
-    else:
-        from rads_model.row_model import load_parameters, validate
-
-        params_path = args.params or DEFAULT_ROW_PARAMETERS
-        parameters = load_parameters(params_path)
-        if args.flat_pitch_mm:
-            parameters = dc.replace(parameters, flat_pitch_mm=args.flat_pitch_mm)
-        profiles = _profiles(args.captures)
-        fitting = []
-        if args.reference:
-            reference = _profiles(args.reference)
-            fitting = [reference[n] for n in parameters.fitted_on if n in reference]
-        report = validate(profiles, parameters, fitting)
-    if args.json:
-        print(json.dumps({"captures": [dict(r["model"], in_fit=r["in_fit"], paper_baseline=r["paper"],
-                                            mean_baseline=r["mean"]) for r in report.rows],
-                          "summary": report.summary()}))
-        return 0
-    print(f"parameters {params_path} (fitted on {', '.join(parameters.fitted_on) or '-'})")
-    state = " state" if args.strand else ""
-    print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6}{state} | {'paper rms':>9} | "
-          f"{'mean rms':>8}")
-    for r in report.rows:
-        m, p, b = r["model"], r["paper"], r["mean"]
-        mean_text = f"{b['rms_mm']:8.2f}" if b else f"{'-':>8}"
-        matched = f" {m['state_rank'] + 1:>2}/{m['states']}" if args.strand else ""
-        print(f"{r['name']:<34} {'fit' if r['in_fit'] else 'test':<5} {m['rms_mm']:7.2f} {m['max_mm']:7.2f} "
-              f"{m['arc_pct']:6.2f}{matched} | {p['rms_mm']:9.2f} | {mean_text}")
-    if args.strand:
-        print("state: energy rank of the nearest predicted stable state / stable states found")
-    summary = report.summary()
-    print(f"over the {summary['held_out']} captures not used for fitting:")
-    for key in ("model", "paper_baseline", "mean_baseline"):
-        if summary[key]:
-            print(f"{key:<15} mean RMS {summary[key]['mean_rms_mm']:.2f} mm, worst max {summary[key]['worst_max_mm']:.2f} mm")
-    if report.skipped:
-        print(f"skipped (locks unknown from the name): {', '.join(report.skipped)}")
-    return 0
-
-
-def cmd_design(args) -> int:
-    scene = load_scene(args.scene)
-    if scene.locks:
-        if scene.boundary.end_to_end_mm is None:
-            raise UsageError(f"{args.scene}: boundary.end_to_end_mm: lock design needs the held end-to-end length")
-        return _design_locks(args, scene)
-    if scene.expanding_actuators:
-        return _design_servos(args, scene)
-    raise UsageError(f"{args.scene}: neither locks nor expanding servos to design with")
-
-
-def _design_locks(args, scene) -> int:
-    import dataclasses as dc
-
-    from rads_model.design import LOCK_CROWNS_DEG, design_locks, read_target
-    from rads_model.row_model import load_parameters
-
-    parameters = load_parameters(args.params)
-    columns = sorted({lock.cell[1] for lock in scene.locks}) or list(parameters.lock_columns)
-    parameters = dc.replace(parameters, cells=scene.lattice.cols, lock_columns=tuple(columns))
-    chord = scene.boundary.end_to_end_mm
-    along, height = read_target(args.target, chord)
-    crowns = [float(c) for c in args.crowns.split(",")] if args.crowns else LOCK_CROWNS_DEG
-    started = time.perf_counter()
-    design = design_locks(parameters, along, height, chord, crowns)
-    seconds = time.perf_counter() - started
-    print(f"target {args.target} on {scene.name} (chord {chord:g} mm), lock crowns {', '.join(f'{c:g}' for c in crowns)}")
-    print("column  lock [deg]")
-    for column, angle in sorted(design.locks_deg.items()):
-        print(f"{column:>6}  {angle:g}")
-    _print_conformity(design.rms_mm, design.max_mm, design.solves, seconds)
-    if args.out:
-        _plot_design(args, [(along, height, "k--", "target"),
-                            (design.shape.x_mm, design.shape.y_mm, "o-", "predicted row (cell centres)")],
-                     design.rms_mm, design.max_mm)
-    return 0
-
-
-def _design_servos(args, scene) -> int:
-    from rads_model.design import read_target
-    from rads_model.servo_design import design_servos, profile_target
-    from rads_model.surface import net_for_scene
-
-    frame = net_for_scene(scene).frame_mm[: scene.lattice.cols, 0]
-    span = float(frame.max() - frame.min())
-    along, height = read_target(args.target, span)
-    started = time.perf_counter()
-    design = design_servos(scene, profile_target(along, height))
-    seconds = time.perf_counter() - started
-    print(f"target {args.target} on {scene.name} (along x, {span:g} mm, every row), servos within their limits")
-    print("servo            angle [deg]")
-    for name, angle in design.servo_deg.items():
-        print(f"{name:<16} {angle:7.2f}")
-    _print_conformity(design.rms_mm, design.max_mm, design.solves, seconds)
-    if args.out:
-        x = design.shape.positions_mm[..., 0]
-        curves = [(along + x.min(), height, "k--", "target")]
-        curves += [(x[r], design.shape.heights_mm[r], "-", f"row {r}") for r in range(scene.lattice.rows)]
-        _plot_design(args, curves, design.rms_mm, design.max_mm)
-    return 0
-
-
-def _print_conformity(rms_mm: float, max_mm: float, solves: int, seconds: float) -> None:
-    print(f"predicted conformity at the cell centres: RMS {rms_mm:.2f} mm, max {max_mm:.2f} mm "
-          f"({solves} forward solves, {seconds:.2f} s)")
-
-
-def _plot_design(args, curves, rms_mm: float, max_mm: float) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axis = plt.subplots(figsize=(8, 3.2))
-    for x, y, style, label in curves:
-        axis.plot(x, y, style, label=label, lw=1)
-    axis.set_xlabel("along x [mm]")
-    axis.set_ylabel("height [mm]")
-    axis.set_aspect("equal", adjustable="datalim")
-    axis.set_title(f"{Path(args.target).name}: RMS {rms_mm:.2f} mm, max {max_mm:.2f} mm")
-    axis.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
-    plt.close(fig)
-    print(f"wrote {args.out}")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rads", description="RADs surface stack: scenes, model, bench runs.")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -473,11 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "--kinematic runs the kinematic model alone (no ROS) and writes a heat map.")
     bench.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene YAML file (default: the 11x15 ball bench)")
     bench.add_argument("--out", help="run folder (default: runs/bench_<time>)")
-    bench.add_argument("--duration", type=_positive_float, default=20.0, help="seconds to run (default 20)")
+    bench.add_argument("--duration", type=positive_float, default=20.0, help="seconds to run (default 20)")
     bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     bench.add_argument("--kinematic", action="store_true", help="kinematic model only, no ROS")
-    bench.add_argument("--frequency", type=_positive_float, default=0.5, help="--kinematic wave frequency [Hz]")
-    bench.add_argument("--amplitude", type=_positive_float, default=18.0, help="--kinematic wave amplitude [deg]")
+    bench.add_argument("--frequency", type=positive_float, default=0.5, help="--kinematic wave frequency [Hz]")
+    bench.add_argument("--amplitude", type=positive_float, default=18.0, help="--kinematic wave amplitude [deg]")
     bench.set_defaults(handler=cmd_bench)
 
     launch = commands.add_parser(
@@ -490,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--driver", action="store_true", help="servo driver on the scene's servo bus")
     launch.add_argument("--port", help="serial port for --driver (overrides the scene)")
     launch.add_argument("--record", metavar="DIR", help="record a bag to DIR (must not exist)")
-    launch.add_argument("--duration", type=_positive_float, help="stop after S seconds (default: until Ctrl-C)")
+    launch.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     launch.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
@@ -502,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("bag", help="bag directory to create (must not exist)")
     record.add_argument("--topics", nargs="+", help="topics to record (default: the stack's topics)")
     record.add_argument("--scene", help="scene file to store in the bag")
-    record.add_argument("--duration", type=_positive_float, help="stop after S seconds (default: until Ctrl-C)")
+    record.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
     record.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
     record.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     record.set_defaults(handler=cmd_record)
@@ -544,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--params", help="parameter file (default: params/row_v1.yaml, or params/strand_v1.yaml "
                                            "with --strand)")
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
-    validate.add_argument("--flat-pitch-mm", type=_positive_float, help="flat pitch of this bench, if not the fitted one")
+    validate.add_argument("--flat-pitch-mm", type=positive_float, help="flat pitch of this bench, if not the fitted one")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
 

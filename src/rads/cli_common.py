@@ -1,0 +1,27 @@
+"""What the ``rads`` command modules share: project paths, defaults, argument types, usage errors."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
+FIDELITIES = ("geometric", "net_coarse", "net")  # rads_model.surface.FIDELITIES, without importing scipy here
+DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
+DEFAULT_STRAND_PARAMETERS = PROJECT_ROOT / "params" / "strand_v1.yaml"
+
+
+class UsageError(ValueError):
+    """A malformed command-line value."""
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
