@@ -167,3 +167,18 @@ def test_crashed_node_is_restarted_when_the_scene_asks(tmp_path, env):
         assert time.monotonic() < deadline, run.output()
         time.sleep(0.1)
     assert interrupt(run) == 1  # the crash is still reported in the exit status
+
+
+def test_the_main_job_runs_the_simulated_bench(tmp_path, env):
+    """`rads bench` (what the README's main command runs), shortened: bag, plot, angle and height tables."""
+    out = tmp_path / "run"
+    run = rads_process(["bench", "--out", str(out), "--duration", "6"], env)
+    assert run.finish(timeout=90) == 0, run.output()
+    output = run.output()
+    assert "all nodes stopped cleanly" in output and "unsolved surfaces 0" in output
+    assert "Predicted cell angles [deg]" in output and "Predicted skin heights [mm] at the end of the run" in output
+    assert (out / "bag" / "metadata.yaml").exists() and (out / "run.png").read_bytes()[:4] == b"\x89PNG"
+    topics = read_bag(out / "bag")
+    cloud = topics["/rads/model/surface"][-1][1]
+    z = np.frombuffer(bytes(cloud.data), np.float32).reshape(cloud.width, -1)[:, 2]
+    assert np.abs(z).max() > 1e-3  # the net_coarse surface, not the flat geometric one
