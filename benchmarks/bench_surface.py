@@ -3,8 +3,8 @@
 
 Run: ``.venv/bin/python benchmarks/bench_surface.py``.  Uses the stored row
 parameters on the multiform capture t4; error is the height difference at
-the cell centres against the tightest solve.  (The issue's 11x15 and 50x50
-net targets need the 2D lattice solver, which does not exist yet.)
+the cell centres against the tightest solve.  The lattice net (8x11, 11x15,
+50x50) has its own benchmark, ``bench_net.py``.
 """
 
 from __future__ import annotations
