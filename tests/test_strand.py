@@ -90,6 +90,9 @@ def test_validate_strand_command(tmp_path):
     table = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(STRAND)],
                            capture_output=True, text=True, timeout=300)
     assert table.returncode == 0 and "AOM_L3_1_4_7_303030_2" in table.stdout and "mean_baseline" in table.stdout
+    mixed = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(STRAND), "--flat-pitch-mm",
+                            "36"], capture_output=True, text=True, timeout=60)
+    assert mixed.returncode == 2 and "--captures only" in mixed.stderr
     bad = tmp_path / "bad.csv"
     bad.write_text("file,marker,x\n")
     broken = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(bad)],

@@ -311,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit_strand = commands.add_parser(
         "fit-strand", help="fit the strand model's parameters on declared states",
         description="Fit the strand model (flat pitch and pitch gain per lock degree from the arc lengths, then "
-                    "the weight to bending ratio) on the named states and write a versioned parameter file.")
+                    "the joints' dead band and the weight to bending ratio) on the named states and write a versioned "
+                    "parameter file.")
     fit_strand.add_argument("--strand", required=True, help="markerxyz file of strand states")
     fit_strand.add_argument("--fit", nargs="+", required=True, help="state names to fit on")
     fit_strand.add_argument("--out", required=True, help="parameter file to write")

@@ -105,6 +105,10 @@ def cmd_validate(args) -> int:
     if args.strand:
         from rads_model.strand_model import load_strand_parameters, validate_strand
 
+        if args.reference or args.flat_pitch_mm:
+            raise UsageError("--reference and --flat-pitch-mm apply to --captures only (a strand file holds its "
+                             "fitting states itself)")
+
         params_path = args.params or DEFAULT_STRAND_PARAMETERS
         parameters = load_strand_parameters(params_path)
         report = validate_strand(_strand_profiles(args.strand), parameters)
