@@ -29,7 +29,21 @@ ball:
   initial_xy_mm: [262.5, 192.5]
   static_friction: 0.3
   rolling_resistance: 0.02
-camera: {width_px: 640, height_px: 480, fps: 30.0, height_mm: 700.0, fov_deg: 60.0}
+  color_hsv: {low: [4, 110, 45], high: [24, 255, 255]}   # orange foam (OpenCV HSV: h 0-179)
+# Camera above the lattice centre.  The frame is the lattice at its initial
+# 30 deg cells: 15 x 37.86 mm by 11 x 37.86 mm (568 x 416 mm); four ArUco
+# markers lie flat on the frame 40 mm outside its corners.  No intrinsics
+# given: the tracker calibrates with a plane homography and fov_deg.
+camera:
+  width_px: 640
+  height_px: 480
+  fps: 30.0
+  height_mm: 700.0
+  fov_deg: 60.0
+  markers:
+    dictionary: DICT_4X4_50
+    size_mm: 40.0
+    centres_mm: {0: [-40.0, -40.0], 1: [608.0, -40.0], 2: [608.0, 456.0], 3: [-40.0, 456.0]}
 servo_bus: {protocol: dynamixel, port: /dev/ttyUSB0, baud: 1000000, timeout_s: 0.02, retries: 3}
 sequence:
   rows:

@@ -205,12 +205,33 @@ class Boundary:
 
 
 @dataclass(frozen=True)
+class HsvRange:
+    """A colour range in OpenCV's HSV (h 0-179, s and v 0-255); low h > high h wraps through red (h = 0)."""
+
+    low: tuple[int, int, int]
+    high: tuple[int, int, int]
+
+    def __post_init__(self):
+        for name, hsv in (("low", self.low), ("high", self.high)):
+            _require(0 <= hsv[0] <= 179, name, f"hue must lie in [0, 179] (OpenCV's range), got {hsv[0]}")
+            _require(0 <= hsv[1] <= 255 and 0 <= hsv[2] <= 255, name,
+                     f"saturation and value must lie in [0, 255], got {list(hsv[1:])}")
+        _require(self.low[1] <= self.high[1] and self.low[2] <= self.high[2], "high",
+                 f"saturation and value must not be below low's, got low {list(self.low)} high {list(self.high)}")
+
+    @property
+    def wraps_hue(self) -> bool:
+        return self.low[0] > self.high[0]
+
+
+@dataclass(frozen=True)
 class Ball:
     radius_mm: float
     mass_g: float
     initial_xy_mm: tuple[float, float]
     static_friction: float = 0.3
     rolling_resistance: float = 0.02
+    color_hsv: Optional[HsvRange] = None  # the tracker segments this colour; none: background model
 
     def __post_init__(self):
         _require(self.radius_mm > 0, "radius_mm", f"must be > 0, got {self.radius_mm}")
@@ -218,14 +239,74 @@ class Ball:
         _require(self.static_friction >= 0, "static_friction", "must be >= 0")
         _require(self.rolling_resistance >= 0, "rolling_resistance", "must be >= 0")
 
+    @property
+    def radius_m(self) -> float:
+        return self.radius_mm * 1e-3
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels and OpenCV's distortion coefficients (k1, k2, p1, p2, k3)."""
+
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        _require(self.fx_px > 0, "fx_px", f"must be > 0, got {self.fx_px}")
+        _require(self.fy_px > 0, "fy_px", f"must be > 0, got {self.fy_px}")
+
+
+MarkerDictionary = Literal["DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_4X4_1000",
+                           "DICT_5X5_50", "DICT_5X5_100", "DICT_5X5_250", "DICT_5X5_1000",
+                           "DICT_6X6_50", "DICT_6X6_100", "DICT_6X6_250", "DICT_6X6_1000",
+                           "DICT_7X7_50", "DICT_7X7_100", "DICT_7X7_250", "DICT_7X7_1000"]
+
+
+@dataclass(frozen=True)
+class Markers:
+    """ArUco markers flat on the frame (z = 0): ``centres_mm`` maps marker id -> [x, y] in the lattice frame.
+
+    In the file ``centres_mm`` is a mapping ``{id: [x_mm, y_mm]}``; loaded, a tuple of (id, x_mm, y_mm)
+    sorted by id.  Each marker's top edge (as ``cv2.aruco.generateImageMarker`` draws it) faces -y.
+    """
+
+    centres_mm: tuple[tuple[int, float, float], ...]
+    dictionary: MarkerDictionary = "DICT_4X4_50"
+    size_mm: float = 30.0
+
+    def __post_init__(self):
+        _require(self.size_mm > 0, "size_mm", f"must be > 0, got {self.size_mm}")
+        _require(len(self.centres_mm) >= 1, "centres_mm", "needs at least one marker")
+        capacity = int(self.dictionary.rsplit("_", 1)[1])
+        for marker_id, _, _ in self.centres_mm:
+            _require(0 <= marker_id < capacity, "centres_mm",
+                     f"marker id {marker_id} is not in {self.dictionary} (ids 0..{capacity - 1})")
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(marker_id for marker_id, _, _ in self.centres_mm)
+
+    def centre_mm(self, marker_id: int) -> tuple[float, float]:
+        for candidate, x_mm, y_mm in self.centres_mm:
+            if candidate == marker_id:
+                return x_mm, y_mm
+        raise KeyError(f"no marker with id {marker_id} (markers: {list(self.ids)})")
+
 
 @dataclass(frozen=True)
 class Camera:
+    """The camera over the bench.  ``intrinsics`` when known; otherwise ``fov_deg`` (horizontal) stands in."""
+
     width_px: int = 640
     height_px: int = 480
     fps: float = 30.0
     height_mm: float = 600.0
     fov_deg: float = 60.0
+    intrinsics: Optional[Intrinsics] = None
+    markers: Optional[Markers] = None
 
     def __post_init__(self):
         _require(self.width_px > 0, "width_px", "must be > 0")
@@ -233,6 +314,10 @@ class Camera:
         _require(self.fps > 0, "fps", "must be > 0")
         _require(self.height_mm > 0, "height_mm", "must be > 0")
         _require(0 < self.fov_deg < 180, "fov_deg", f"must lie in (0, 180), got {self.fov_deg}")
+        if self.intrinsics is not None:
+            _require(0 <= self.intrinsics.cx_px <= self.width_px and 0 <= self.intrinsics.cy_px <= self.height_px,
+                     "intrinsics", f"principal point ({self.intrinsics.cx_px}, {self.intrinsics.cy_px}) lies "
+                                   f"outside the {self.width_px}x{self.height_px} image")
 
 
 @dataclass(frozen=True)
@@ -426,9 +511,31 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
         problem = getattr(error, "problem", None) or str(error)
         raise SceneError(source, where, f"invalid YAML: {problem}") from None
     try:
-        return build(Scene, data)
+        return build(Scene, _marker_centres_as_list(data))
     except SchemaError as error:
         raise SceneError(source, error.path, error.reason) from None
+
+
+def _marker_centres_as_list(data):
+    """``camera.markers.centres_mm`` {id: [x, y]} -> [[id, x, y], ...] sorted by id, checking ids and points."""
+    camera = data.get("camera") if isinstance(data, dict) else None
+    markers = camera.get("markers") if isinstance(camera, dict) else None
+    centres = markers.get("centres_mm") if isinstance(markers, dict) else None
+    if centres is None:
+        return data
+    path = "camera.markers.centres_mm"
+    if not isinstance(centres, dict):
+        raise SchemaError(path, f"must be a mapping of marker id to [x_mm, y_mm], got {centres!r}"[:120])
+    listed = []
+    for marker_id, point in centres.items():
+        if isinstance(marker_id, bool) or not isinstance(marker_id, int):
+            raise SchemaError(f"{path}.{marker_id}", "marker ids must be integers")
+        if (not isinstance(point, (list, tuple)) or len(point) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                           for v in point)):
+            raise SchemaError(f"{path}.{marker_id}", f"must be [x_mm, y_mm] (two finite numbers), got {point!r}")
+        listed.append([marker_id, float(point[0]), float(point[1])])
+    return {**data, "camera": {**camera, "markers": {**markers, "centres_mm": sorted(listed)}}}
 
 
 def load_scene(path: str | Path) -> Scene:
