@@ -34,6 +34,10 @@ class BusDisconnected(BusError):
     """The serial device is gone (unplugged, closed)."""
 
 
+class BusMisconfigured(BusError):
+    """A bus or servo set-up that no retry will fix (wrong mode, limits, model, port permission)."""
+
+
 class StatusError(BusError):
     """A servo answered with a non-zero error byte."""
 
