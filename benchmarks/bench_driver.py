@@ -111,6 +111,10 @@ def command_latency(work: Path) -> np.ndarray:
             while publisher.get_subscription_count() < 1 and time.monotonic() < end:
                 time.sleep(0.05)
             time.sleep(1.0)
+            names = [f"s{i}" for i in range(1, SERVOS + 1)]
+            for _ in range(50):  # a complete command arms the driver; then single-joint commands merge into it
+                publisher.publish(JointState(name=names, position=[math.radians(30)] * SERVOS))
+                time.sleep(0.01)
             angle = math.radians(30)
             for i in range(200):
                 angle = math.radians(30) + (0.01 if i % 2 == 0 else -0.01)  # within one slew step

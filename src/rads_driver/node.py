@@ -3,8 +3,16 @@
 Parameters: ``scene`` (required), ``port``, ``protocol`` (dynamixel | firmware)
 and ``baud`` (default: the scene's servo_bus), ``timeout_s``, ``retries``,
 ``rate_hz`` (bus loop, 100), ``watchdog_s`` (0.5), ``watchdog_action``
-(hold | relax), ``diagnostics_rate_hz`` (1).
-Services: ``~/enable_torque`` (std_srvs/SetBool), ``~/estop`` (std_srvs/Trigger).
+(hold | relax), ``diagnostics_rate_hz`` (1), ``accept_mismatch`` (false: a
+servo whose model, mode, direction or limits do not match the scene stops the
+node with an error naming it; true: logged and accepted).
+Services: ``~/enable_torque`` (std_srvs/SetBool), ``~/estop`` (std_srvs/Trigger),
+``~/reboot`` (std_srvs/Trigger, buses with a reboot instruction: clears
+hardware errors).
+
+Targets have a lifetime: after a reconnect, a watchdog expiry, an e-stop or a
+torque change nothing moves until a command for every joint of the bus
+arrives; an empty command is ignored.
 """
 
 from __future__ import annotations
@@ -18,12 +26,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from rads_control.timing import DeadlineLoop
 from rads_model.commands import CommandRejected
-from rads_model.ros_support import (COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, declare, joint_state, node_main,
-                                   positive)
+from rads_model.ros_support import (COMMAND_TOPIC, RELIABLE_QOS, STATE_TOPIC, NodeFailure, declare, joint_state,
+                                   node_main, positive)
 from rads_model.scene import ServoBus, load_scene
 
 from .backends import make_backend
 from .driver import ERROR, LEVEL_NAMES, OK, DriverConfig, ServoDriver
+from .dynamixel_bus import BusError
 
 PROTOCOLS = ("dynamixel", "firmware")
 
@@ -47,16 +56,21 @@ class DriverNode(Node):
             watchdog_action=declare(self, "watchdog_action", "hold", "hold or relax on watchdog timeout",
                                     lambda v: v in ("hold", "relax"), "must be hold or relax"))
         diagnostics_hz = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics rate [Hz]", positive, "must be > 0")
-        backend = make_backend(self.scene, protocol, port, baud, timeout_s, retries)
-        self.driver = ServoDriver(self.scene, backend, config)
+        accept_mismatch = declare(self, "accept_mismatch", False, "run with servos that do not match the scene",
+                                  lambda v: isinstance(v, bool), "must be true or false")
+        backend = make_backend(self.scene, protocol, port, baud, timeout_s, retries, accept_mismatch)
+        self.driver = ServoDriver(self.scene, backend, config, log_warning=self._log_step_error)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, RELIABLE_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, RELIABLE_QOS)
         self.create_service(SetBool, "~/enable_torque", self.on_enable_torque)
         self.create_service(Trigger, "~/estop", self.on_estop)
+        if hasattr(backend, "reboot"):
+            self.create_service(Trigger, "~/reboot", self.on_reboot)
         self.create_timer(1.0 / diagnostics_hz, self.publish_diagnostics)
         self._status_name = f"rads_driver: {protocol} on {port}"
         self._last_level = None
+        self._was_connected = False
         self.loop = DeadlineLoop(1.0 / config.rate_hz, self.tick)
         self.loop.start()
         self.get_logger().info(f"{protocol} bus on {port} at {baud} baud, {len(backend.names)} servos, "
@@ -70,13 +84,26 @@ class DriverNode(Node):
             self.get_logger().warning(f"rejected command ({error.kind}, {total} so far): {error}",
                                       throttle_duration_sec=1.0)
 
+    def _log_step_error(self, text: str) -> None:
+        self.get_logger().error(text, throttle_duration_sec=1.0)
+
     def tick(self, _deadline: float) -> None:
-        state = self.driver.step()
+        state = self.driver.step()  # never raises
+        connected = self.driver.backend_connected
+        if connected and not self._was_connected:
+            for note in getattr(self.driver.backend, "bringup_notes", ()):
+                self.get_logger().info(f"bring-up: {note}")
+        self._was_connected = connected
         if state is not None:
-            self.state_pub.publish(joint_state(self.get_clock().now().to_msg(), state.names, state.positions,
-                                               state.velocities, state.efforts))
+            try:
+                self.state_pub.publish(joint_state(self.get_clock().now().to_msg(), state.names, state.positions,
+                                                   state.velocities, state.efforts))
+            except Exception as error:  # noqa: BLE001 - e.g. the context shutting down; the loop goes on
+                self._log_step_error(f"state not published: {type(error).__name__}: {error}")
 
     def publish_diagnostics(self) -> None:
+        if self.driver.fatal_error:
+            raise NodeFailure(f"refusing to run: {self.driver.fatal_error}")
         level, message, values = self.driver.diagnostics()
         if self.loop.error is not None:
             level, message = ERROR, f"bus loop stopped: {type(self.loop.error).__name__}: {self.loop.error}"
@@ -101,7 +128,19 @@ class DriverNode(Node):
 
     def on_estop(self, _request, response):
         self.driver.estop()
-        response.success, response.message = True, "e-stop: torque off until enable_torque true"
+        response.success = True
+        response.message = ("e-stop: torque off until enable_torque true" if self.driver.torque_control else
+                            "e-stop: no torque control: sending stopped, servos hold their last position, "
+                            "until enable_torque true")
+        return response
+
+    def on_reboot(self, _request, response):
+        try:
+            self.driver.reboot()
+        except BusError as error:
+            response.success, response.message = False, f"reboot failed: {error}"
+        else:
+            response.success, response.message = True, "rebooted: torque off, waiting for a command"
         return response
 
     def close(self, logger) -> None:
