@@ -82,7 +82,7 @@ def test_official_sdk_client_agrees_with_the_emulator(emulator):
     assert port.openPort() and port.setBaudRate(1_000_000)
     handler = sdk.PacketHandler(2.0)
     try:
-        assert handler.ping(port, 2) == (x.XM430_MODEL, sdk.COMM_SUCCESS, 0)
+        assert handler.ping(port, 2) == (x.XM430_W350_MODEL, sdk.COMM_SUCCESS, 0)
         assert handler.write1ByteTxRx(port, 2, x.TORQUE_ENABLE, 1) == (sdk.COMM_SUCCESS, 0)
         assert handler.write4ByteTxRx(port, 2, x.GOAL_POSITION, 2600) == (sdk.COMM_SUCCESS, 0)
         writer = sdk.GroupSyncWrite(port, handler, x.GOAL_POSITION, 4)
@@ -116,11 +116,11 @@ def test_bus_retries_dropped_and_corrupt_replies_and_skips_garbage(emulator):
     bus.open()
     try:
         emulator.drop_next_replies(1)
-        assert bus.ping(1)[0] == x.XM430_MODEL
+        assert bus.ping(1)[0] == x.XM430_W350_MODEL
         emulator.corrupt_next_replies(2)
-        assert bus.read(2, x.MODEL_NUMBER, 2) == struct.pack("<H", x.XM430_MODEL)
+        assert bus.read(2, x.MODEL_NUMBER, 2) == struct.pack("<H", x.XM430_W350_MODEL)
         emulator.inject_garbage(b"\x00\x13\xff\xff\xfd\x42garbage")
-        assert bus.ping(3)[0] == x.XM430_MODEL
+        assert bus.ping(3)[0] == x.XM430_W350_MODEL
         assert bus.stats.retries == 3 and bus.stats.timeouts == 3
         assert bus.stats.crc_errors == 2 and bus.stats.garbage_bytes > 0
         emulator.drop_next_replies(3)

@@ -19,7 +19,12 @@ HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
 MAX_ID = 252
 
-PING, READ, WRITE, REBOOT, STATUS, SYNC_READ, SYNC_WRITE = 0x01, 0x02, 0x03, 0x08, 0x55, 0x82, 0x83
+PING, READ, WRITE, REG_WRITE, ACTION, FACTORY_RESET, REBOOT, CLEAR = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x08, 0x10
+STATUS, SYNC_READ, SYNC_WRITE, BULK_READ, BULK_WRITE = 0x55, 0x82, 0x83, 0x92, 0x93
+#: Parameter bytes of a Ping status packet: model number (2) and firmware version (1).
+PING_REPLY_LENGTH = 3
+#: Status error byte: bit 7 is the hardware alert, the low 7 bits the result of the instruction.
+ALERT_BIT = 0x80
 
 
 def _crc_table() -> list[int]:
@@ -91,6 +96,8 @@ def decode(packet: bytes) -> Packet:
     if expected != received:
         raise CrcError(f"CRC mismatch: received {received:04X}, computed {expected:04X}")
     body = unstuff(packet[7:-2])
+    if not body:
+        raise PacketError("packet without instruction")
     instruction = body[0]
     if instruction == STATUS:
         if len(body) < 2:
@@ -103,13 +110,16 @@ class PacketReader:
     """Splits a byte stream into packets, skipping garbage and resynchronizing on the header.
 
     ``feed`` bytes as they arrive; ``packets`` yields decoded packets and
-    counts what it had to drop (garbage bytes, CRC failures).
+    counts what it had to drop (garbage bytes, CRC failures, packets with a
+    valid CRC that still do not decode, e.g. a status packet without its
+    error byte).  It never raises on any input.
     """
 
     def __init__(self):
         self.buffer = bytearray()
         self.garbage_bytes = 0
         self.crc_errors = 0
+        self.malformed_packets = 0
 
     def feed(self, data: bytes) -> None:
         self.buffer += data
@@ -142,6 +152,10 @@ class PacketReader:
                 self.crc_errors += 1
                 del self.buffer[:1]
                 continue
+            except PacketError:
+                self.malformed_packets += 1
+                del self.buffer[:7 + length]
+                continue
             del self.buffer[:7 + length]
             yield packet
 
@@ -162,6 +176,26 @@ def sync_read(address: int, length: int, ids: Sequence[int]) -> Packet:
     return Packet(BROADCAST_ID, SYNC_READ, struct.pack("<HH", address, length) + bytes(ids))
 
 
+def reboot(servo_id: int) -> Packet:
+    return Packet(servo_id, REBOOT)
+
+
+def bulk_read(items: Sequence[tuple[int, int, int]]) -> Packet:
+    """One packet reading ``(id, address, length)`` per servo; replies come in this order."""
+    params = bytearray()
+    for servo_id, address, length in items:
+        params += struct.pack("<BHH", servo_id, address, length)
+    return Packet(BROADCAST_ID, BULK_READ, bytes(params))
+
+
+def bulk_write(items: Sequence[tuple[int, int, bytes]]) -> Packet:
+    """One packet writing ``(id, address, data)`` per servo; no replies."""
+    params = bytearray()
+    for servo_id, address, data in items:
+        params += struct.pack("<BHH", servo_id, address, len(data)) + bytes(data)
+    return Packet(BROADCAST_ID, BULK_WRITE, bytes(params))
+
+
 def sync_write(address: int, length: int, data: Mapping[int, bytes]) -> Packet:
     params = bytearray(struct.pack("<HH", address, length))
     for servo_id, value in data.items():
@@ -171,7 +205,7 @@ def sync_write(address: int, length: int, data: Mapping[int, bytes]) -> Packet:
     return Packet(BROADCAST_ID, SYNC_WRITE, bytes(params))
 
 
-#: Status error byte: bit 7 alert (hardware error), low 7 bits the result.
+#: Status error byte results (low 7 bits), Protocol 2.0.
 ERROR_NAMES = {1: "result fail", 2: "instruction error", 3: "CRC error", 4: "data range error",
                5: "data length error", 6: "data limit error", 7: "access error"}
 
@@ -180,6 +214,6 @@ def describe_error(error: int) -> str:
     parts = []
     if error & 0x7F:
         parts.append(ERROR_NAMES.get(error & 0x7F, f"error {error & 0x7F}"))
-    if error & 0x80:
+    if error & ALERT_BIT:
         parts.append("hardware alert")
     return ", ".join(parts) or "ok"
