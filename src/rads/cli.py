@@ -284,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fit the lattice-row model (pitch gain per lock degree, start clamp angle, weight to "
                     "bending ratio) on the named captures and write a versioned parameter file.")
     fit.add_argument("--captures", required=True, help="folder of Motive CSV captures")
-    fit.add_argument("--flat", required=True, help="name of the flat capture (gives the flat pitch)")
+    fit.add_argument("--flat", help="name of the flat capture (gives the flat pitch; default: the flat: of the "
+                                    "folder's captures.yaml, or its one flat_<date> capture)")
     fit.add_argument("--fit", nargs="+", required=True, help="capture names to fit on")
     fit.add_argument("--out", required=True, help="parameter file to write")
     fit.add_argument("--leave-one-out", action="store_true",
@@ -295,8 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
         "validate", help="score the row or strand model on captures it was not fitted on",
         description="Predict every capture with the stored parameters, fitting nothing on them, and print height "
                     "RMS / max error at the markers and arc-length error, next to the paper's relations and a "
-                    "no-physics mean.  --captures DIR: Motive CSV row captures (names tN_<9 lock angles>, "
-                    "lockD_columnK, flat...).  --strand FILE: strand states in the markerxyz format, each scored "
+                    "no-physics mean.  --captures DIR: Motive CSV row captures, each described in the folder's "
+                    "captures.yaml or by its name (tN_<9 lock angles>, lockD_columnK[_lockD_columnK...]_<date>, "
+                    "flat_<date>).  --strand FILE: strand states in the markerxyz format, each scored "
                     "against the nearest predicted stable state.")
     source = validate.add_mutually_exclusive_group(required=True)
     source.add_argument("--captures", help="folder of Motive CSV captures")

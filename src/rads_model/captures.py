@@ -7,7 +7,9 @@
 
 Units are mm as exported.  ``chord_profile`` splits a static capture into the
 chord-row markers (the cell centres of one row) and the edge markers, and
-returns the row as a height profile above the table.
+returns the row as a height profile above the table.  ``locks_from_capture_name``
+reads the authors' file-name conventions fully or refuses the name (a
+``captures.yaml`` manifest, ``rads_model.manifest``, describes any capture).
 """
 
 from __future__ import annotations
@@ -179,9 +181,49 @@ def chord_profile(name: str, markers_mm: np.ndarray, up_axis: int = 1, min_row_m
 
 
 LOCK_NAME = re.compile(r"^t\d+_((?:\d+_){8}\d+)$")
+#: The March 2024 form: one or more ``lock<deg>_column<k>`` (k counted from 1), then the date.
+COLUMN_LOCKS_NAME = re.compile(r"^(?P<locks>lock\d+_column\d+(?:_lock\d+_column\d+)*)_(?P<date>\d{8})$")
+COLUMN_LOCK = re.compile(r"lock(\d+)_column(\d+)")
+FLAT_NAME = re.compile(r"^flat(?:_\d{8})?$")
+
+
+class CaptureNameError(CaptureError):
+    """A capture name that does not tell its configuration fully."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(name, None, f"{reason}; describe the capture in a captures.yaml manifest beside it")
 
 
 def lock_angles_from_name(name: str) -> list[float] | None:
     """The 9 lock angles (deg) encoded in a multiform capture name ``tN_a_b_..._i``; None otherwise."""
     match = LOCK_NAME.match(name)
     return [float(v) for v in match.group(1).split("_")] if match else None
+
+
+def locks_from_capture_name(name: str, lock_columns: tuple[int, ...]) -> dict[int, float]:
+    """Lock angle (deg) per column counted from 1, read fully from one of the authors' capture names.
+
+    ``tN_<angles>``: one angle per column of ``lock_columns`` (counted from 1), in order;
+    ``lock<deg>_column<k>[_lock<deg>_column<k>...]_<yyyymmdd>``; ``flat[_<yyyymmdd>]``: no locks.
+    Any other name, a wrong angle count or a column named twice raise ``CaptureNameError``.
+    """
+    if FLAT_NAME.match(name):
+        return {}
+    match = LOCK_NAME.match(name)
+    if match:
+        angles = [float(v) for v in match.group(1).split("_")]
+        if len(angles) != len(lock_columns):
+            raise CaptureNameError(name, f"{len(angles)} lock angles in the name for {len(lock_columns)} lock columns")
+        return dict(zip(lock_columns, angles))
+    match = COLUMN_LOCKS_NAME.match(name)
+    if match:
+        locks: dict[int, float] = {}
+        for angle, column in COLUMN_LOCK.findall(match["locks"]):
+            if int(column) in locks:
+                raise CaptureNameError(name, f"column {column} is locked twice in the name")
+            if int(column) < 1:
+                raise CaptureNameError(name, f"column {column}: columns count from 1")
+            locks[int(column)] = float(angle)
+        return locks
+    raise CaptureNameError(name, "the locks cannot be read from the name (known forms: tN_<angles>, "
+                                 "lock<deg>_column<k>[_lock<deg>_column<k>...]_<yyyymmdd>, flat[_<yyyymmdd>])")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
@@ -24,7 +23,7 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.optimize import brentq, minimize
 
-from .captures import Profile, lock_angles_from_name
+from .captures import CaptureNameError, Profile, locks_from_capture_name
 from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
 from .schema import load_yaml, save_yaml
 
@@ -58,20 +57,13 @@ def save_parameters(parameters: RowParameters, path: str | Path, header: str) ->
     save_yaml(parameters, path, header)
 
 
-_SINGLE_LOCK = re.compile(r"^lock(\d+)_column(\d+)")
-
-
 def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, float]]:
-    """Lock angle per column (0-based) from a capture name; {} for flat; None if unknown."""
-    angles = lock_angles_from_name(name)
-    if angles is not None:
-        return dict(zip(parameters.lock_columns, angles))
-    single = _SINGLE_LOCK.match(name)
-    if single:  # columns counted from 1 in these names
-        return {int(single.group(2)) - 1: float(single.group(1))}
-    if name.startswith("flat"):
-        return {}
-    return None
+    """Lock angle per column (0-based) read fully from a capture name; {} for flat; None if unknown."""
+    try:
+        locks = locks_from_capture_name(name, tuple(c + 1 for c in parameters.lock_columns))
+    except CaptureNameError:
+        return None
+    return {column - 1: angle for column, angle in locks.items()}
 
 
 def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_mm: float,
@@ -147,17 +139,22 @@ def mean_baseline(profile: Profile, fitting: Sequence[Profile]) -> np.ndarray:
 
 
 def fit_parameters(profiles: dict[str, Profile], fit_names: Sequence[str], flat_pitch_mm: float,
-                   start: RowParameters | None = None) -> RowParameters:
-    """Fit pitch gain, start clamp and gravity ratio on ``fit_names`` (least height RMS)."""
+                   start: RowParameters | None = None,
+                   locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> RowParameters:
+    """Fit pitch gain, start clamp and gravity ratio on ``fit_names`` (least height RMS).
+
+    ``locks_by_name``: lock angle per column (0-based) per capture; by default read from the names.
+    """
     base = start or RowParameters(flat_pitch_mm=flat_pitch_mm, pitch_gain_mm_per_deg=0.12, clamp_start_deg=30.0,
                                   gravity_per_mm=1e-3)
     base = dataclasses.replace(base, flat_pitch_mm=flat_pitch_mm)
     cases = []
     for name in fit_names:
-        locks = locks_from_name(name, base)
-        if locks is None:
+        case_locks = (locks_by_name[name] if locks_by_name is not None and name in locks_by_name
+                      else locks_from_name(name, base))
+        if case_locks is None:
             raise ValueError(f"{name}: cannot tell the locks from the capture name")
-        cases.append([profiles[name], locks, None])
+        cases.append([profiles[name], case_locks, None])
 
     def candidate(v) -> RowParameters:
         return dataclasses.replace(base, pitch_gain_mm_per_deg=float(v[0]), clamp_start_deg=float(v[1]),
@@ -212,18 +209,24 @@ class Validation:
 
 
 def validate(profiles: dict[str, Profile], parameters: RowParameters,
-             fitting: Sequence[Profile] = ()) -> Validation:
-    """Score every profile with known locks: the model and both baselines (the mean needs ``fitting``)."""
+             fitting: Sequence[Profile] = (), locks_by_name: Optional[dict[str, dict[int, float]]] = None,
+             side_mm: float = 35.0) -> Validation:
+    """Score every profile with known locks: the model and both baselines (the mean needs ``fitting``).
+
+    ``locks_by_name``: lock angle per column (0-based) per capture; by default read from the names.
+    ``side_mm``: the cell side in the paper's pitch law.
+    """
     report = Validation()
     for name, profile in profiles.items():
-        locks = locks_from_name(name, parameters)
+        locks = (locks_by_name[name] if locks_by_name is not None and name in locks_by_name
+                 else locks_from_name(name, parameters))
         if locks is None:
             report.skipped.append(name)
             continue
         heights, _shape = predict_profile(parameters, locks, profile)
         row = {"name": name, "in_fit": name in parameters.fitted_on,
                "model": score(name, profile, heights).as_dict(),
-               "paper": score(name, profile, paper_baseline(profile, locks, parameters.cells)).as_dict(),
+               "paper": score(name, profile, paper_baseline(profile, locks, parameters.cells, side_mm)).as_dict(),
                "mean": score(name, profile, mean_baseline(profile, fitting)).as_dict() if fitting else None}
         report.rows.append(row)
     return report

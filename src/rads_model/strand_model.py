@@ -125,9 +125,13 @@ def strand_profile(name: str, markers_mm: np.ndarray) -> Profile:
                    float(markers_mm[-1, 1] - markers_mm[0, 1]))
 
 
-def nearest_state(parameters: StrandParameters, name: str, profile: Profile) -> tuple[Score, int, int]:
-    """Score against the nearest predicted stable state: (score, its energy rank, states found)."""
-    locks = locks_from_strand_name(name)
+def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
+                  locks: Optional[dict[int, float]] = None) -> tuple[Score, int, int]:
+    """Score against the nearest predicted stable state: (score, its energy rank, states found).
+
+    ``locks``: held lock angle per cell (1-based); by default read from the state name.
+    """
+    locks = locks_from_strand_name(name) if locks is None else locks
     if locks is None:
         raise ValueError(f"{name}: not a strand state name (AOM_L0_k or AOM_L3_a_b_c_303030_k)")
     states = stable_states(parameters, locks, np.column_stack([profile.along_mm, profile.height_mm]))
@@ -136,13 +140,15 @@ def nearest_state(parameters: StrandParameters, name: str, profile: Profile) -> 
     return scores[rank], rank, len(states)
 
 
-def fit_strand(profiles: dict[str, Profile], fit_names: Sequence[str]) -> StrandParameters:
+def fit_strand(profiles: dict[str, Profile], fit_names: Sequence[str],
+               locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> StrandParameters:
     """Pitch law from the measured arc lengths (least squares), then the joints' dead band and the
     weight to bending ratio that bring the fitting states nearest to predicted ones (Nelder-Mead)."""
     base = StrandParameters(flat_pitch_mm=37.0, pitch_gain_mm_per_deg=0.2, gravity_per_mm=1e-5)
     rows, arcs = [], []
+    known = locks_by_name or {}
     for name in fit_names:
-        locks = locks_from_strand_name(name)
+        locks = known[name] if name in known else locks_from_strand_name(name)
         if locks is None:
             raise ValueError(f"{name}: not a strand state name")
         angles = cell_angles_deg(locks, base)
@@ -159,7 +165,7 @@ def fit_strand(profiles: dict[str, Profile], fit_names: Sequence[str]) -> Strand
             return 1e6
         trial = dataclasses.replace(base, dead_band_deg=dead_band_deg, gravity_per_mm=10.0 ** log_gravity)
         try:
-            return float(np.mean([nearest_state(trial, n, profiles[n])[0].rms_mm for n in fit_names]))
+            return float(np.mean([nearest_state(trial, n, profiles[n], known.get(n))[0].rms_mm for n in fit_names]))
         except SolverError:
             return 1e6
     best = minimize(cost, [6.0, -4.8], method="Nelder-Mead",
@@ -168,16 +174,21 @@ def fit_strand(profiles: dict[str, Profile], fit_names: Sequence[str]) -> Strand
                                fitted_on=tuple(fit_names))
 
 
-def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters) -> Validation:
-    """Every state: the model's nearest state and both baselines (mean of the fitting states)."""
+def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
+                    locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> Validation:
+    """Every state: the model's nearest state and both baselines (mean of the fitting states).
+
+    ``locks_by_name``: held lock angle per cell (1-based) per state; by default read from the names.
+    """
     fitting = [profiles[n] for n in parameters.fitted_on if n in profiles]
+    known = locks_by_name or {}
     report = Validation()
     for name, profile in profiles.items():
-        locks = locks_from_strand_name(name)
+        locks = known[name] if name in known else locks_from_strand_name(name)
         if locks is None:
             report.skipped.append(name)
             continue
-        model, rank, count = nearest_state(parameters, name, profile)
+        model, rank, count = nearest_state(parameters, name, profile, locks)
         # the paper's relations: its pitch law, a circular arc between the held end markers
         arc = float(row_lengths_mm(paper_pitch_mm(cell_angles_deg(locks, parameters))).sum())
         along, height = profile.along_mm, profile.height_mm
