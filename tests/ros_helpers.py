@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import queue
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -50,9 +53,11 @@ class Process:
             process.popen.stdout.close()
         cls.started.clear()
 
-    def __init__(self, args: list[str], env: dict[str, str]):
+    def __init__(self, args: list[str], env: dict[str, str], user: int | None = None):
+        """``user``: run as this uid (its own group, no supplementary groups); needs root."""
+        identity = {} if user is None else {"user": user, "group": user, "extra_groups": []}
         self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      env=env, cwd=ROOT, bufsize=1)
+                                      env=env, cwd=ROOT, bufsize=1, **identity)
         self.lines: list[str] = []
         self._queue: queue.Queue[str] = queue.Queue()
         self._reader = threading.Thread(target=self._pump, daemon=True)
@@ -159,8 +164,64 @@ class Peer:
         rclpy.shutdown(context=self.context)
 
 
-def node_process(module: str, env, *parameters: str) -> Process:
+def node_process(module: str, env, *parameters: str, user: int | None = None) -> Process:
     args = [sys.executable, "-m", module, "--ros-args"]
     for parameter in parameters:
         args += ["-p", parameter]
-    return Process(args, env)
+    return Process(args, env, user=user)
+
+
+#: The unprivileged uid (and gid) of ``nobody`` for runs that must not rely on root.
+NOBODY = 65534
+
+
+@contextlib.contextmanager
+def directory_owned_by(uid: int | None):
+    """A fresh directory under the system temp dir owned by ``uid`` (None: by the caller).
+
+    pytest's ``tmp_path`` lies under a 0700 directory of the invoking user, out of another
+    user's reach, so a process run as another uid needs a directory of its own.
+    """
+    path = Path(tempfile.mkdtemp(prefix="rads-test-"))
+    try:
+        if uid is not None:
+            os.chown(path, uid, uid)
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def numbered_commands_main(rate_hz: float) -> None:
+    """Publish JointState commands ``name ["k"], position [k]`` stamped with their publish time
+    (``time.time_ns()``) at ``rate_hz`` until SIGINT, printing ``sent K STAMP_NS`` for each."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    rclpy.init()
+    node = rclpy.create_node("numbered_commands")
+    # deep and reliable: a reader matched late still gets everything it was sent
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = node.create_publisher(JointState, "/rads/servo/command", qos)
+    start, k = time.monotonic(), 0
+    try:
+        while True:
+            time.sleep(max(0.0, start + k / rate_hz - time.monotonic()))
+            message = JointState()
+            stamp = time.time_ns()
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            message.name, message.position = ["k"], [float(k)]
+            publisher.publish(message)
+            print(f"sent {k} {stamp}", flush=True)
+            k += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def numbered_commands(env: dict[str, str], rate_hz: float, user: int | None = None) -> Process:
+    """A process running ``numbered_commands_main`` (the tests directory on its path)."""
+    code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); " \
+           f"import ros_helpers; ros_helpers.numbered_commands_main({rate_hz!r})"
+    return Process([sys.executable, "-c", code], env, user=user)

@@ -12,13 +12,19 @@ from pathlib import Path
 
 import pytest
 from mcap.stream_reader import StreamReader
-from mcap.records import Message
+from mcap.records import Channel, Message, Schema
 
 from conftest import SCENES
-from ros_helpers import fresh_domain_id, rads_process, ros_env, started_pids
-from rads.bagfile import BagRecorder, RecorderError
+from ros_helpers import (NOBODY, directory_owned_by, fresh_domain_id, node_process, numbered_commands, rads_process,
+                         ros_env)
+from rads.bagfile import TYPESTORE, BagRecorder, RecorderError
+from rads_model.ros_support import COMMAND_TOPIC
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")
+
+
+def header_ns(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
 
 
 def streamed_messages(mcap_file: Path) -> int:
@@ -74,21 +80,93 @@ def test_full_disk_stops_the_recorder_with_a_clear_error_and_keeps_what_was_writ
         assert 0 < recovered <= written
 
 
-def test_killed_recorder_leaves_a_readable_mcap_file(tmp_path):
-    env = ros_env(tmp_path, fresh_domain_id())
-    bag = tmp_path / "bag"
-    run = rads_process(["launch", BALL, "--sim", "--record", str(bag)], env)
-    run.wait_for(r"recording \d+ topics", timeout=30)
-    deadline = time.monotonic() + 30
-    flushed = 0
-    while flushed <= 100:  # wait until the recorder has flushed real traffic, however long discovery took
-        assert time.monotonic() < deadline, run.output()
-        time.sleep(0.5)
-        files = list(bag.glob("*.mcap"))
-        flushed = streamed_messages(files[0]) if files else 0
-    os.kill(started_pids(run.output())["rads_recorder"], signal.SIGKILL)
-    run.wait_for(r"node rads_recorder killed by SIGKILL unexpectedly", timeout=10)
-    run.finish(sig=signal.SIGINT)
-    assert not (bag / "metadata.yaml").exists()  # written at close, which never came
-    (mcap_file,) = bag.glob("*.mcap")
-    assert streamed_messages(mcap_file) >= flushed  # what was flushed before the kill survives it
+#: The recorder's flush period in the kill test (its default).
+FLUSH_S = 1.0
+#: Command rate of the test publisher.
+RATE_HZ = 100.0
+#: The kill comes this long before the next flush is due: the worst moment, the most unflushed data.
+KILL_LEAD_S = 0.1
+#: Allowance on top of the flush period: delivery latency (publish to the recorder's callback) plus the
+#: flush timer's lateness on a busy machine.  Both are a few ms here, tens of ms with a core kept busy;
+#: 0.3 s covers them with room and stays well under the period, so a recorder that flushed half as often
+#: (losing up to 2 s) fails: killed 0.1 s before its flush is due it would have lost 1.9 s > 1.3 s.
+MARGIN_S = 0.3
+
+
+def recovered_messages(mcap_file: Path) -> list[tuple[str, int, object]]:
+    """(topic, log time ns, decoded message) readable from an MCAP file without its summary.
+
+    The stream reader walks the records up to a torn end; rosbags' Jazzy type store decodes the CDR.
+    """
+    schemas, channels, messages = {}, {}, []
+    with open(mcap_file, "rb") as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, schemas[record.schema_id])
+                elif isinstance(record, Message):
+                    topic, msgtype = channels[record.channel_id]
+                    messages.append((topic, record.log_time, TYPESTORE.deserialize_cdr(record.data, msgtype)))
+        except Exception:  # noqa: BLE001 - a torn last record ends the readable part
+            pass
+    return messages
+
+
+@pytest.mark.parametrize("user", ["invoking_user", "nobody"])
+def test_killed_recorder_loses_at_most_its_flush_period(user):
+    """SIGKILL at the worst moment (just before a flush is due) loses at most flush_period_s.
+
+    Also with the recorder (and the publisher: Fast DDS shared memory does not deliver between
+    two users) unprivileged, writing into a directory it owns: the tests run as root, and nothing
+    in the flush path may rely on that.
+    """
+    if user == "nobody" and os.geteuid() != 0:
+        pytest.skip("already unprivileged: the other case is the non-root run")
+    uid = NOBODY if user == "nobody" else None
+    with directory_owned_by(uid) as home:
+        env = {**ros_env(home, fresh_domain_id()), "HOME": str(home), "ROS_HOME": str(home / "ros")}
+        bag = home / "bag"
+        recorder = node_process("rads.recorder", env, f"bag:={bag}", f"topics:=[{COMMAND_TOPIC}]",
+                                f"flush_period_s:={FLUSH_S}", user=uid)
+        recorder.wait_for(r"recording 1 topics", timeout=30)
+        (mcap_file,) = bag.glob("*.mcap")
+        if uid is not None:
+            assert mcap_file.stat().st_uid == uid and os.stat(home / "ros_log").st_uid == uid
+        publisher = numbered_commands(env, RATE_HZ, user=uid)
+        size, live_k, kill_at = mcap_file.stat().st_size, None, None
+        give_up = time.monotonic() + 60
+        while kill_at is None or time.monotonic() < kill_at:
+            assert time.monotonic() < give_up, "the recorder never flushed our messages:\n" + recorder.output() \
+                + "\n" + publisher.output()
+            grown = mcap_file.stat().st_size  # the file grows only at a flush: a chunk closes by itself at 1 MiB
+            if grown != size:
+                size, now = grown, time.monotonic()
+                if live_k is None:
+                    ours = [m for t, _, m in recovered_messages(mcap_file) if t == COMMAND_TOPIC]
+                    if ours:  # discovery is over: from here on what is sent reaches the recorder at once
+                        live_k = int(ours[0].position[0])
+                elif kill_at is None:  # a flush of live traffic; the next ones follow every FLUSH_S
+                    kill_at = now + 2 * FLUSH_S - KILL_LEAD_S
+            time.sleep(0.005)
+        killed_ns = time.time_ns()
+        os.kill(recorder.popen.pid, signal.SIGKILL)
+        assert recorder.finish(timeout=10) == -signal.SIGKILL
+        time.sleep(0.05)  # the publisher's lines up to the kill
+        publisher.finish(sig=signal.SIGINT, timeout=30)
+        assert not (bag / "metadata.yaml").exists()  # written at close, which never came
+        recovered = recovered_messages(mcap_file)
+    sent = {int(k): int(stamp) for k, stamp in re.findall(r"^sent (\d+) (\d+)$", publisher.output(), re.M)}
+    assert recovered[0][0] == "/rads/run_info"
+    ks = [int(m.position[0]) for topic, _, m in recovered if topic == COMMAND_TOPIC]
+    assert ks == list(range(ks[0], ks[0] + len(ks))), "the flushed part is one gap-free run"
+    assert ks[0] <= live_k and all(header_ns(m) == sent[int(m.position[0])] for t, _, m in recovered if t == COMMAND_TOPIC)
+    latency_ms = max((t - header_ns(m)) / 1e6 for topic, t, m in recovered if topic == COMMAND_TOPIC)
+    cutoff_ns = killed_ns - int((FLUSH_S + MARGIN_S) * 1e9)
+    must_have = [k for k in sorted(sent) if k >= ks[0] and sent[k] < cutoff_ns]
+    assert len(must_have) >= RATE_HZ * FLUSH_S  # more than a period of live traffic was at stake
+    lost_s = (killed_ns - sent[ks[-1]]) / 1e9
+    assert ks[-1] >= must_have[-1], (f"messages up to {(killed_ns - sent[must_have[-1]]) / 1e9:.3f} s before "
+                                     f"the kill must survive it; the bag ends {lost_s:.3f} s before it "
+                                     f"(largest delivery latency {latency_ms:.1f} ms)")
