@@ -20,6 +20,7 @@ from rads_model.scene import Lock, load_scene
 
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
+from .servo_commands import add_parser as add_servo_parser
 
 
 def _parse_assignments(spec: str) -> dict[str, float]:
@@ -278,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--baud", type=int, help="line rate the emulator paces at (default 1000000 / 9600)")
     emulate.add_argument("--return-delay-us", type=int, default=20, help="DYNAMIXEL return delay (default 20 us)")
     emulate.set_defaults(handler=cmd_emulate)
+    add_servo_parser(commands)
 
     fit = commands.add_parser(
         "fit-row", help="fit the row model's parameters on declared captures",

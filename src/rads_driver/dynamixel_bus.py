@@ -209,14 +209,25 @@ class DynamixelBus:
         except SERIAL_FAILURES as error:
             raise self._lost(error) from None
 
-    def _read_some(self, deadline: float) -> bool:
-        """Feed the reader what arrives before ``deadline``; False once it passed."""
+    def _read_some(self, deadline: float, waiting_only: bool = False) -> bool:
+        """Feed the reader what arrives before ``deadline``; False once it passed.
+
+        ``waiting_only``: take just the bytes already received, without waiting
+        (a reply that arrived while this process was not scheduled is no timeout).
+        """
         remaining = deadline - time.monotonic()
-        if remaining <= 0:
+        if remaining <= 0 and not waiting_only:
             return False
         try:
-            self._serial.timeout = remaining
-            data = self._serial.read(max(1, self._serial.in_waiting))
+            if waiting_only:
+                waiting = self._serial.in_waiting
+                if not waiting:
+                    return False
+                self._serial.timeout = 0
+                data = self._serial.read(waiting)
+            else:
+                self._serial.timeout = remaining
+                data = self._serial.read(max(1, self._serial.in_waiting))
         except (*SERIAL_FAILURES, AttributeError) as error:
             raise self._lost(error) from None
         self._reader.feed(data)
@@ -234,15 +245,20 @@ class DynamixelBus:
         faults: list[str] = []
         seen: list[int] = []
         undecodable = self._reader.malformed_packets
-        while len(seen) < len(order):
+        final = False
+        while True:
             for packet in self._reader.packets():
                 fault = self._check(packet, sent, wanted, order, seen)
                 if fault:
                     faults.append(fault)
                 elif packet.instruction == dxl.STATUS and packet.servo_id in wanted:
                     got[packet.servo_id] = packet
-            if len(seen) == len(order) or not self._read_some(deadline):
+            if len(seen) == len(order) or final:
                 break
+            if not self._read_some(deadline):
+                final = True  # one last look at what is already there
+                if not self._read_some(deadline, waiting_only=True):
+                    break
         self._count_reader()
         undecodable = self._reader.malformed_packets - undecodable
         if undecodable:
