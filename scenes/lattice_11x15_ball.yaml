@@ -29,7 +29,7 @@ ball:
   initial_xy_mm: [262.5, 192.5]
   static_friction: 0.3
   rolling_resistance: 0.02
-  color_hsv: {low: [4, 110, 45], high: [24, 255, 255]}   # orange foam (OpenCV HSV: h 0-179)
+  color_hsv: {low: [4, 110, 25], high: [24, 255, 255]}   # orange foam (OpenCV HSV: h 0-179)
 # Camera above the lattice centre.  The frame is the lattice at its initial
 # 30 deg cells: 15 x 37.86 mm by 11 x 37.86 mm (568 x 416 mm); four ArUco
 # markers lie flat on the frame 40 mm outside its corners.  No intrinsics

@@ -270,7 +270,8 @@ class Markers:
     """ArUco markers flat on the frame (z = 0): ``centres_mm`` maps marker id -> [x, y] in the lattice frame.
 
     In the file ``centres_mm`` is a mapping ``{id: [x_mm, y_mm]}``; loaded, a tuple of (id, x_mm, y_mm)
-    sorted by id.  Each marker's top edge (as ``cv2.aruco.generateImageMarker`` draws it) faces -y.
+    sorted by id.  Each marker reads upright seen from above with x to the right and y up: its top
+    edge (as ``cv2.aruco.generateImageMarker`` draws it) faces +y.
     """
 
     centres_mm: tuple[tuple[int, float, float], ...]
@@ -335,6 +336,32 @@ class ServoBus:
 
 
 PatternName = Literal["travelling_forward", "travelling_backward", "standing", "one_shot"]
+#: The longest command line the authors' firmware takes (its receive buffer: 64 bytes, 63 usable).
+FIRMWARE_LINE_BYTES = 63
+#: Share of the firmware board's time its (blocking, one after another) stage moves may take at the
+#: pattern's peak speed; the rest goes to printing its passes and reading lines.
+FIRMWARE_STAGE_LOAD = 0.5
+
+
+@dataclass(frozen=True)
+class LinearPattern:
+    """Linear stages swinging about a height: stage k of ``stages`` follows
+    ``centre_mm + amplitude_mm * sin(2 pi t / period_s - k * phase_step_deg)``."""
+
+    stages: tuple[str, ...]
+    centre_mm: float
+    amplitude_mm: float = 2.0
+    period_s: float = 20.0
+    phase_step_deg: float = 0.0
+
+    def __post_init__(self):
+        _require(len(self.stages) >= 1, "stages", "needs at least one linear stage")
+        _require(self.amplitude_mm >= 0, "amplitude_mm", f"must be >= 0, got {self.amplitude_mm}")
+        _require(self.period_s > 0, "period_s", f"must be > 0, got {self.period_s}")
+
+    @property
+    def peak_speed_mm_s(self) -> float:
+        return 2 * math.pi * self.amplitude_mm / self.period_s
 
 
 @dataclass(frozen=True)
@@ -353,6 +380,7 @@ class Sequence:
     hold_s: float = 0.0
     cycles: int = 0
     rate_hz: float = 100.0
+    linear: Optional[LinearPattern] = None
 
     def __post_init__(self):
         patterns = typing.get_args(PatternName)
@@ -464,8 +492,12 @@ class Scene:
 
 
 def check_sequence(scene: Scene, sequence: Sequence, where: str) -> None:
-    """A sequence must drive known expanding servos, each once, within their limits."""
+    """A sequence must drive known servos, each once, within their limits, at a pace its bus can take.
+
+    Expanding servos outside the rows rest at the sequence centre, which must suit their limits too.
+    """
     expanding = {a.name: a for a in scene.expanding_actuators}
+    centre = math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
     seen = set()
     for i, row in enumerate(sequence.rows):
         for j, name in enumerate(row):
@@ -475,12 +507,48 @@ def check_sequence(scene: Scene, sequence: Sequence, where: str) -> None:
             _require(name not in seen, path, f"servo {name!r} appears in two rows")
             seen.add(name)
             low, high = scene.expanding_limits_deg(expanding[name])
-            centre = (math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None
-                      else sequence.centre_deg)
             _require(low <= centre - sequence.amplitude_deg and centre + sequence.amplitude_deg <= high,
                      f"{where}.amplitude_deg",
                      f"centre {centre} +/- amplitude {sequence.amplitude_deg} deg leaves the limits "
                      f"[{low}, {high}] of servo {name!r}")
+    for name, actuator in expanding.items():
+        low, high = scene.expanding_limits_deg(actuator)
+        _require(name in seen or low <= centre <= high, f"{where}.rows",
+                 f"servo {name!r} is in no row and would rest at the centre {centre} deg, outside its limits "
+                 f"[{low}, {high}]; add it to a row or change centre_deg")
+    bus = scene.servo_bus
+    firmware = bus is not None and bus.protocol == "firmware"
+    if sequence.linear is not None:
+        _check_linear(scene, sequence.linear, f"{where}.linear", firmware)
+    if firmware:
+        max_rate_hz = bus.baud / 10 / FIRMWARE_LINE_BYTES
+        _require(sequence.rate_hz <= max_rate_hz, f"{where}.rate_hz",
+                 f"the firmware bus at {bus.baud} baud takes at most {max_rate_hz:.1f} lines/s "
+                 f"({FIRMWARE_LINE_BYTES}-byte lines), got {sequence.rate_hz} Hz")
+
+
+def _check_linear(scene: Scene, pattern: LinearPattern, where: str, firmware: bool) -> None:
+    stages = {a.name: a for a in scene.actuators if a.kind == "linear"}
+    seen, load = set(), 0.0
+    for j, name in enumerate(pattern.stages):
+        path = f"{where}.stages[{j}]"
+        _require(name in stages, path, f"{name!r} is not a linear stage of the scene "
+                                       f"(stages: {', '.join(stages) or 'none'})")
+        _require(name not in seen, path, f"stage {name!r} appears twice")
+        seen.add(name)
+        stage = stages[name]
+        _require(stage.min_mm <= pattern.centre_mm - pattern.amplitude_mm
+                 and pattern.centre_mm + pattern.amplitude_mm <= stage.max_mm, f"{where}.amplitude_mm",
+                 f"centre {pattern.centre_mm} +/- amplitude {pattern.amplitude_mm} mm leaves the limits "
+                 f"[{stage.min_mm}, {stage.max_mm}] of stage {name!r}")
+        _require(pattern.peak_speed_mm_s <= stage.max_speed_mm_s, f"{where}.period_s",
+                 f"peak speed {pattern.peak_speed_mm_s:.3g} mm/s (2 pi amplitude / period) exceeds the "
+                 f"max_speed_mm_s {stage.max_speed_mm_s} of stage {name!r}")
+        load += pattern.peak_speed_mm_s / stage.max_speed_mm_s
+    _require(not firmware or load <= FIRMWARE_STAGE_LOAD, f"{where}.period_s",
+             f"the firmware moves its stages one after another and waits for each: {len(pattern.stages)} stages "
+             f"at a peak {pattern.peak_speed_mm_s:.3g} mm/s would keep the board moving {load:.0%} of the time "
+             f"(at most {FIRMWARE_STAGE_LOAD:.0%}); lengthen period_s or lower amplitude_mm")
 
 
 class _StrictLoader(yaml.SafeLoader):
