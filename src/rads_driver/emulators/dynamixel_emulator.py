@@ -213,6 +213,7 @@ class EmulatedServo:
         return 0
 
     def set_hardware_error(self, bits: int) -> None:
+        self.advance(time.monotonic())  # it moved until now
         self.table[x.HARDWARE_ERROR_STATUS] = bits
         if bits & self.table[x.SHUTDOWN]:
             self.table[x.TORQUE_ENABLE] = 0
