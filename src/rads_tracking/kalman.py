@@ -1,6 +1,7 @@
 """Constant-velocity Kalman filter on the ball's lattice-frame (x, y) position.
 
-State [x, y, vx, vy] (m, m/s); white-acceleration process noise; measurements are positions.
+State [x, y, vx, vy] (m, m/s); process noise: an unknown acceleration, constant over each step
+(std ``acceleration_sigma_m_s2``); measurements are positions.
 A measurement whose Mahalanobis distance to the prediction exceeds the gate is an outlier:
 it is refused and counted, unless ``restart_after_outliers`` of them in a row agree with one
 another (the ball was really moved: the track restarts there).  Without measurements the
@@ -25,7 +26,7 @@ GATE_CHI2_999 = 13.8155
 @dataclass(frozen=True)
 class FilterConfig:
     measurement_sigma_m: float = 0.0015
-    acceleration_sigma_m_s2: float = 3.0     # white-acceleration spectral density sqrt, m/s^2
+    acceleration_sigma_m_s2: float = 1.0     # std of the (per step constant) acceleration, m/s^2
     initial_speed_sigma_m_s: float = 0.5
     gate_chi2: float = GATE_CHI2_999
     lost_after_s: float = 0.5
@@ -82,8 +83,8 @@ class BallFilter:
         if dt > 0:
             transition = np.eye(4)
             transition[0, 2] = transition[1, 3] = dt
-            q = self.config.acceleration_sigma_m_s2 ** 2
-            block = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+            q = self.config.acceleration_sigma_m_s2 ** 2   # piecewise-constant acceleration over the step
+            block = q * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
             noise = np.zeros((4, 4))
             noise[np.ix_([0, 2], [0, 2])] = block
             noise[np.ix_([1, 3], [1, 3])] = block
