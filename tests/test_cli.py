@@ -98,7 +98,7 @@ def test_rads_emulate_serves_a_device_until_interrupted(tmp_path):
         assert process.stdout.readline().strip() == f"device: {link}"
         bus = DynamixelBus(str(link))
         bus.open()
-        assert [bus.ping(i)[0] for i in (1, 2, 3)] == [1030] * 3
+        assert [bus.ping(i)[0] for i in (1, 2, 3)] == [1020] * 3  # e-Manual: XM430-W350 is model 1020
         bus.close()
     finally:
         process.send_signal(signal.SIGINT)

@@ -141,3 +141,10 @@ def test_setup_usage_errors(capsys, tmp_path):
     with pytest.raises(SystemExit) as usage:
         main(["servo", "setup", "--port", "p"])
     assert usage.value.code == 2
+
+
+@pytest.mark.parametrize("command", [["servo"], ["servo", "scan"], ["servo", "setup"]])
+def test_servo_commands_have_help(command, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([*command, "--help"])
+    assert done.value.code == 0 and capsys.readouterr().out.startswith("usage: rads servo")

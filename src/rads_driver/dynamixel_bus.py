@@ -129,6 +129,8 @@ def open_serial(port: str, baud: int, **options) -> serial.Serial:
             raise PortBusy(f"{port}: in use by another process (it holds the port's exclusive lock); close "
                            f"it first (find it with: fuser -v {port})") from None
         raise BusDisconnected(f"{port}: cannot open: {error}") from None
+    except ValueError as error:  # pyserial refuses the settings themselves (e.g. the baud rate)
+        raise BusMisconfigured(f"{port}: cannot open at {baud} baud: {error}") from None
 
 
 def close_serial(port: serial.Serial | None) -> None:
