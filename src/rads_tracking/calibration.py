@@ -78,10 +78,9 @@ class Calibration:
         return mapped.reshape(-1, 2)
 
     def describe(self) -> str:
-        note = {"pnp": "solvePnP on the marker corners with the scene's intrinsics",
-                "homography": f"plane homography (no camera.intrinsics; pose for the parallax from "
-                              f"{self.intrinsics_source}: approximate)"}[self.method]
-        return note
+        return {"pnp": "solvePnP on the marker corners with the scene's intrinsics",
+                "homography": f"plane homography; no camera.intrinsics, so the pose for the parallax correction "
+                              f"uses intrinsics from {self.intrinsics_source} (approximate)"}[self.method]
 
 
 def marker_corners_m(markers: Markers, marker_id: int) -> np.ndarray:
@@ -185,8 +184,8 @@ def save_calibration(calibration: Calibration, path: str | Path) -> None:
         "markers_used": list(calibration.markers_used),
         "reprojection_error_px": calibration.reprojection_error_px,
     }
-    header = (f"# Camera calibration to the rads_lattice frame ({calibration.describe()}),\n"
-              f"# written {time.strftime('%Y-%m-%d %H:%M:%S')} by rads calibrate.\n")
+    header = (f"# Camera calibration to the rads_lattice frame, written {time.strftime('%Y-%m-%d %H:%M:%S')}.\n"
+              f"# Method: {calibration.describe()}.\n")
     Path(path).write_text(header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
 
 

@@ -87,6 +87,17 @@ class BallLocator:
         plane_point = self._ray_at_height(centre, axis, 0.0)
         return BallFix(position, plane_point, detection.radius_px, detection.centre_px)
 
+    def parallax_m(self, xy_m) -> np.ndarray:
+        """Size of the parallax correction for a ball at lattice points (..., 2) on a flat skin, metres.
+
+        Similar triangles: the ray through the centre, at height R, meets the skin R / (H - R) of the
+        centre's horizontal distance from the camera's nadir farther out (H: camera height).
+        """
+        camera = self.calibration.camera.centre_m
+        xy = np.asarray(xy_m, dtype=float)
+        skin = self.surface.height_m(xy)
+        return np.linalg.norm(xy - camera[:2], axis=-1) * self.ball_radius_m / (camera[2] - skin - self.ball_radius_m)
+
     def expected_radius_px(self, centre_px: np.ndarray) -> float:
         """Apparent radius of the ball whose outline is centred at ``centre_px`` (flat skin assumed)."""
         camera = self.calibration.camera
