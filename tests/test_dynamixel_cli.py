@@ -75,7 +75,8 @@ def test_scan_errors(bench, capsys, tmp_path):
     assert main(["servo", "scan", "--port", str(tmp_path / "nothing")]) == 1
     assert "cannot open" in capsys.readouterr().err
     for argv in (["servo", "scan"], ["servo", "scan", "--port", "p", "--ids", "300"],
-                 ["servo", "scan", "--port", "p", "--bauds", "500000"], ["servo", "scan", "--port", "p", "--ids", "9-2"]):
+                 ["servo", "scan", "--port", "p", "--bauds", "500000"],
+                 ["servo", "scan", "--port", "p", "--ids", "9-2"]):
         with pytest.raises(SystemExit) as usage:
             main(argv)
         assert usage.value.code == 2

@@ -177,6 +177,7 @@ class DynamixelBus:
     def close(self) -> None:
         close_serial(self._serial)
         self._serial = None
+        self.alert_ids.clear()  # known again from the first replies after the next open
 
     def set_baud(self, baud: int) -> None:
         """Change the line rate (of the open port, and for the next open)."""

@@ -45,7 +45,7 @@ import struct
 import termios
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 from .. import dynamixel as dxl
