@@ -287,7 +287,10 @@ class SyntheticCamera:
         elif imaging.gain != 1.0:
             exposed *= imaging.gain
         if imaging.noise_sigma > 0:
-            exposed += rng.standard_normal(exposed.shape, dtype=np.float32) * np.float32(imaging.noise_sigma)
+            noise = np.empty_like(exposed)
+            cv2.setRNGSeed(int(rng.integers(2 ** 31)))   # OpenCV's generator: 3x numpy's speed, seeded from ours
+            cv2.randn(noise, 0.0, float(imaging.noise_sigma))
+            exposed += noise
         np.clip(exposed, 0, 255, out=exposed)
         exposed += 0.5
         return exposed.astype(np.uint8)
