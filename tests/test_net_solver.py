@@ -182,3 +182,99 @@ def test_a_strand_on_its_table_arches_up_and_stays_on_it():
     z = SurfaceModel(scene, "net").centres_m(model.cell_angles_rad)[..., 2] * 1e3
     assert z.max() > 30.0  # the locks' extra length leaves the table upwards
     assert z.min() > -0.5  # the table holds (a stiff penalty: a fraction of a mm at most)
+
+
+HARD_CASES = {
+    "huge-backlash": NetParameters(dead_band_rad=math.radians(80)),  # only the skin stiffness bends
+    "stiff": NetParameters(stretch=1e7),  # nearly inextensible bars: a badly conditioned Hessian
+    "heavy": NetParameters(gravity=1.0, dead_band_rad=0.0),
+    "stiff-heavy-on-a-table": NetParameters(stretch=1e7, gravity=1.0, floor_mm=-5.0, floor_stiffness=1e3),
+}
+
+
+def _energy_bound(before: float) -> float:
+    """What one step may add to the energy: float round-off only (1e-12 relative plus a few ulps)."""
+    return before + 1e-12 * abs(before) + 4 * math.ulp(abs(before))
+
+
+@pytest.mark.parametrize("start", ["cold-dimpled", "cold-flat", "warm"])
+@pytest.mark.parametrize("case", list(HARD_CASES))
+def test_no_accepted_step_raises_the_energy_beyond_round_off(case, start):
+    """Every step the line search accepts, re-evaluated through the public ``energy()``, keeps
+    the energy within round-off of the energy before it; the steps chain without jumps."""
+    net = NetSolver(7, 9, PINNED, 37.0, HARD_CASES[case])
+    pitch = _bump(7, 9, grow_mm=3.0)
+    kwargs = {"max_iterations": 400}
+    if start == "cold-dimpled":
+        kwargs["start_heights_mm"] = -np.ones((7, 9))
+    elif start == "warm":  # from the equilibrium of a smaller bump: a streaming update
+        kwargs["previous"] = net.solve(_bump(7, 9, grow_mm=1.0), start_heights_mm=-np.ones((7, 9)), max_iterations=400)
+    line_search, steps = net._line_search, []
+
+    def recorded(X, step, g, energy, rest, halvings=30):
+        accepted = line_search(X, step, g, energy, rest, halvings)
+        if accepted is not None:
+            steps.append((X.copy(), energy, accepted[0].copy(), accepted[1]))
+        return accepted
+    net._line_search = recorded
+    shape = net.solve(pitch, **kwargs)
+    assert shape.max_force <= 1e-8 and len(steps) == shape.iterations > 0
+
+    def public_energy(X):
+        return net.energy(pitch, X[: 7 * 9].reshape(7, 9, 3))
+    for i, (before_X, before_energy, after_X, after_energy) in enumerate(steps):
+        before, after = public_energy(before_X), public_energy(after_X)
+        # the solver's own bookkeeping is the real energy of the positions it holds
+        assert before_energy == pytest.approx(before, rel=1e-12, abs=1e-12)
+        assert after_energy == pytest.approx(after, rel=1e-12, abs=1e-12)
+        assert after <= _energy_bound(before), f"step {i}: energy {before!r} -> {after!r}"
+        if i:
+            assert np.array_equal(before_X, steps[i - 1][2])  # each step starts where the last one ended
+    assert np.array_equal(shape.positions_mm, steps[-1][2][: 7 * 9].reshape(7, 9, 3))
+    assert public_energy(steps[-1][2]) < public_energy(steps[0][0])
+
+
+@pytest.mark.parametrize("near", ["converged", "perturbed", "cold-start"])
+@pytest.mark.parametrize("case", list(HARD_CASES))
+def test_line_search_refuses_a_step_that_raises_the_energy_by_more_than_round_off(case, near):
+    """A descent direction whose full step overshoots the minimum along it until the energy rises
+    by 1e-11 of its size (ten times the round-off allowance): the line search must shorten it.
+
+    At a converged equilibrium the forces are so small that the sufficient-decrease term is
+    negligible: only the round-off allowance decides there, so a looser one would let the rise in.
+    """
+    net = NetSolver(7, 9, PINNED, 37.0, HARD_CASES[case])
+    pitch = _bump(7, 9, grow_mm=3.0)
+    rest, free = net._rest(pitch), net._free_index
+    X = net.frame_mm.copy()
+    if near != "cold-start":
+        shape = net.solve(pitch, start_heights_mm=-np.ones((7, 9)), max_iterations=400)
+        X[: 7 * 9] = shape.positions_mm.reshape(-1, 3)
+    if near == "perturbed":
+        X.ravel()[free] += 1e-3 * np.random.default_rng(2).standard_normal(len(free))
+    if near == "cold-start":
+        X.ravel()[free[free % 3 == 2]] -= 1.0  # where a cold solve starts: free nodes 1 mm down
+    energy = net.energy(pitch, X[: 7 * 9].reshape(7, 9, 3))
+    gradient = net._terms(X, rest, False)[1].ravel()[free]
+    direction = -gradient
+
+    def rise(t):
+        trial = X.copy()
+        trial.ravel()[free] += t * direction
+        return net.energy(pitch, trial[: 7 * 9].reshape(7, 9, 3)) - energy
+    target = 1e-11 * abs(energy)
+    short, long = 0.0, 1e-12
+    while rise(long) <= target:  # double past the minimum along the line until the energy is up
+        short, long = long, 2 * long
+    for _ in range(200):  # then bisect onto the rising crossing
+        middle = (short + long) / 2
+        short, long = (middle, long) if rise(middle) <= target else (short, middle)
+    assert target < rise(long) < 2 * target
+    assert long * np.abs(direction).max() <= net._max_step_mm  # inside the trust region: the step as given
+    accepted = net._line_search(X, long * direction, gradient, energy, rest)
+    assert accepted is not None  # a shorter step along a descent direction does lower the energy
+    after = net.energy(pitch, accepted[0][: 7 * 9].reshape(7, 9, 3))
+    assert after == accepted[1] and after <= _energy_bound(energy)
+    if near != "converged":  # at the equilibrium what is left to gain is round-off itself
+        assert after < energy
+    assert not np.array_equal(accepted[0].ravel()[free], X.ravel()[free] + long * direction)
