@@ -197,10 +197,10 @@ def test_watchdog_relax_turns_torque_off_and_a_fresh_command_brings_it_back(benc
 def test_estop_latches_and_no_old_target_is_sent_after_it(bench):
     emulator, driver, clock = bench
     run(driver, clock, 50, full(row2_right=40))
-    driver.estop()
     stopped = time.monotonic()
+    driver.estop()
     wait_until(lambda: all(s.table[TORQUE_ENABLE] == 0 for s in emulator.servos.values()), what="torque off")
-    with pytest.raises(CommandRejected, match="after e-stop"):
+    with pytest.raises(CommandRejected, match="e-stop active"):
         driver.command(["row2_right"], [math.radians(20)])
     run(driver, clock, 20)
     assert driver.diagnostics()[0] == WARN and "torque off" in driver.diagnostics()[1]
@@ -295,3 +295,28 @@ def test_a_misconfiguration_stops_the_connection_attempts(bench):
     level, message, _values = driver.diagnostics()
     assert level == ERROR and message.startswith("refusing to run: servo row0_left (id 1)")
     assert writes(emulator) == []
+
+
+def test_a_hardware_alert_is_a_warning_with_the_data_still_used_and_reboot_clears_it(bench):
+    emulator, driver, clock = bench
+    run(driver, clock, 30, full(row1_centre=35))
+    emulator.set_hardware_error(5, 0x04)  # Hardware Error Status bit 2: overheating (e-Manual, address 70)
+    state = None
+    for _ in range(200):
+        clock.now += 0.1  # the backend reads address 70 at most once a second of its clock
+        state = driver.step() or state
+        if driver.alerts():
+            break
+    level, message, values = driver.diagnostics()
+    assert level == WARN and "row1_centre" in message and "overheat" in message.lower(), message
+    assert state is not None and len(state.positions) == 9  # the bus is not STALE: data still used
+    state = run(driver, clock, 5)
+    assert state is not None and driver.diagnostics()[0] == WARN
+    rebooted = time.monotonic()
+    driver.reboot()
+    assert emulator.servos[5].table[70] == 0
+    run(driver, clock, 20)
+    assert driver.alerts() == {} and driver.diagnostics()[0] == OK
+    assert writes(emulator, since=rebooted) == [], "targets from before the reboot were sent again"
+    with pytest.raises(CommandRejected, match="after reboot"):
+        driver.command(["row1_centre"], [math.radians(30)])

@@ -123,13 +123,17 @@ class ServoDriver:
     def command(self, names: Sequence[str], positions: Sequence[float]) -> bool:
         """Validate and store a command; False for an empty one (ignored).
 
-        Raises ``CommandRejected`` for an invalid command, and (kind
-        ``incomplete``) for a partial one while the targets are cleared.
+        Raises ``CommandRejected`` for an invalid command, while e-stop is
+        latched (kind ``estop``), and for a partial one while the targets are
+        cleared (kind ``incomplete``).
         """
         if len(names) == 0 and len(positions) == 0:
             self.empty_commands += 1
             return False
         command = self.validator.validate(names, positions)
+        if self.estopped:
+            self.validator.rejected["estop"] = self.validator.rejected.get("estop", 0) + 1
+            raise CommandRejected("e-stop active: no command is taken until enable_torque true", "estop")
         with self._lock:
             if self._commanded is None:
                 missing = [n for n in self.backend.names if n not in command]

@@ -16,8 +16,9 @@ the expanding servos to 0 deg and believes every linear stage is at 0 mm
 (it moves stages relative to that belief).  Linear moves block the board, so
 a pass can take seconds.  The board's receive buffer holds 64 bytes: the
 backend sends one line at a time, only once the previous line is off the
-wire and the board has finished a pass since (coalescing to the latest
-targets in between).  Integers only: 1 mm and 1 deg resolution.  There is no
+wire and the board has finished two passes since, so the board has taken it
+and at most one line is ever in its buffer (coalescing to the latest targets
+in between; in practice a line every two passes, about 1.5 s).  Integers only: 1 mm and 1 deg resolution.  There is no
 position feedback: the state reports, per channel, the last target the board
 acknowledged with a FINISH line.
 
@@ -49,7 +50,11 @@ LINEAR_CHANNELS = tuple(range(9))
 #: Expanding grid slots (row-major 3x3) -> PWM channel; None: no servo on that cell.
 EXPANDING_SLOTS = (9, 10, 11, None, 12, None, 13, 14, 15)
 PLACEHOLDER = 0
-PASS_TIMEOUT_S = 5.0
+#: The board reads a line only at the top of its loop, and runs two passes after an accepted one: a
+#: line sent after two pass ends is alone in the receive buffer.
+PASSES_BETWEEN_LINES = 2
+#: Without a single reply for this long the board is assumed to have lost its pass-end line.
+SILENT_BOARD_S = 30.0
 #: The board's receive buffer: 64 bytes, 63 usable; a longer line loses its end.
 RX_USABLE_BYTES = 63
 
@@ -105,8 +110,9 @@ class FirmwareBackend:
 
     torque_control = False
 
-    def __init__(self, scene: Scene, port: str, baud: int = BAUD, clock=time.monotonic):
-        self.port, self.baud, self.clock = port, baud, clock
+    def __init__(self, scene: Scene, port: str, baud: int = BAUD, clock=time.monotonic,
+                 reset_delay_s: float = RESET_DELAY_S):
+        self.port, self.baud, self.clock, self.reset_delay_s = port, baud, clock, reset_delay_s
         self.names = tuple(a.name for a in scene.actuators)
         self._slot: dict[str, tuple[str, int]] = {}
         for actuator in scene.actuators:
@@ -134,7 +140,8 @@ class FirmwareBackend:
         self._halted = False
         self._last_send = -math.inf
         self._last_line = b""
-        self._pass_done = True
+        self._passes_since_send = PASSES_BETWEEN_LINES
+        self._last_reply = -math.inf
         self._dirty = False
         self._partial = b""
         self._pending: Optional[tuple[str, float]] = None  # (name, target) of the last START line
@@ -172,7 +179,7 @@ class FirmwareBackend:
         self._serial = None
         self._serial = open_serial(self.port, self.baud, timeout=0)
         self._opened_at = self.clock()  # the board resets now: expanding servos to 0, stage belief to 0
-        self._pass_done, self._dirty, self._partial, self._pending = True, False, b"", None
+        self._passes_since_send, self._dirty, self._partial, self._pending = PASSES_BETWEEN_LINES, False, b"", None
         self._stored, self._sent_mm, self._acknowledged = set(), {}, set()
         self.reported = {name: math.nan for name in self.names}
         self.homing_needed = bool(self._linear_names)
@@ -206,10 +213,11 @@ class FirmwareBackend:
     def _send_if_possible(self) -> None:
         now = self.clock()
         if (self._serial is None or self._halted or not self._dirty or len(self._stored) < len(self.names)
-                or now < self._opened_at + RESET_DELAY_S):
+                or now < self._opened_at + self.reset_delay_s):
             return
         line_busy = now < self._last_send + wire_time_s(self._last_line, self.baud)
-        board_busy = not self._pass_done and now < self._last_send + PASS_TIMEOUT_S
+        board_busy = (self._passes_since_send < PASSES_BETWEEN_LINES
+                      and now < max(self._last_send, self._last_reply) + SILENT_BOARD_S)
         if line_busy or board_busy:
             return  # coalesce: the next line carries the latest targets
         line = encode_command(self.linear_mm, self.expanding_deg)
@@ -219,7 +227,7 @@ class FirmwareBackend:
             self._lost(error)
         self._last_send, self._last_line = now, line
         self._sent_mm = {n: self.linear_mm[self._slot[n][1]] for n in self._linear_names}
-        self._pass_done, self._dirty = False, False
+        self._passes_since_send, self._dirty = 0, False
         self.lines_sent += 1
 
     def _lost(self, error: Exception):
@@ -247,9 +255,10 @@ class FirmwareBackend:
             self.unparsed_lines += bool(line.strip())
             return
         self.replies += 1
+        self._last_reply = self.clock()
         name = self._channel_name.get((reply.linear, reply.channel))
         if reply.finished and reply.channel == EXPANDING_SLOTS[-1]:
-            self._pass_done = True  # channel 15 ends every pass
+            self._passes_since_send += 1  # channel 15 ends every pass
         if name is None:
             return
         if not reply.finished and reply.linear and reply.to_mm is not None:

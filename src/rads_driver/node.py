@@ -81,8 +81,11 @@ class DriverNode(Node):
             self.driver.command(message.name, message.position)
         except CommandRejected as error:
             total = sum(self.driver.validator.rejected.values())
-            self.get_logger().warning(f"rejected command ({error.kind}, {total} so far): {error}",
-                                      throttle_duration_sec=1.0)
+            text = f"rejected command ({error.kind}, {total} so far): {error}"
+            if error.kind == "incomplete":  # its own call site: not hidden by the throttle of bad values
+                self.get_logger().warning(text, throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warning(text, throttle_duration_sec=1.0)
 
     def _log_step_error(self, text: str) -> None:
         self.get_logger().error(text, throttle_duration_sec=1.0)

@@ -48,7 +48,8 @@ their whole wire time instead of returning while up to 64 bytes are still
 queued), 16-bit overflow in the sketch's rotation arithmetic (the relative
 move is exact), RAM limits of very long lines.
 
-Wire log for tests: ``received_lines`` ((monotonic time the line was taken
+Wire log for tests: ``host_writes`` ((monotonic time, bytes) as they leave
+the host's port), ``received_lines`` ((monotonic time the line was taken
 from the receive buffer, the line without its ``\\n``)), ``accepted`` ((time,
 (linear, expanding))), ``pass_log`` ((start, end) of every completed pass);
 ``wait_until(predicate)`` waits for a condition on them.
@@ -150,6 +151,7 @@ class FirmwareEmulator:
         self.resets = 0
         self.passes = 0
         self._received: list[tuple[float, bytes]] = []
+        self._host_writes: list[tuple[float, bytes]] = []
         self._accepted: list[tuple[float, tuple[list[int], list[int]]]] = []
         self._pass_log: list[tuple[float, float]] = []
         self._targets: tuple[list[int], list[int]] = ([0] * LINEAR_STAGES, [0] * len(EXPANDING_SLOTS))
@@ -195,6 +197,12 @@ class FirmwareEmulator:
         """(monotonic time, line without its newline) for every line taken from the receive buffer."""
         with self._cv:
             return list(self._received)
+
+    @property
+    def host_writes(self) -> list[tuple[float, bytes]]:
+        """(monotonic time, bytes) as the host's writes came out of the port, before their wire time."""
+        with self._cv:
+            return list(self._host_writes)
 
     @property
     def accepted(self) -> list[tuple[float, tuple[list[int], list[int]]]]:
@@ -243,6 +251,8 @@ class FirmwareEmulator:
             data = self.device.read(0.001 if self._in_flight else 0.005)
             now = time.monotonic()
             with self._cv:
+                if data:
+                    self._host_writes.append((now, data))
                 for byte in data:  # the host wrote them at once; they arrive one byte time apart
                     self._wire_free_at = max(self._wire_free_at, now) + byte_time
                     self._in_flight.append((self._wire_free_at, byte))
