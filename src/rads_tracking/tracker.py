@@ -49,7 +49,8 @@ class BallTracker:
     def set_surface(self, surface: SurfaceHeights) -> None:
         self.locator.set_surface(surface)
 
-    def _check_size(self, image: np.ndarray) -> None:
+    def check_size(self, image: np.ndarray) -> None:
+        """Raise ``FrameSizeError`` unless ``image`` has the calibrated camera's size."""
         camera = self.calibration.camera
         if image.ndim < 2 or (image.shape[1], image.shape[0]) != (camera.width_px, camera.height_px):
             size = f"{image.shape[1]}x{image.shape[0]}" if image.ndim >= 2 else f"shape {image.shape}"
@@ -64,7 +65,7 @@ class BallTracker:
 
     def locate(self, image: np.ndarray) -> tuple[Optional[Detection], Optional[BallFix]]:
         """Detect and locate the ball in one frame, without the filter."""
-        self._check_size(image)
+        self.check_size(image)
         detection = self.detector.detect(image, self._prior_px())
         if detection is None:
             return None, None
