@@ -127,3 +127,128 @@ def test_deadline_loop_counts_overruns_and_reports_errors():
     assert isinstance(failing.error, ZeroDivisionError)
     with pytest.raises(ValueError):
         DeadlineLoop(0.0, lambda _d: None)
+
+
+# ---- every actuator gets a target; linear stages ------------------------------------------------------
+
+BENCH_PATH = SCENES / "bench_3x3_firmware.yaml"
+BENCH = load_scene(BENCH_PATH)
+BENCH_TEXT = BENCH_PATH.read_text()
+
+
+def test_targets_cover_every_actuator_of_the_scene():
+    for scene in (SCENE, BENCH):
+        schedule = Schedule(scene, scene.sequence)
+        for t in (0.0, 3.7, 41.0):
+            targets = schedule.targets(t)
+            assert sorted(targets) == sorted(a.name for a in scene.actuators)
+            assert all(math.isfinite(v) for v in targets.values())
+
+
+def test_actuators_outside_the_sequence_rest_at_the_centre_or_the_lower_limit():
+    text = BENCH_TEXT.replace("    - [expand_1_1]\n", "").replace(
+        "stages: [linear_0_0, linear_0_1, linear_0_2, linear_1_0, linear_1_1, linear_1_2, linear_2_0, linear_2_1, "
+        "linear_2_2]", "stages: [linear_1_1]")
+    scene = parse_scene(text)
+    schedule = Schedule(scene, scene.sequence)
+    for t in np.linspace(0, 120, 37):
+        targets = schedule.targets(t)
+        assert targets["expand_1_1"] == pytest.approx(math.radians(90.0))  # centre_deg
+        assert targets["linear_0_0"] == 0.0 and targets["linear_2_2"] == 0.0  # min_mm of those stages
+    heights = [schedule.targets(t)["linear_1_1"] for t in np.linspace(0, 60, 601)]
+    assert max(heights) == pytest.approx(0.012, abs=1e-6) and min(heights) == pytest.approx(0.008, abs=1e-6)
+    without = parse_scene(BENCH_TEXT[:BENCH_TEXT.index("  linear:\n")])  # no linear section: every stage at rest
+    assert {name: v for name, v in Schedule(without, without.sequence).targets(12.0).items()
+            if name.startswith("linear")} == {f"linear_{r}_{c}": 0.0 for r in range(3) for c in range(3)}
+
+
+def test_the_bench_stage_pattern_stays_within_limits_and_travels_along_the_list():
+    schedule = Schedule(BENCH, BENCH.sequence)
+    pattern = BENCH.sequence.linear
+    times = np.linspace(0, pattern.period_s, 6001)
+    heights = np.array([[schedule.targets(t)[name] for name in pattern.stages] for t in times]) * 1e3
+    for stage, column in zip(pattern.stages, heights.T):
+        low, high = (v * 1e3 for v in BENCH.joint_limits_si(BENCH.actuator(stage)))
+        assert low <= column.min() and column.max() <= high
+        assert column.max() == pytest.approx(pattern.centre_mm + pattern.amplitude_mm, abs=1e-3)
+        assert column.min() == pytest.approx(pattern.centre_mm - pattern.amplitude_mm, abs=1e-3)
+    peaks = times[np.argmax(heights, axis=0)]
+    lag_s = pattern.period_s * pattern.phase_step_deg / 360
+    np.testing.assert_allclose(np.diff(peaks) % pattern.period_s, lag_s, atol=0.02)
+
+
+LINEAR_ALL = ("stages: [linear_0_0, linear_0_1, linear_0_2, linear_1_0, linear_1_1, linear_1_2, linear_2_0, "
+              "linear_2_1, linear_2_2]")
+
+
+@pytest.mark.parametrize("old, new, field, reason", [
+    (LINEAR_ALL, "stages: [linear_0_0, lift_9]", "sequence.linear.stages[1]", "'lift_9' is not a linear stage"),
+    (LINEAR_ALL, "stages: [linear_0_0, expand_1_1]", "sequence.linear.stages[1]",
+     "'expand_1_1' is not a linear stage"),
+    (LINEAR_ALL, "stages: [linear_0_0, linear_0_0]", "sequence.linear.stages[1]", "appears twice"),
+    (LINEAR_ALL, "stages: []", "sequence.linear.stages", "at least one linear stage"),
+    ("centre_mm: 10.0", "centre_mm: 19.0", "sequence.linear.amplitude_mm", "leaves the limits [0.0, 20.0]"),
+    ("amplitude_mm: 2.0", "amplitude_mm: -1.0", "sequence.linear.amplitude_mm", "must be >= 0"),
+    ("period_s: 60.0", "period_s: 0", "sequence.linear.period_s", "must be > 0"),
+    ("period_s: 60.0", "period_s: 2.0", "sequence.linear.period_s", "exceeds the max_speed_mm_s 4.0"),
+    ("period_s: 60.0", "period_s: 30.0", "sequence.linear.period_s", "one after another"),
+    ("    centre_mm: 10.0\n", "", "sequence.linear.centre_mm", "required field is missing"),
+    ("period_s: 60.0", "period_s: 60.0\n    speed: 3", "sequence.linear.speed", "unknown key"),
+    ("rate_hz: 10.0", "rate_hz: 100.0", "sequence.rate_hz", "at most 15.2 lines/s"),
+    ("    - [expand_1_1]\n", "", "sequence.rows", "'expand_1_1' is in no row"),
+])
+def test_malformed_linear_sections_fail_at_load_naming_the_field(old, new, field, reason):
+    assert old in BENCH_TEXT
+    text = BENCH_TEXT.replace(old, new, 1)
+    if field == "sequence.rows":  # resting at the centre must suit a servo outside the rows
+        text = text.replace("{name: expand_1_1, id: 12, cell: [1, 1]}",
+                            "{name: expand_1_1, id: 12, cell: [1, 1], min_deg: 100.0}")
+    with pytest.raises(SceneError) as info:
+        parse_scene(text, "bench.yaml")
+    assert info.value.field == field
+    assert reason in info.value.reason
+    assert str(info.value).startswith(f"bench.yaml: {field}: ")
+
+
+def _pass_print_s(beliefs, goals, angles, baud=9600):
+    """Wire time of one pass of the board's replies (DESIGN.md's formats, lines ending in CRLF)."""
+    text = "".join(f"START_LINEAR,{ch},from={b},to={g}\r\nFINISH_LINEAR,{ch}\r\n"
+                   for ch, (b, g) in enumerate(zip(beliefs, goals)))
+    text += "".join(f"START_EXPANDING,{ch},angle={a}\r\nFINISH_EXPANDING,{ch}\r\n" for ch, a in angles.items())
+    return len(text) * 10 / baud
+
+
+def test_the_bench_sequence_suits_the_board_line_rate_and_blocking_stage_moves():
+    """The board's loop as DESIGN.md describes it, fed the bench sequence by a host that sends each line at
+    the start of the pass after which the board reads it: a line every two passes, the first of which
+    moves the stages one after another at their speed.  Start-up (from rest to the pattern) excluded."""
+    schedule = Schedule(BENCH, BENCH.sequence)
+    stages = sorted((a for a in BENCH.actuators if a.kind == "linear"), key=lambda a: a.id)
+    servos = {a.id: a.name for a in BENCH.expanding_actuators}
+    speed_mm_s = {a.id: a.max_speed_mm_s for a in stages}
+
+    def line_at(t):
+        targets = schedule.targets(t)
+        return ([round(targets[a.name] * 1e3) for a in stages],
+                {ch: round(math.degrees(targets[name])) for ch, name in servos.items()})
+
+    beliefs, angles = line_at(0.0)
+    t, sampled_at, gaps, errors = 0.0, 0.0, [], []
+    idle_pass_s = _pass_print_s(beliefs, beliefs, angles)
+    while t < 2 * BENCH.sequence.linear.period_s:
+        goals, new_angles = line_at(sampled_at)  # the line the board reads now
+        moving_s = _pass_print_s(beliefs, goals, new_angles) + sum(
+            abs(g - b) / speed_mm_s[ch] for ch, (b, g) in enumerate(zip(beliefs, goals))) + sum(
+            abs(new_angles[ch] - angles[ch]) for ch in angles) / 600.0
+        beliefs, angles = goals, new_angles
+        sampled_at = t + moving_s  # the host sends the next line as the second pass starts
+        idle_s = _pass_print_s(beliefs, beliefs, angles)
+        gaps.append(moving_s + idle_s)
+        t += moving_s + idle_s
+        pattern = schedule.targets(t)
+        errors.append(max(abs(b - pattern[a.name] * 1e3) for a, b in zip(stages, beliefs)))
+    # moves take at most half the board's time at the pattern's peak: a line at most every 4 idle passes
+    assert max(gaps) <= 4 * idle_pass_s
+    assert max(errors) <= 1.5  # integer mm, one line period behind
+    for goals in (line_at(s)[0] for s in np.linspace(0, 60, 121)):
+        assert all(a.min_mm <= g <= a.max_mm for a, g in zip(stages, goals))

@@ -10,6 +10,13 @@ Patterns: ``travelling_forward`` (rows in order), ``travelling_backward``
 (rows in reverse order), ``standing`` (every row in phase, amplitude shaped
 by cos(phase) along the rows, so nodes stay still), ``one_shot`` (one
 travelling cycle, then rest).
+
+Targets cover every actuator of the scene, so each command is complete:
+expanding servos outside the rows rest at the centre angle; the linear stages
+of the optional ``linear`` pattern follow ``centre_mm + amplitude_mm *
+sin(2 pi t / period_s - k * phase_step_deg)`` (stage k of its list, for as
+long as the sequence runs; duty, hold and cycles shape the rows only); every
+other linear stage rests at its lower limit.
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ def validated(scene: Scene, sequence: Sequence, **changes) -> Sequence:
 
 
 class Schedule:
-    """Evaluates a sequence for a scene: ``targets(t)`` -> {servo name: angle rad}."""
+    """Evaluates a sequence for a scene: ``targets(t)`` -> {actuator name: angle rad or height m}, every actuator."""
 
     def __init__(self, scene: Scene, sequence: Sequence):
         self.scene = scene
@@ -52,13 +59,13 @@ class Schedule:
         if seq.pattern == "travelling_backward":
             order = order[::-1]
         rank = {row: k for k, row in enumerate(order)}
-        self.names: list[str] = []
+        row_names: list[str] = []
         phases, gains = [], []
         for row_index, row in enumerate(seq.rows):
             k = rank[row_index]
             phase_deg = seq.phase_offsets_deg[k] if seq.phase_offsets_deg is not None else seq.phase_step_deg * k
             for name in row:
-                self.names.append(name)
+                row_names.append(name)
                 if seq.pattern == "standing":
                     phases.append(0.0)
                     gains.append(math.cos(math.radians(phase_deg)))
@@ -74,12 +81,34 @@ class Schedule:
         self.cycle_s = self.period_s + seq.hold_s
         cycles = 1 if seq.pattern == "one_shot" else seq.cycles
         self.end_s = math.inf if cycles == 0 else cycles * self.cycle_s + float(self._lag_s.max(initial=0.0))
+        self.names: list[str] = [a.name for a in scene.actuators]
+        index = {name: i for i, name in enumerate(self.names)}
+        self._rest = np.array([self.centre_rad if a.kind == "expanding" else scene.joint_limits_si(a)[0]
+                               for a in scene.actuators])
+        self._row_index = np.array([index[name] for name in row_names], dtype=int)
+        linear = seq.linear
+        stages = linear.stages if linear is not None else ()
+        self._stage_index = np.array([index[name] for name in stages], dtype=int)
+        if linear is not None:
+            self._stage_lag_rad = np.radians(linear.phase_step_deg * np.arange(len(stages)))
+            self._stage_centre_m = linear.centre_mm * 1e-3
+            self._stage_amplitude_m = linear.amplitude_mm * 1e-3
+            self._stage_omega = 2 * math.pi / linear.period_s
 
     def finished(self, t_s: float) -> bool:
         return t_s >= self.end_s
 
     def targets_array(self, t_s: float) -> np.ndarray:
-        """Targets (rad) in ``self.names`` order at ``t_s`` seconds after start."""
+        """Targets (rad for expanding servos, m for linear stages) in ``self.names`` order at ``t_s`` s after start."""
+        targets = self._rest.copy()
+        targets[self._row_index] = self._row_targets(t_s)
+        if len(self._stage_index):
+            targets[self._stage_index] = self._stage_centre_m + self._stage_amplitude_m * np.sin(
+                self._stage_omega * t_s - self._stage_lag_rad)
+        return targets
+
+    def _row_targets(self, t_s: float) -> np.ndarray:
+        """Angles (rad) of the row servos, rows in sequence order."""
         local = t_s - self._lag_s
         active_s = self.sequence.duty * self.period_s
         cycle = np.floor(local / self.cycle_s)
