@@ -126,3 +126,13 @@ def test_tracker_node_refuses_to_start_without_a_calibration(tmp_path):
                         f"scene:={SCENES / 'lattice_11x15_ball.yaml'}")
     assert node.finish(timeout=30) == 2
     assert "a calibration file is required" in node.output()
+
+
+def test_tracker_node_help():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "rads_tracking.node", "--help"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and "usage: python -m rads_tracking.node" in done.stdout
+    assert "/rads/ball/position" in done.stdout
