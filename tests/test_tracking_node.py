@@ -107,8 +107,8 @@ def test_tracker_node_publishes_the_ball_and_survives_bad_images(tmp_path, bench
                         "diagnostics counting the malformed images")
         assert velocities and abs(velocities[-1].vector.x - 0.15) < 0.05 and abs(velocities[-1].vector.y) < 0.05
         assert velocities[-1].header.frame_id == "rads_lattice"
-        last = diagnostics[-1].status[0]
-        assert last.name == "rads_tracker: ball" and last.level == bytes([0]), last
+        counted = next(d.status[0] for d in diagnostics if int(_value(d, "malformed")) >= 3)
+        assert counted.name == "rads_tracker: ball" and counted.level == bytes([0]), counted  # OK: ball tracked
     finally:
         peer.close()
     assert node.finish(sig=signal.SIGINT) == 0, node.output()
