@@ -13,7 +13,7 @@ import pytest
 
 from conftest import SCENES
 from rads_model.scene import HsvRange, Intrinsics, load_scene
-from rads_tracking.calibration import Calibration, calibrate, load_calibration, save_calibration
+from rads_tracking.calibration import calibrate, load_calibration, save_calibration
 from rads_tracking.camera_model import bench_camera, intrinsics_from_fov, lattice_centre_m
 from rads_tracking.detector import BallDetector, DetectorConfig
 from rads_tracking.renderer import SyntheticCamera, Imaging

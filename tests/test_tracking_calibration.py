@@ -52,7 +52,8 @@ def test_rendered_markers_sit_where_the_pinhole_formula_puts_them():
                                 239.5 - f * (marker[:, 1] - centre[1]) / 0.7])
     assert np.abs(truth.project(marker) - expected).max() < 1e-6
     image = SyntheticCamera(WITH_INTRINSICS, truth).render(None)
-    corners, ids, _ = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)).detectMarkers(image)
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    corners, ids, _ = detector.detectMarkers(image)
     found = dict(zip(ids.ravel().tolist(), corners))
     assert np.abs(found[1].reshape(4, 2) - expected).max() < 1.0
 

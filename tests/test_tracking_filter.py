@@ -1,7 +1,5 @@
 """The constant-velocity filter: velocity, gating, coasting through dropouts, losing and restarting a track."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 

@@ -16,7 +16,10 @@ class ImageFormatError(ValueError):
 
 
 def image_to_bgr(data, width: int, height: int, step: int, encoding: str) -> np.ndarray:
-    """A BGR uint8 (height, width, 3) array (possibly read-only) of an image in ``bgr8``, ``rgb8`` or ``mono8`` (any row padding)."""
+    """A BGR uint8 (height, width, 3) array (possibly read-only) of a ``bgr8``, ``rgb8`` or ``mono8`` image.
+
+    Rows may be padded (``step`` longer than a row of pixels).
+    """
     if encoding not in ENCODINGS:
         raise ImageFormatError(f"unsupported encoding {encoding!r} (supported: {', '.join(ENCODINGS)})")
     if width <= 0 or height <= 0:

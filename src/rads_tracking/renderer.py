@@ -78,7 +78,8 @@ def line_kernel(length_px: float, direction_deg: float) -> np.ndarray:
     size = 2 * int(math.ceil(length_px / 2)) + 3
     kernel = np.zeros((size, size), np.float32)
     centre = (size - 1) / 2
-    dx, dy = math.cos(math.radians(direction_deg)) * length_px / 2, math.sin(math.radians(direction_deg)) * length_px / 2
+    angle = math.radians(direction_deg)
+    dx, dy = math.cos(angle) * length_px / 2, math.sin(angle) * length_px / 2
     scale = 16
     start = (round((centre - dx) * scale), round((centre - dy) * scale))
     end = (round((centre + dx) * scale), round((centre + dy) * scale))
@@ -202,8 +203,9 @@ class SyntheticCamera:
         light = np.asarray(imaging.light_direction, dtype=float)
         light /= np.linalg.norm(light)
         width, height = self._canvas_size
-        homography = self._canvas_matrix @ np.column_stack(
-            [self.camera.rotation[:, 0], self.camera.rotation[:, 1], self.camera.translation_m]) @ self._texture_to_world
+        plane_to_canvas = self._canvas_matrix @ np.column_stack(
+            [self.camera.rotation[:, 0], self.camera.rotation[:, 1], self.camera.translation_m])
+        homography = plane_to_canvas @ self._texture_to_world
         image = cv2.warpPerspective(self._texture, homography, (width, height), flags=cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_CONSTANT, borderValue=TABLE_BGR)
         cells = self._flat_cells if surface_centres_m is None else self._cell_polygons_world(
