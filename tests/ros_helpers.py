@@ -225,3 +225,11 @@ def numbered_commands(env: dict[str, str], rate_hz: float, user: int | None = No
     code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); " \
            f"import ros_helpers; ros_helpers.numbered_commands_main({rate_hz!r})"
     return Process([sys.executable, "-c", code], env, user=user)
+
+
+def wait_until(condition, timeout: float, what: str, poll_s: float = 0.05) -> None:
+    """Poll ``condition`` until it holds; fail naming ``what`` after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
+        time.sleep(poll_s)

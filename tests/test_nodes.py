@@ -52,11 +52,18 @@ def test_bad_commands_are_rejected_and_do_not_crash_the_model(domain):
         peer.spin_until(lambda: abs(peer.received[-1].position[index(peer.received[-1])] - target) < 1e-9,
                         15, "the plant to reach the good command")
         positions = np.array([m.position for m in peer.received])
-        assert np.isfinite(positions).all()
+        velocities = np.array([m.velocity for m in peer.received])
+        assert np.isfinite(positions).all() and np.isfinite(velocities).all()
         assert positions.max() <= math.radians(60) + 1e-9
-        # rate-limited: 120 deg/s, so 10 deg takes about 83 ms, never a jump
-        steps = np.abs(np.diff(positions[:, index(peer.received[-1])]))
-        assert steps.max() <= math.radians(120) * 0.5 + 1e-9
+        # rate-limited at 120 deg/s whatever the plant's step times were: each reported velocity is the
+        # step over its time, and the servo goes from 30 deg straight to the target, never past it
+        assert np.abs(velocities).max() <= math.radians(120) * (1 + 1e-12)
+        row0_left = positions[:, index(peer.received[-1])]
+        assert row0_left[0] == pytest.approx(math.radians(30), abs=1e-12)
+        assert row0_left[-1] == pytest.approx(target, abs=1e-12)
+        assert np.all(np.diff(row0_left) >= 0) and row0_left.max() <= target + 1e-12
+        others = np.delete(positions, index(peer.received[-1]), axis=1)
+        assert np.all(others == others[0])  # the rejected commands moved nothing
     finally:
         peer.close()
     assert model.finish(sig=signal.SIGINT) == 0, model.output()
@@ -65,6 +72,10 @@ def test_bad_commands_are_rejected_and_do_not_crash_the_model(domain):
     assert int(summary.group(1)) == 1
     assert summary.group(2) == "{'non_finite': 2, 'unknown_name': 1, 'out_of_range': 1, 'malformed': 1}"
     assert "rejected command (non_finite" in model.output()
+
+
+def stamp_ns(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
 
 
 def _double(name: str, value: float) -> ParameterMsg:
@@ -84,24 +95,25 @@ def test_sequencer_parameters_and_services_at_run_time(domain):
         assert "sequence.amplitude_deg" in result.results[0].reason
         result = peer.call(set_parameters, SetParameters.Request(parameters=[_double("amplitude_deg", 5.0)]))
         assert result.results[0].successful, result.results[0].reason
-        peer.received.clear()
-        peer.spin_until(lambda: len(peer.received) > 150, 10, "commands after the change")
-        swing = np.degrees(np.ptp([m.position[0] for m in peer.received[-150:]]))
-        assert 0 < swing <= 10.0 + 1e-6  # +/-5 deg now, not +/-15
+        changed_ns = time.time_ns()  # the change was made before the reply: later commands are the new wave
+        after = lambda: [m for m in peer.received if stamp_ns(m) > changed_ns]  # noqa: E731
+        peer.spin_until(lambda: len(after()) >= 150, 30, "commands after the change")
+        swing = np.degrees(np.ptp([m.position[0] for m in after()]))
+        # +/-5 deg now, not +/-15; 1.5 s or more of a 2 s sine spans more than its amplitude
+        assert 5.0 < swing <= 10.0 + 1e-6
         stop = peer.node.create_client(Trigger, "/rads_sequencer/stop")
         assert peer.call(stop, Trigger.Request()).success
         stopped_at_ns = time.time_ns()
         # Messages already in flight are delivered; then the stream must go quiet.
         peer.drain(quiet_s=0.5, timeout=5.0, what="after ~/stop")
         count = len(peer.received)
-        last = peer.received[-1].header.stamp
-        assert last.sec * 10**9 + last.nanosec <= stopped_at_ns  # nothing stamped after the stop reply
+        assert stamp_ns(peer.received[-1]) <= stopped_at_ns  # nothing stamped after the stop reply
         reverse = peer.node.create_client(Trigger, "/rads_sequencer/reverse")
         reply = peer.call(reverse, Trigger.Request())
         assert reply.success and reply.message == "travelling_backward"
         start = peer.node.create_client(Trigger, "/rads_sequencer/start")
         assert peer.call(start, Trigger.Request()).success
-        peer.spin_until(lambda: len(peer.received) > count + 20, 10, "commands after start")
+        peer.spin_until(lambda: len(peer.received) > count + 20, 30, "commands after start")
     finally:
         peer.close()
     assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()

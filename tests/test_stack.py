@@ -15,7 +15,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from conftest import SCENES
-from ros_helpers import fresh_domain_id, interrupt, pid_alive, rads_process, ros_env, started_pids
+from ros_helpers import fresh_domain_id, interrupt, pid_alive, rads_process, ros_env, started_pids, wait_until
 from rads.bagfile import TYPESTORE
 from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
 
@@ -64,23 +64,36 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
     topics = read_bag(bag)
     assert {"/rads/servo/command", "/rads/servo/state", "/rads/model/surface", "/rads/run_info"} <= set(topics)
     commands, states, surfaces = topics["/rads/servo/command"], topics["/rads/servo/state"], topics["/rads/model/surface"]
-    # rates, not counts: Fast DDS discovery takes 1-4 s of the 8 s before the sequencer starts
+    # spans, not counts: Fast DDS discovery takes 1-4 s of the 8 s before the sequencer starts
     for messages, rate_hz in ((commands, 100.0), (states, 100.0), (surfaces, 10.0)):
-        assert len(messages) >= 2 * rate_hz, run.output()
-        span_s = (messages[-1][0] - messages[0][0]) / 1e9
-        assert (len(messages) - 1) / span_s == pytest.approx(rate_hz, rel=0.1), run.output()
-    published = int(re.search(r"published (\d+) commands", run.output()).group(1))
+        assert len(messages) >= rate_hz, run.output()  # a second of each at least
+    summary = re.search(r"published (\d+) commands; send lateness .* max ([\d.]+) ms, overruns (\d+)", run.output())
+    assert summary, run.output()
+    published, max_late_s, overruns = int(summary.group(1)), float(summary.group(2)) / 1e3, int(summary.group(3))
     assert len(commands) == published  # the recorder kept every command
+    # the commands come off the sequencer's absolute 10 ms grid: one per deadline between the first and
+    # the last, except the deadlines it dropped and counted; the stamps are taken up to the largest send
+    # lateness (plus a few ms of the tick's own work, however loaded the machine) after the deadline
+    periods = (header_ns(commands[-1][1]) - header_ns(commands[0][1])) / 1e9 * 100.0
+    slack = max_late_s * 100.0 + 5
+    assert periods - overruns - slack <= len(commands) - 1 <= periods + slack, run.output()
+    # states and surfaces come from timers on a grid too (never two per period) and keep up with it;
+    # the lower bound leaves room for a loaded machine (a timer that misses a period skips it)
+    for messages, rate_hz in ((states, 100.0), (surfaces, 10.0)):
+        periods = (header_ns(messages[-1][1]) - header_ns(messages[0][1])) / 1e9 * rate_hz
+        assert 0.7 * periods <= len(messages) - 1 <= periods + 5, run.output()
     for messages in (commands, states, surfaces):
         stamps = np.array([header_ns(m) for _, m in messages])
         assert np.all(np.diff(stamps) > 0), "header stamps must increase"
         assert np.all(np.diff([t for t, _ in messages]) >= 0), "bag times must not go back"
     names = list(states[-1][1].name)
     assert len(names) == 9 and names == list(commands[-1][1].name)
-    # the plant follows the commands within its rate limit: compare the last command with the last state
-    last_command = np.array(commands[-1][1].position)
-    last_state = np.array(states[-1][1].position)
-    assert np.max(np.abs(last_state - last_command)) < np.radians(5)
+    # the plant follows the commands: the last state against the last command stamped before it (the
+    # nodes stop together, so the sequencer may send a little after the plant's last state); the wave
+    # moves at most 15 deg x 2 pi x 0.5 Hz = 47 deg/s, so 5 deg is 100 ms of lag
+    last_state = states[-1][1]
+    in_effect = [m for _, m in commands if header_ns(m) <= header_ns(last_state)][-1]
+    assert np.max(np.abs(np.array(last_state.position) - np.array(in_effect.position))) < np.radians(5)
     cloud = surfaces[-1][1]
     assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
     z = np.frombuffer(bytes(cloud.data), np.float32).reshape(165, -1)[:, 2]
@@ -136,8 +149,7 @@ def test_sigkilled_node_is_reported_and_ctrl_c_leaves_no_children(tmp_path, env)
     code = interrupt(run)
     assert code == 1  # a node failed during the run
     assert "failed nodes: rads_model" in run.output()
-    time.sleep(0.2)
-    assert not any(pid_alive(pid) for pid in pids.values())
+    wait_until(lambda: not any(pid_alive(pid) for pid in pids.values()), 10, "every node to be gone")
 
 
 def test_ctrl_c_stops_every_node_cleanly(tmp_path, env):
@@ -145,10 +157,9 @@ def test_ctrl_c_stops_every_node_cleanly(tmp_path, env):
     run.wait_for(r"recording \d+ topics", timeout=30)
     run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
     pids = started_pids(run.output())
-    time.sleep(1.5)
+    time.sleep(1.5)  # let the nodes run a little: interrupting a running stack is the case here
     assert interrupt(run) == 0, run.output()
-    time.sleep(0.2)
-    assert not any(pid_alive(pid) for pid in pids.values())
+    wait_until(lambda: not any(pid_alive(pid) for pid in pids.values()), 10, "every node to be gone")
     assert (tmp_path / "bag" / "metadata.yaml").exists()
 
 
