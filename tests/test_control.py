@@ -1,12 +1,16 @@
 """Sequencer core: schedules, patterns, validation; the deadline loop."""
 
 import math
+import threading
 import time
+import types
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from conftest import SCENES
+from rads_control import timing
 from rads_control.sequence import Schedule, SequenceError, validated
 from rads_control.timing import DeadlineLoop
 from rads_model.scene import SceneError, load_scene, parse_scene
@@ -99,34 +103,190 @@ def test_malformed_sequence_in_a_scene_fails_at_load():
         parse_scene(text.replace("frequency_hz: 0.5", "frequency_hz: -2"))
 
 
-def test_deadline_loop_keeps_its_rate_without_drift():
-    ticks = []
-    loop = DeadlineLoop(0.005, ticks.append)
+class _FakeTime:
+    """The deadline loop's clock: moved on by the loop's waits and by the ticks' work, not by the machine."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+class _FakeStop:
+    """Stands in for the loop's stop event: waiting moves the fake clock on by the delay plus an oversleep
+    (a late wake-up) chosen per tick."""
+
+    def __init__(self, clock: _FakeTime, oversleep, ticks_so_far):
+        self.clock, self.oversleep, self.ticks_so_far = clock, oversleep, ticks_so_far
+        self.flag, self.waited_before = False, set()
+
+    def is_set(self) -> bool:
+        return self.flag
+
+    def set(self) -> None:
+        self.flag = True
+
+    def wait(self, delay: float) -> bool:
+        k = self.ticks_so_far()
+        self.waited_before.add(k)
+        self.clock.now += delay + self.oversleep(k)
+        return self.flag
+
+
+def run_on_a_fake_clock(monkeypatch, period, ticks, work=lambda k: 0.0, oversleep=lambda k: 0.0):
+    """Run a DeadlineLoop for ``ticks`` ticks on a fake clock: tick k takes ``work(k)`` seconds and the
+    wait before it wakes ``oversleep(k)`` late.  Returns the loop and per tick (grid index of its
+    deadline, its deadline, send time, finish time, whether it waited)."""
+    clock = _FakeTime()
+    monkeypatch.setattr(timing, "time", types.SimpleNamespace(monotonic=clock.monotonic))
+    start, record, done = clock.now, [], threading.Event()
+
+    def tick(deadline):
+        sent = clock.now
+        clock.now += work(len(record))
+        record.append((deadline, sent, clock.now))
+        if len(record) == ticks:
+            stop.set()
+            done.set()
+    loop = DeadlineLoop(period, tick)
+    stop = _FakeStop(clock, oversleep, lambda: len(record))
+    loop._stop = stop
     loop.start()
-    time.sleep(0.5)
+    assert done.wait(30)
     loop.stop()
-    deadlines = np.array(ticks)
-    assert 80 <= len(deadlines) <= 101
-    np.testing.assert_allclose(np.diff(deadlines), 0.005, atol=1e-9)  # absolute deadlines: no drift
-    assert np.all(loop.lateness_s() >= 0)
+    rows = []
+    for k, (deadline, sent, finished) in enumerate(record):
+        index = round((deadline - start) / period) - 1  # the first deadline is one period after the start
+        assert deadline == pytest.approx(start + (index + 1) * period, abs=1e-9), "a deadline off the grid"
+        rows.append((index, deadline, sent, finished, k in stop.waited_before))
+    return loop, rows
+
+
+def test_deadline_loop_on_time_ticks_every_period(monkeypatch):
+    loop, rows = run_on_a_fake_clock(monkeypatch, 0.01, 50, work=lambda k: 0.001)
+    assert [index for index, *_ in rows] == list(range(50))
+    assert all(waited for *_, waited in rows)
+    np.testing.assert_allclose(loop.lateness_s(), 0.0, atol=1e-9)
+    assert loop.overruns == 0
+
+
+def test_a_12_ms_stall_is_one_late_tick_then_the_grid_again(monkeypatch):
+    """A 10 ms loop whose tick 20 takes 12 ms: tick 21 goes out 2 ms late at once, tick 22 is back on
+    its deadline; no deadline is dropped (tick 21 was less than a period late) and none is doubled."""
+    loop, rows = run_on_a_fake_clock(monkeypatch, 0.01, 40, work=lambda k: 0.012 if k == 20 else 0.001)
+    assert [index for index, *_ in rows] == list(range(40)) and loop.overruns == 0
+    lateness = loop.lateness_s()
+    assert lateness[21] == pytest.approx(0.002, abs=1e-9) and not rows[21][4]  # sent without waiting
+    np.testing.assert_allclose(np.delete(lateness, 21), 0.0, atol=1e-9)
+    sent = np.array([row[2] for row in rows])
+    np.testing.assert_allclose(np.diff(sent)[19:23], [0.010, 0.012, 0.008, 0.010], atol=1e-9)
+
+
+@pytest.mark.parametrize("stall_s, skipped, late_s", [
+    (0.035, 2, [0.005, 0.0]),  # 25 ms behind: d21, d22 dropped, d23 5 ms late, d24 on time
+    (0.0201, 1, [0.0001, 0.0]),  # 10.1 ms behind: d21 dropped, d22 0.1 ms late
+    (0.0299, 1, [0.0099, 0.0009]),  # d22 9.9 ms late; its 1 ms of work makes d23 0.9 ms late; d24 on time
+], ids=["35ms", "20.1ms", "29.9ms"])
+def test_a_longer_stall_skips_the_deadlines_more_than_a_period_late(monkeypatch, stall_s, skipped, late_s):
+    loop, rows = run_on_a_fake_clock(monkeypatch, 0.01, 40, work=lambda k: stall_s if k == 20 else 0.001)
+    indices = [index for index, *_ in rows]
+    assert indices == list(range(21)) + list(range(21 + skipped, 40 + skipped))
+    assert loop.overruns == skipped
+    lateness = loop.lateness_s()
+    np.testing.assert_allclose(lateness[21:23], late_s, atol=1e-9)  # only what is less than a period late
+    np.testing.assert_allclose(np.delete(lateness, [21, 22]), 0.0, atol=1e-9)
+    assert all(waited for *_, waited in rows[23:])  # then once per period again
+
+
+def test_a_late_wake_up_is_not_followed_by_a_burst(monkeypatch):
+    """Woken 25 ms late for tick 20 of a 10 ms loop: tick 20 goes out 25 ms late, the deadline after it
+    (already 16 ms past) is skipped, the next one (6 ms past) goes out at once, then the grid again."""
+    loop, rows = run_on_a_fake_clock(monkeypatch, 0.01, 40, work=lambda k: 0.001,
+                                     oversleep=lambda k: 0.025 if k == 20 else 0.0)
+    assert [index for index, *_ in rows] == list(range(21)) + list(range(22, 41)) and loop.overruns == 1
+    lateness = loop.lateness_s()
+    np.testing.assert_allclose(lateness[20:23], [0.025, 0.006, 0.0], atol=1e-9)
+    np.testing.assert_allclose(np.delete(lateness, [20, 21]), 0.0, atol=1e-9)
+
+
+_disturbance = st.one_of(st.just(0.0), st.just(0.0), st.just(0.0), st.floats(0.0, 0.05))
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(works=st.lists(st.floats(0.0, 0.003) | st.floats(0.0, 0.05), min_size=60, max_size=60),
+       oversleeps=st.lists(_disturbance, min_size=60, max_size=60))
+def test_deadline_loop_invariants_under_any_stalls_and_late_wake_ups(monkeypatch, works, oversleeps):
+    """10 ms loop, 60 ticks with arbitrary work (up to 5 periods) and late wake-ups (up to 5 periods),
+    then 10 quiet ticks (3 ms of work, on-time wake-ups)."""
+    period, quiet = 0.01, 10
+    work = lambda k: works[k] if k < 60 else 0.003  # noqa: E731
+    oversleep = lambda k: oversleeps[k] if k < 60 else 0.0  # noqa: E731
+    loop, rows = run_on_a_fake_clock(monkeypatch, period, 60 + quiet, work, oversleep)
+    indices = np.array([index for index, *_ in rows])
+    lateness = loop.lateness_s()
+    assert np.all(np.diff(indices) >= 1)  # on the absolute grid, each deadline at most once
+    assert np.all(lateness >= -1e-9)  # never early
+    # every grid deadline up to the last (quiet) tick was either served or counted as an overrun
+    assert len(rows) + loop.overruns == indices[-1] + 1
+    for (index, _, _, finished, _), (next_index, _, _, _, _) in zip(rows, rows[1:]):
+        for skipped in range(index + 1, next_index):  # dropped only when already a period or more past
+            assert finished - (1000.0 + (skipped + 1) * period) >= period - 1e-9
+    for k, (_, deadline, sent, _, waited) in enumerate(rows):
+        if waited:
+            assert sent - deadline == pytest.approx(oversleep(k), abs=1e-9)  # late only by the late wake-up
+        else:
+            assert sent - deadline <= period + 1e-9  # a catch-up tick is less than a period late
+    # no burst: three ticks after the last disturbance the loop is back on time, once per period
+    assert all(waited for *_, waited in rows[60 + 2:])
+    np.testing.assert_allclose(lateness[60 + 2:], 0.0, atol=1e-9)
+    assert np.all(np.diff(indices[60 + 2:]) == 1)
+
+
+def test_deadline_loop_on_the_real_clock_keeps_to_its_grid():
+    """The thread on the machine's clock: however the scheduler treats it, deadlines stay on one grid
+    and each skipped one is counted."""
+    period, deadlines, enough = 0.005, [], threading.Event()
+
+    def tick(deadline):
+        deadlines.append(deadline)
+        if len(deadlines) >= 20:
+            enough.set()
+    loop = DeadlineLoop(period, tick)
+    loop.start()
+    assert enough.wait(30)
+    loop.stop()
+    assert not loop._thread.is_alive()
+    steps = np.diff(deadlines) / period
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)  # whole periods: no drift
+    assert np.all(np.round(steps) >= 1)
+    assert int(np.sum(np.round(steps) - 1)) <= loop.overruns  # every skipped deadline counted
+    assert len(loop.lateness_s()) == len(deadlines) and np.all(loop.lateness_s() >= 0)
 
 
 def test_deadline_loop_counts_overruns_and_reports_errors():
-    def slow(_deadline):
+    ticks, enough = [], threading.Event()
+
+    def slow(deadline):  # 35 ms of work per 10 ms period: at least 2 deadlines dropped after every tick
         time.sleep(0.035)
+        ticks.append(deadline)
+        if len(ticks) >= 4:
+            enough.set()
 
     loop = DeadlineLoop(0.01, slow)
     loop.start()
-    time.sleep(0.3)
+    assert enough.wait(30)
     loop.stop()
-    assert loop.overruns >= 10
+    assert loop.overruns >= 2 * len(ticks)
+    assert np.all(np.diff(ticks) >= 0.03 - 1e-9)
     failing = DeadlineLoop(0.01, lambda _d: 1 / 0)
     failing.start()
-    time.sleep(0.1)
+    failing._thread.join(30)  # the loop ends by itself on the error
+    assert not failing._thread.is_alive() and isinstance(failing.error, ZeroDivisionError)
     failing.stop()
-    assert isinstance(failing.error, ZeroDivisionError)
-    with pytest.raises(ValueError):
-        DeadlineLoop(0.0, lambda _d: None)
+    for period in (0.0, -0.01, math.inf, math.nan):
+        with pytest.raises(ValueError):
+            DeadlineLoop(period, lambda _d: None)
 
 
 # ---- every actuator gets a target; linear stages ------------------------------------------------------
