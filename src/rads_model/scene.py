@@ -11,7 +11,7 @@ import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Literal, Optional, Union
 
 import numpy as np
 import yaml
@@ -224,20 +224,35 @@ class HsvRange:
         return self.low[0] > self.high[0]
 
 
+BallInertia = Literal["solid", "hollow"]
+
+
 @dataclass(frozen=True)
 class Ball:
+    """The ball on the skin: size, mass, inertia (I = k m R^2: solid k = 2/5, hollow 2/3, or k itself),
+    Coulomb friction (static; kinetic, by default the static one), rolling resistance (resistance =
+    coefficient x normal force) and where it starts."""
+
     radius_mm: float
     mass_g: float
     initial_xy_mm: tuple[float, float]
     static_friction: float = 0.3
     rolling_resistance: float = 0.02
     color_hsv: Optional[HsvRange] = None  # the tracker segments this colour; none: background model
+    inertia: Union[BallInertia, float] = "solid"
+    kinetic_friction: Optional[float] = None
 
     def __post_init__(self):
         _require(self.radius_mm > 0, "radius_mm", f"must be > 0, got {self.radius_mm}")
         _require(self.mass_g > 0, "mass_g", f"must be > 0, got {self.mass_g}")
         _require(self.static_friction >= 0, "static_friction", "must be >= 0")
         _require(self.rolling_resistance >= 0, "rolling_resistance", "must be >= 0")
+        if not isinstance(self.inertia, str):
+            _require(0 < self.inertia <= 1, "inertia",
+                     f"must be solid, hollow or a factor I / (m R^2) in (0, 1], got {self.inertia}")
+        if self.kinetic_friction is not None:
+            _require(0 <= self.kinetic_friction <= self.static_friction, "kinetic_friction",
+                     f"must lie in [0, static_friction = {self.static_friction}], got {self.kinetic_friction}")
 
     @property
     def radius_m(self) -> float:

@@ -1,0 +1,388 @@
+"""Integrating balls on a centre surface: an event-driven integrator and a batched fixed-step one.
+
+Both integrate the same mechanics (``rads_model.ball.dynamics``) and make the same mode changes
+(``settle``): the frame's edge, landing, loss of contact, a rolling ball coming to rest (and the
+stiction test that may release it at once the other way: a ball rolling up a slope and back),
+slipping where rolling would need more friction than mu_s N, gripping again when the slip ends.
+
+- ``simulate_events``: one ball, ``scipy.integrate.solve_ivp`` between mode changes, each located
+  by a terminal event function, so every change happens at its own time.  The reference, and
+  the predictor's integrator.
+- ``simulate_fixed``: a batch of balls (each on its own table and wave of a stacked surface), RK4
+  with a fixed step; mode changes are tested after every step, so each happens up to one step
+  late.  What the sweeps use: one vectorized step advances every ball of the batch.
+
+On a static surface a ball that is at rest stays at rest: the integration stops once every ball
+rests (and does not start when they start at rest).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .ball import (AT_FRAME, FLIGHT, LEFT, REST_SPEED, ROLLING, SLIP_SPEED, SLIPPING, STUCK, BallError,
+                   BallParameters, dynamics, land, on_surface, roll_spin)
+from .ball_surface import CentreSurface, SurfacePoint
+
+
+class BallState(NamedTuple):
+    """A batch of B balls at time t: y (9, B) rows x, y, z, v_x, v_y, v_z, w_x, w_y, w_z; modes (B,)."""
+
+    t: float
+    y: np.ndarray
+    mode: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return self.y.shape[1]
+
+
+@dataclass(frozen=True)
+class Wave:
+    """How each ball's time maps onto its surface: u = rate t + offset, on table ``table``."""
+
+    rate: np.ndarray
+    offset: np.ndarray
+    table: np.ndarray
+
+    @classmethod
+    def of(cls, count: int, rate=1.0, offset=0.0, table=0) -> "Wave":
+        shape = (count,)
+        return cls(np.broadcast_to(np.asarray(rate, dtype=float), shape).copy(),
+                   np.broadcast_to(np.asarray(offset, dtype=float), shape).copy(),
+                   np.broadcast_to(np.asarray(table, dtype=np.intp), shape).copy())
+
+
+@dataclass
+class Trajectory:
+    """Samples of B balls: t (n,), y (n, 9, B), mode (n, B); mode changes (ball, t, from, to)."""
+
+    t: np.ndarray
+    y: np.ndarray
+    mode: np.ndarray
+    final: BallState
+    events: list = field(default_factory=list)
+    steps: int = 0
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(n, B, 2) centre positions in the plane."""
+        return np.moveaxis(self.y[:, :2], 1, 2)
+
+
+def _surface_at(surface: CentreSurface, y: np.ndarray, t, wave: Wave) -> SurfacePoint:
+    return surface.evaluate(y[0], y[1], t, wave.rate, wave.offset, wave.table)
+
+
+def start_at_rest(p: BallParameters, surface: CentreSurface, xy, t0: float = 0.0,
+                  wave: Wave | None = None) -> BallState:
+    """Balls placed at rest on the skin at (x, y) (B, 2) m, riding it; released at once if they cannot rest."""
+    xy = np.atleast_2d(np.asarray(xy, dtype=float))
+    if xy.ndim != 2 or xy.shape[1] != 2 or not np.isfinite(xy).all():
+        raise BallError(f"start positions must be finite (x, y) pairs, got {np.asarray(xy).tolist()}")
+    wave = wave or Wave.of(len(xy))
+    x_min, x_max, y_min, y_max = surface.grid.bounds
+    outside = (xy[:, 0] < x_min) | (xy[:, 0] > x_max) | (xy[:, 1] < y_min) | (xy[:, 1] > y_max)
+    if outside.any():
+        bad = xy[outside][0]
+        raise BallError(f"start position ({bad[0] * 1e3:.1f}, {bad[1] * 1e3:.1f}) mm is off the surface "
+                        f"[{x_min * 1e3:.1f}, {x_max * 1e3:.1f}] x [{y_min * 1e3:.1f}, {y_max * 1e3:.1f}] mm")
+    y = np.zeros((9, len(xy)))
+    y[:2] = xy.T
+    mode = np.full(len(xy), STUCK)
+    sp = _surface_at(surface, y, t0, wave)
+    on_surface(y, sp, slice(None))
+    return settle(p, surface, BallState(t0, y, mode), wave, sp)[0]
+
+
+def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wave, sp: SurfacePoint,
+           limits=None, previous: tuple | None = None) -> tuple[BallState, list, bool]:
+    """Make the mode changes due at ``state`` (``sp``: the surface under it; ``limits``: its
+    ``Limits``, computed when not given).  ``previous`` = (y, limits) one step back, for a batched
+    run: a rolling ball whose velocity reversed within the step has come to rest, a slipping one
+    whose slip reversed grips.  Returns (state, changes (ball, t, from, to), whether any velocity,
+    spin or mode changed).
+    """
+    t, y, mode = state.t, state.y.copy(), state.mode.copy()
+    before = mode.copy()
+    altered = False
+    x_min, x_max, y_min, y_max = surface.grid.bounds
+    off = (mode < LEFT) & ((y[0] < x_min) | (y[0] > x_max) | (y[1] < y_min) | (y[1] > y_max))
+    if off.any():
+        mode[off] = LEFT if p.edge == "leave" else AT_FRAME
+        if p.edge == "stop":
+            y[0, off] = np.clip(y[0, off], x_min, x_max)
+            y[1, off] = np.clip(y[1, off], y_min, y_max)
+            y[3:, off] = 0.0
+    landed = (mode == FLIGHT) & (y[2] <= sp.h)
+    if landed.any():
+        land(y, sp, landed)
+        mode[landed] = SLIPPING
+    touching = mode <= SLIPPING
+    on_surface(y, sp, touching)
+    if limits is None or landed.any():
+        limits = dynamics(p, mode, y, sp, limits=True)[1]
+    lifts = touching & (limits.normal_per_mass < 0)
+    mode[lifts] = FLIGHT
+    grips = landed & (limits.slip_speed < SLIP_SPEED)
+    stops = np.zeros_like(grips)
+    if previous is not None:
+        was_y, was = previous
+        slowing = limits.speed < was.speed
+        reversed_ = was_y[3] * y[3] + was_y[4] * y[4] < 0
+        stops = (mode == ROLLING) & (reversed_ | ((limits.speed < REST_SPEED) & slowing))
+        slip_reversed = np.einsum("ib,ib->b", was.slip, limits.slip) < 0
+        fading = (limits.slip_speed < SLIP_SPEED) & (limits.slip_speed < was.slip_speed)
+        grips |= (mode == SLIPPING) & ~landed & (slip_reversed | fading)
+    if stops.any():
+        y[3:5, stops] = 0.0
+        on_surface(y, sp, stops)
+        mode[stops] = STUCK
+    if grips.any():
+        mode[grips] = ROLLING
+    rolls = (mode == ROLLING) | (mode == STUCK)
+    roll_spin(p, y, sp, rolls)
+    if stops.any() or grips.any():
+        limits = dynamics(p, mode, y, sp, limits=True)[1]
+    nm = np.maximum(limits.normal_per_mass, 0.0)
+    slides = (mode == ROLLING) & (limits.rolling_friction > p.static_friction * nm)
+    stuck = mode == STUCK
+    to_slip = stuck & (limits.rest_friction > p.static_friction * nm)
+    to_roll = stuck & ~to_slip & (limits.rest_push > p.rolling_resistance * nm)
+    mode[slides | to_slip] = SLIPPING
+    mode[to_roll] = ROLLING
+    changed = np.flatnonzero(mode != before)
+    altered = bool(len(changed) or landed.any() or stops.any() or grips.any() or off.any())
+    events = [(int(b), float(t), int(before[b]), int(mode[b])) for b in changed]
+    return BallState(t, y, mode), events, altered
+
+
+# -- batched fixed step ---------------------------------------------------------------------
+def simulate_fixed(p: BallParameters, surface: CentreSurface, start: BallState, duration: float, dt: float,
+                   wave: Wave | None = None, record_dt: float | None = None) -> Trajectory:
+    """RK4 with step ``dt`` for every ball of ``start``; samples every ``record_dt`` (default dt)."""
+    _check_times(duration, dt)
+    wave = wave or Wave.of(start.count)
+    every = max(1, int(round((record_dt or dt) / dt)))
+    steps = int(math.ceil(duration / dt - 1e-9))
+    t_end = start.t + duration
+    static = surface.is_static
+    state = start
+    times, ys, modes, events = [state.t], [state.y], [state.mode], []
+    sp = _surface_at(surface, state.y, state.t, wave)
+    rate, limits = dynamics(p, state.mode, state.y, sp, limits=True)
+    done = 0
+    for step in range(1, steps + 1):
+        resting = state.mode >= LEFT
+        if static:
+            resting |= state.mode == STUCK
+        if resting.all():
+            break
+        h = min(dt, t_end - state.t)
+        y1 = _rk4(p, surface, state, h, wave, rate)
+        moved = BallState(state.t + h, y1, state.mode)
+        sp = _surface_at(surface, y1, moved.t, wave)
+        rate, new_limits = dynamics(p, moved.mode, y1, sp, limits=True)
+        state, changes, altered = settle(p, surface, moved, wave, sp, new_limits, previous=(state.y, limits))
+        if altered:
+            rate, new_limits = dynamics(p, state.mode, state.y, sp, limits=True)
+        else:
+            rate[2] = state.y[5]
+        limits = new_limits
+        events.extend(changes)
+        done = step
+        if step % every == 0 or step == steps:
+            times.append(state.t), ys.append(state.y), modes.append(state.mode)
+    if times[-1] < t_end - 1e-12:  # everything at rest for good (or off the surface) before the end
+        state = BallState(t_end, state.y, state.mode)
+        record = np.arange(times[-1] + every * dt, t_end, every * dt)
+        for ts in list(record) + [t_end]:
+            times.append(ts), ys.append(state.y), modes.append(state.mode)
+    return Trajectory(np.array(times), np.array(ys), np.array(modes), state, events, done)
+
+
+def _check_times(duration: float, dt: float) -> None:
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration >= 0):
+        raise BallError(f"duration must be a finite number >= 0, got {duration!r}")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise BallError(f"time step must be a finite number > 0, got {dt!r}")
+
+
+def _rk4(p: BallParameters, surface: CentreSurface, s: BallState, h: float, wave: Wave, k1: np.ndarray):
+    def f(t, y):
+        return dynamics(p, s.mode, y, _surface_at(surface, y, t, wave))
+
+    k2 = f(s.t + h / 2, s.y + h / 2 * k1)
+    k3 = f(s.t + h / 2, s.y + h / 2 * k2)
+    k4 = f(s.t + h, s.y + h * k3)
+    return s.y + h / 6 * (k1 + 2 * (k2 + k3) + k4)
+
+
+# -- one ball, event driven ------------------------------------------------------------------
+#: Most mode changes one run may make before it is cut short (a guard against chattering).
+MAX_SEGMENTS = 100_000
+#: A rolling ball whose velocity turns square to its heading has stopped if it is slower than this
+#: (m/s); faster, it only changed direction.
+TURN_SPEED = 10 * REST_SPEED
+
+
+def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState, duration: float,
+                    wave: Wave | None = None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "DOP853",
+                    record_dt: float = 0.01, max_step: float | None = None) -> Trajectory:
+    """One ball (``start`` holds one) with ``solve_ivp`` between mode changes located by events.
+
+    ``max_step`` (default: a quarter of the surface's time interval) keeps a step from jumping
+    over a change of the surface.
+    """
+    if start.count != 1:
+        raise BallError(f"simulate_events integrates one ball, got {start.count}")
+    _check_times(duration, record_dt)
+    wave = wave or Wave.of(1)
+    if max_step is None:
+        rate = abs(float(wave.rate[0]))
+        span = (surface.knots[-1] - surface.knots[0]) / surface.intervals
+        max_step = span / rate / 4 if rate > 0 and not surface.is_static else np.inf
+    t_end = start.t + duration
+    samples = start.t + record_dt * np.arange(int(math.floor(duration / record_dt + 1e-9)) + 1)
+    times, ys, modes, events = [], [], [], []
+    state, segments = start, 0
+    while True:
+        mode = int(state.mode[0])
+        pending = samples[(samples >= state.t) & (samples <= t_end)]
+        if times:
+            pending = pending[pending > times[-1]]
+        if mode >= LEFT or (surface.is_static and mode == STUCK) or state.t >= t_end or segments >= MAX_SEGMENTS:
+            for ts in pending:
+                times.append(ts), ys.append(state.y[:, 0]), modes.append(mode)
+            break
+        segments += 1
+        model = _Segment(p, surface, mode, wave)
+        if mode == ROLLING:
+            model.aim(state.t, state.y[:, 0])
+        result = solve_ivp(model.rhs, (state.t, t_end), state.y[:, 0], method=method, rtol=rtol, atol=atol,
+                           events=model.events, dense_output=True, max_step=max_step)
+        if result.status == -1:
+            raise BallError(f"ball integration failed at t = {result.t[-1]:.6f} s: {result.message}")
+        t_stop = float(result.t[-1])
+        inside = pending[pending <= t_stop]
+        if len(inside):
+            values = result.sol(inside)
+            for i, ts in enumerate(inside):
+                times.append(ts), ys.append(values[:, i]), modes.append(mode)
+        reached = BallState(t_stop, result.y[:, -1:].copy(), state.mode.copy())
+        if result.status == 1:  # an event: make its change, then whatever follows at once
+            kind = next(e.kind for e, hits in zip(model.events, result.t_events) if len(hits))
+            state, changes = _force(p, surface, reached, wave, kind)
+            events.extend(changes)
+        else:
+            state = settle(p, surface, reached, wave, _surface_at(surface, reached.y, t_stop, wave))[0]
+    final = BallState(max(state.t, t_end), state.y, state.mode)
+    return Trajectory(np.array(times), np.array(ys)[:, :, None], np.array(modes)[:, None], final, events,
+                      segments)
+
+
+def _force(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wave, kind: str):
+    """Make the change event ``kind`` located (its limit met, not yet crossed), then ``settle``."""
+    mode = int(state.mode[0])
+    sp = _surface_at(surface, state.y, state.t, wave)
+    y = state.y.copy()
+    if kind == "edge":
+        new = LEFT if p.edge == "leave" else AT_FRAME
+        if p.edge == "stop":
+            y[3:] = 0.0
+    elif kind == "lands":
+        land(y, sp, slice(None))
+        new = SLIPPING
+    elif kind == "lifts":
+        new = FLIGHT
+    elif kind == "stops":
+        if math.hypot(y[3, 0], y[4, 0]) > TURN_SPEED:  # turned without stopping: roll on, on a new heading
+            return settle(p, surface, state, wave, sp)[:2]
+        y[3:5] = 0.0
+        on_surface(y, sp, slice(None))
+        new = STUCK
+    elif kind == "slides":
+        new = SLIPPING
+    elif kind == "grips":
+        roll_spin(p, y, sp, slice(None))
+        new = ROLLING
+    else:  # breaks free: past the friction limit (slips) or past the rolling resistance (rolls)
+        limits = dynamics(p, state.mode, y, sp, limits=True)[1]
+        by_friction = float(limits.rest_friction[0]) / max(p.static_friction, 1e-300)
+        by_resistance = float(limits.rest_push[0]) / max(p.rolling_resistance, 1e-300)
+        new = SLIPPING if by_friction >= by_resistance else ROLLING
+    forced = BallState(state.t, y, np.array([new]))
+    settled, changes, _ = settle(p, surface, forced, wave, sp)
+    return settled, [(0, float(state.t), mode, new)] + changes
+
+
+class _Segment:
+    """Right-hand side and event functions of one ball in one mode (the last evaluation cached)."""
+
+    def __init__(self, p: BallParameters, surface: CentreSurface, mode: int, wave: Wave):
+        self.p, self.surface, self.wave = p, surface, wave
+        self.modes = np.array([mode])
+        self._key = None
+        x_min, x_max, y_min, y_max = surface.grid.bounds
+
+        def edge(t, y):
+            return min(y[0] - x_min, x_max - y[0], y[1] - y_min, y_max - y[1])
+
+        def lands(t, y):
+            return y[2] - self._at(t, y)[0].h[0]
+
+        def lifts(t, y):
+            return self._at(t, y)[2].normal_per_mass[0]
+
+        heading = np.zeros(2)  # a rolling ball stops where its velocity turns against its heading
+
+        def stops(t, y):
+            return y[3] * heading[0] + y[4] * heading[1]
+
+        def slides(t, y):
+            lim = self._at(t, y)[2]
+            return p.static_friction * max(lim.normal_per_mass[0], 0.0) - lim.rolling_friction[0]
+
+        def grips(t, y):
+            return self._at(t, y)[2].slip_speed[0] - SLIP_SPEED
+
+        def breaks_free(t, y):
+            lim = self._at(t, y)[2]
+            nm = max(lim.normal_per_mass[0], 0.0)
+            return min(p.rolling_resistance * nm - lim.rest_push[0], p.static_friction * nm - lim.rest_friction[0])
+
+        chosen = {FLIGHT: [edge, lands], ROLLING: [edge, lifts, stops, slides], SLIPPING: [edge, lifts, grips],
+                  STUCK: [edge, lifts, breaks_free]}[mode]
+        for event in chosen:
+            event.kind = event.__name__
+            event.terminal = True
+            event.direction = -1
+        self.events = chosen
+        self.heading = heading
+
+    def aim(self, t0: float, y0: np.ndarray) -> None:
+        """The heading ``stops`` watches: the velocity at the start, or the push from rest."""
+        speed = math.hypot(y0[3], y0[4])
+        if speed > 0:
+            self.heading[:] = y0[3:5] / speed
+        else:
+            push = self._at(t0, y0)[1][3:5]
+            size = math.hypot(push[0], push[1])
+            self.heading[:] = push / size if size > 0 else 0.0
+
+    def _at(self, t, y):
+        key = (t, y.tobytes())
+        if key != self._key:
+            column = y[:, None]
+            sp = _surface_at(self.surface, column, t, self.wave)
+            rate, limits = dynamics(self.p, self.modes, column, sp, limits=True)
+            self._key, self._value = key, (sp, rate[:, 0], limits)
+        return self._value
+
+    def rhs(self, t, y):
+        return self._at(t, y)[1]
