@@ -33,7 +33,9 @@ boundary: {x_min: clamped, x_max: clamped, y_min: free, y_max: free}
 servo_bus: {protocol: firmware, port: /dev/ttyACM0, baud: 9600, timeout_s: 0.5, retries: 0}
 sequence:
   # Slow on purpose: the board takes one line per two passes of its loop (a pass prints about 740 bytes,
-  # 0.8 s at 9600 baud) and moves its stages one after another, waiting for each.
+  # 0.8 s at 9600 baud) and moves its stages one after another, waiting for each.  The stages swing low
+  # (2-6 mm): every port open makes the board take wherever a stage stands for 0 mm, so a stage re-zeroed
+  # at the top of the pattern climbs at most to 12 mm, within its 20 mm travel.
   rows:
     - [expand_0_0, expand_0_1, expand_0_2]
     - [expand_1_1]
@@ -46,7 +48,7 @@ sequence:
   rate_hz: 10.0
   linear:
     stages: [linear_0_0, linear_0_1, linear_0_2, linear_1_0, linear_1_1, linear_1_2, linear_2_0, linear_2_1, linear_2_2]
-    centre_mm: 10.0
+    centre_mm: 4.0
     amplitude_mm: 2.0
     period_s: 60.0
     phase_step_deg: 40.0

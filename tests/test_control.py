@@ -316,7 +316,7 @@ def test_actuators_outside_the_sequence_rest_at_the_centre_or_the_lower_limit():
         assert targets["expand_1_1"] == pytest.approx(math.radians(90.0))  # centre_deg
         assert targets["linear_0_0"] == 0.0 and targets["linear_2_2"] == 0.0  # min_mm of those stages
     heights = [schedule.targets(t)["linear_1_1"] for t in np.linspace(0, 60, 601)]
-    assert max(heights) == pytest.approx(0.012, abs=1e-6) and min(heights) == pytest.approx(0.008, abs=1e-6)
+    assert max(heights) == pytest.approx(0.006, abs=1e-6) and min(heights) == pytest.approx(0.002, abs=1e-6)
     without = parse_scene(BENCH_TEXT[:BENCH_TEXT.index("  linear:\n")])  # no linear section: every stage at rest
     assert {name: v for name, v in Schedule(without, without.sequence).targets(12.0).items()
             if name.startswith("linear")} == {f"linear_{r}_{c}": 0.0 for r in range(3) for c in range(3)}
@@ -347,12 +347,12 @@ LINEAR_ALL = ("stages: [linear_0_0, linear_0_1, linear_0_2, linear_1_0, linear_1
      "'expand_1_1' is not a linear stage"),
     (LINEAR_ALL, "stages: [linear_0_0, linear_0_0]", "sequence.linear.stages[1]", "appears twice"),
     (LINEAR_ALL, "stages: []", "sequence.linear.stages", "at least one linear stage"),
-    ("centre_mm: 10.0", "centre_mm: 19.0", "sequence.linear.amplitude_mm", "leaves the limits [0.0, 20.0]"),
+    ("centre_mm: 4.0", "centre_mm: 19.0", "sequence.linear.amplitude_mm", "leaves the limits [0.0, 20.0]"),
     ("amplitude_mm: 2.0", "amplitude_mm: -1.0", "sequence.linear.amplitude_mm", "must be >= 0"),
     ("period_s: 60.0", "period_s: 0", "sequence.linear.period_s", "must be > 0"),
     ("period_s: 60.0", "period_s: 2.0", "sequence.linear.period_s", "exceeds the max_speed_mm_s 4.0"),
     ("period_s: 60.0", "period_s: 30.0", "sequence.linear.period_s", "one after another"),
-    ("    centre_mm: 10.0\n", "", "sequence.linear.centre_mm", "required field is missing"),
+    ("    centre_mm: 4.0\n", "", "sequence.linear.centre_mm", "required field is missing"),
     ("period_s: 60.0", "period_s: 60.0\n    speed: 3", "sequence.linear.speed", "unknown key"),
     ("rate_hz: 10.0", "rate_hz: 100.0", "sequence.rate_hz", "at most 15.2 lines/s"),
     ("    - [expand_1_1]\n", "", "sequence.rows", "'expand_1_1' is in no row"),
