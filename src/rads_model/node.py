@@ -12,6 +12,7 @@ Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -73,8 +74,13 @@ class ModelNode(Node):
         self.plant.set_targets(command)
 
     def on_measured_state(self, message: JointState) -> None:
+        """Adopt the measured positions; NaN is a position the driver does not know (kept as modelled)."""
+        names, positions = list(message.name), list(message.position)
+        if len(names) == len(positions):
+            names, positions = [n for n, v in zip(names, positions) if not math.isnan(v)], \
+                [v for v in positions if not math.isnan(v)]
         try:
-            measured = self.validator.validate(message.name, message.position)
+            measured = self.validator.validate(names, positions)
         except CommandRejected as error:
             self.get_logger().warning(f"ignored measured state: {error}", throttle_duration_sec=1.0)
             return
