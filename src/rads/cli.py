@@ -129,18 +129,27 @@ def cmd_bench(args) -> int:
 
 
 def cmd_launch(args) -> int:
+    import tempfile
+
     from .launcher import run_launch
-    from .stack import StackOptions, node_specs, ros_environment
+    from .stack import StackOptions, plan_stack, ros_environment
 
     scene = load_scene(args.scene)
     record = Path(args.record) if args.record else None
     if record is not None and record.exists():
         raise UsageError(f"--record {record}: exists already; a bag is never overwritten")
-    options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port,
-                           fidelity=args.fidelity)
-    specs = node_specs(scene, options)
+    if args.record_images and record is None:
+        raise UsageError("--record-images needs --record DIR")
     env = ros_environment(args.domain_id, localhost_only=not args.network)
-    return run_launch(specs, args.duration, env, scene.launch.restart_on_crash, scene.launch.max_restarts)
+    with tempfile.TemporaryDirectory(prefix="rads_launch_") as work_dir:
+        options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port,
+                               fidelity=args.fidelity, tracking=not args.no_camera, camera=args.camera,
+                               calibration=Path(args.calibration) if args.calibration else None,
+                               record_images=args.record_images, work_dir=Path(work_dir))
+        plan = plan_stack(scene, options)
+        for note in plan.notes:
+            print(f"[launch] {note}", flush=True)
+        return run_launch(plan.specs, args.duration, env, scene.launch.restart_on_crash, scene.launch.max_restarts)
 
 
 def cmd_record(args) -> int:
@@ -245,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     launch = commands.add_parser(
         "launch", help="start the stack's nodes as processes and supervise them",
         description="Start each node as its own process, stream their logs, supervise them; Ctrl-C or "
-                    "--duration shuts everything down cleanly.")
+                    "--duration shuts everything down cleanly.  A scene with camera and ball sections also gets "
+                    "the ball tracker, fed by the synthetic camera (or by --camera).")
     launch.add_argument("scene", help="scene YAML file")
     mode = launch.add_mutually_exclusive_group()
     mode.add_argument("--sim", action="store_true", help="model node as plant in place of the driver (default)")
@@ -257,6 +267,17 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     launch.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
                         help="the model node's surface level (default: geometric)")
+    cameras = launch.add_mutually_exclusive_group()
+    cameras.add_argument("--camera", metavar="DEVICE|VIDEO",
+                         help="the tracker reads this camera (index or /dev/videoN) or video file itself, instead "
+                              "of the synthetic camera (needs --calibration)")
+    cameras.add_argument("--no-camera", action="store_true",
+                         help="no camera and no tracker, even if the scene has a camera section")
+    launch.add_argument("--calibration", metavar="CAL.yaml",
+                        help="the tracker's calibration (rads calibrate); default in simulation: calibrate the "
+                             "synthetic camera from a rendered frame of the scene's markers at start")
+    launch.add_argument("--record-images", action="store_true",
+                        help="also record /camera/image_raw (0.9 MB a frame at 640x480)")
     launch.set_defaults(handler=cmd_launch)
 
     record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",

@@ -1,11 +1,12 @@
 """Recorder node: subscribes raw (serialized) to topics and writes a rosbag2 MCAP bag.
 
 Parameters: ``bag`` (path of the bag directory to create, required),
-``topics`` (default: the stack's topics), ``scene`` (scene file stored in the
+``topics`` (default: the stack's topics, images excepted), ``scene`` (scene file stored in the
 bag), ``run_info`` (JSON object stored in the bag), ``flush_period_s`` (1.0: how much a
 killed recorder can lose at most).  Topics of the stack have
 known types and are subscribed at once; other topics are subscribed as soon as
-discovery reports their type.  Timestamps are receive times (ns), as rosbag2.
+discovery reports their type.  Images are subscribed best effort (as cameras publish them).
+Timestamps are receive times (ns), as rosbag2.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
 """
@@ -27,17 +28,25 @@ from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, N
 
 from .bagfile import BagRecorder, RecorderError
 
+IMAGE_TOPIC = "/camera/image_raw"
 KNOWN_TYPES = {
     COMMAND_TOPIC: "sensor_msgs/msg/JointState",
     STATE_TOPIC: "sensor_msgs/msg/JointState",
     SURFACE_TOPIC: "sensor_msgs/msg/PointCloud2",
     "/rads/model/ball": "geometry_msgs/msg/PointStamped",
     "/rads/ball/position": "geometry_msgs/msg/PointStamped",
+    "/rads/ball/velocity": "geometry_msgs/msg/Vector3Stamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    IMAGE_TOPIC: "sensor_msgs/msg/Image",
+    "/rads/ball/debug_image": "sensor_msgs/msg/Image",
 }
-DEFAULT_TOPICS = list(KNOWN_TYPES)
+#: Images are recorded only when asked for (``rads launch --record-images``): 0.9 MB a frame at 640x480.
+IMAGE_TOPICS = (IMAGE_TOPIC, "/rads/ball/debug_image")
+DEFAULT_TOPICS = [topic for topic in KNOWN_TYPES if topic not in IMAGE_TOPICS]
 #: Deep enough that a 100 Hz topic survives a 10 s writer stall without loss.
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Images are published best effort (sensor data): a reliable reader would not match them.  1 s at 30 fps.
+IMAGE_RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=30, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def message_class(msgtype: str):
@@ -91,8 +100,9 @@ class RecorderNode(Node):
             msgtype = KNOWN_TYPES.get(topic) or (discovered.get(topic) or [None])[0]
             if msgtype is None:
                 continue
+            qos = IMAGE_RECORD_QOS if msgtype == "sensor_msgs/msg/Image" else RECORD_QOS
             self._recording[topic] = self.create_subscription(
-                message_class(msgtype), topic, self._writer_for(topic, msgtype), RECORD_QOS, raw=True)
+                message_class(msgtype), topic, self._writer_for(topic, msgtype), qos, raw=True)
 
     def _writer_for(self, topic: str, msgtype: str):
         def on_message(data: bytes) -> None:

@@ -1,16 +1,64 @@
-"""Which nodes a run needs, with which parameters: ``--sim`` or ``--driver``, recording or not."""
+"""Which nodes a run needs, with which parameters: ``--sim`` or ``--driver``, tracking, recording or not.
+
+Tracking: a scene with ``camera`` and ``ball`` sections gets the tracker node, fed by the synthetic
+camera node (``rads_tracking.camera_node``, rendering the model's ball truth and surface) or, with
+``camera=DEVICE|VIDEO``, reading that camera or video itself (no synthetic camera then).  The
+tracker's calibration is the given file; without one, the simulated camera is calibrated at start
+from a rendered frame of the scene's markers, exactly as ``rads calibrate`` does with a bench image
+(so a simulated run carries a real calibration's error), or, for a scene without markers, from the
+synthetic camera's known pose.  The generated calibration goes into the run's work directory and,
+with a recording, into the bag's run info.
+
+Every run gets the stack's Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, unless the user
+set one): a 16 MiB shared-memory segment and 4 MiB UDP socket buffers, without which a 640x480
+bgr8 frame (0.9 MB) does not fit Fast DDS's default 512 KiB segment and about half the frames of
+a best-effort image stream are lost.
+"""
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
-from dataclasses import dataclass
+import shutil
+import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 from rads_model.scene import Scene
 
 from .launcher import NodeSpec
+
+#: The stack's Fast DDS participant profile: the builtin transports (shared memory, UDPv4), larger.
+FAST_DDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<!-- rads launch: room for camera images (a 640x480 bgr8 frame is 0.9 MB) -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>rads_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>16777216</segment_size>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>rads_udp</transport_id>
+      <type>UDPv4</type>
+      <sendBufferSize>4194304</sendBufferSize>
+      <receiveBufferSize>4194304</receiveBufferSize>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="rads_participant" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>rads_shm</transport_id>
+        <transport_id>rads_udp</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
 @dataclass(frozen=True)
@@ -22,9 +70,73 @@ class StackOptions:
     model_rate_hz: float = 100.0
     sequencer: bool = True
     fidelity: str = "geometric"  # the model node's surface level
+    tracking: bool = True  # camera and tracker nodes when the scene has camera and ball sections
+    camera: Optional[str] = None  # a camera device or video file the tracker reads (no synthetic camera)
+    calibration: Optional[Path] = None  # the tracker's calibration (default: calibrate the simulated camera)
+    record_images: bool = False  # also record /camera/image_raw
+    work_dir: Optional[Path] = None  # generated files (default: a temporary directory removed at exit)
 
 
-def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
+@dataclass
+class StackPlan:
+    specs: list[NodeSpec]
+    notes: list[str] = field(default_factory=list)  # what the launcher decided, for the log
+
+
+def _temporary_dir() -> Path:
+    path = Path(tempfile.mkdtemp(prefix="rads_run_"))
+    atexit.register(shutil.rmtree, path, True)
+    return path
+
+
+def _tracking_specs(scene: Scene, options: StackOptions, scene_file: str) -> tuple[list[NodeSpec], list[str], dict]:
+    """Camera and tracker nodes, the notes for the log, and what the bag's run info gets."""
+    if not options.tracking or scene.camera is None:
+        if options.camera or options.calibration:
+            what = "--no-camera" if not options.tracking else "the scene has no camera section"
+            raise ValueError(f"{options.scene_path}: camera: --camera/--calibration given, but {what}")
+        return [], [], {}
+    if scene.ball is None:
+        return [], [f"{scene.name} has a camera but no ball section: no tracker"], {}
+    from rads_tracking.calibration import load_calibration, save_calibration
+
+    notes = []
+    if options.calibration is not None:
+        calibration = load_calibration(options.calibration)
+        path, how = Path(options.calibration).resolve(), f"{options.calibration} (given)"
+        size = (calibration.camera.width_px, calibration.camera.height_px)
+        if options.camera is None and size != (scene.camera.width_px, scene.camera.height_px):
+            raise ValueError(f"{options.calibration}: the calibration is for {size[0]}x{size[1]} px images, the "
+                             f"scene's camera renders {scene.camera.width_px}x{scene.camera.height_px}")
+    elif options.camera is not None:
+        raise ValueError(f"--camera {options.camera} needs --calibration CAL.yaml "
+                         f"(rads calibrate IMAGE --scene {options.scene_path} --out CAL.yaml)")
+    else:
+        from rads_tracking.live import calibrate_simulated
+
+        calibration, how = calibrate_simulated(scene)
+        path = (options.work_dir or _temporary_dir()) / "calibration_sim.yaml"
+        save_calibration(calibration, path)
+        notes.append(f"no --calibration: calibrated the simulated camera from {how}: {path}")
+    specs = []
+    if options.camera is None:
+        specs.append(NodeSpec("rads_camera", "rads_tracking.camera_node", {"scene": scene_file}))
+        notes.append(f"synthetic camera {scene.camera.width_px}x{scene.camera.height_px} at {scene.camera.fps:g} fps "
+                     f"on /camera/image_raw")
+    else:
+        notes.append(f"the tracker reads {options.camera} itself (no synthetic camera)")
+    tracker = {"scene": scene_file, "calibration": str(path)}
+    if options.camera is not None:
+        tracker["camera"] = options.camera
+        if options.record_dir is not None:
+            tracker["wait_for_subscribers"] = 1  # a video's first frames reach the bag
+    specs.append(NodeSpec("rads_tracker", "rads_tracking.node", tracker))
+    run_info = {"camera": options.camera or "synthetic", "calibration": how,
+                "calibration_yaml": Path(path).read_text()}
+    return specs, notes, run_info
+
+
+def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     scene_file = str(options.scene_path.resolve())
     specs = []
     command_subscribers = 1  # the plant-mode model, or the driver
@@ -42,18 +154,45 @@ def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
         specs.append(NodeSpec("rads_model", "rads_model.node",
                               {"scene": scene_file, "mode": "plant", "rate_hz": options.model_rate_hz,
                                "fidelity": options.fidelity}))
+    tracking, notes, tracking_info = _tracking_specs(scene, options, scene_file)
+    specs += tracking
+    if options.record_images and not tracking:
+        raise ValueError("--record-images: this run has no camera")
     if options.record_dir is not None:
+        from .recorder import DEFAULT_TOPICS, IMAGE_TOPIC
+
         command_subscribers += 1
         run_info = {"mode": "driver" if options.driver else "sim", "scene_name": scene.name,
                     "fidelity": options.fidelity,
                     "model_rate_hz": options.model_rate_hz, "host": os.uname().nodename}
-        specs.append(NodeSpec("rads_recorder", "rads.recorder",
-                              {"bag": str(options.record_dir), "scene": scene_file, "run_info": json.dumps(run_info)},
-                              stops_last=True))
+        if tracking_info:
+            run_info["tracking"] = tracking_info
+        recorder = {"bag": str(options.record_dir), "scene": scene_file, "run_info": json.dumps(run_info)}
+        if options.record_images:
+            recorder["topics"] = DEFAULT_TOPICS + [IMAGE_TOPIC]
+            notes.append(f"recording {IMAGE_TOPIC} too")
+        specs.append(NodeSpec("rads_recorder", "rads.recorder", recorder, stops_last=True))
     if options.sequencer and scene.sequence is not None:
         specs.append(NodeSpec("rads_sequencer", "rads_control.node",
                               {"scene": scene_file, "wait_for_subscribers": command_subscribers}))
-    return specs
+    return StackPlan(specs, notes)
+
+
+def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
+    return plan_stack(scene, options).specs
+
+
+_profile_path: Optional[Path] = None
+
+
+def fast_dds_profile() -> Path:
+    """The stack's Fast DDS profile file, written once per process (removed at exit)."""
+    global _profile_path
+    if _profile_path is None or not _profile_path.exists():
+        path = _temporary_dir() / "fastdds_profile.xml"
+        path.write_text(FAST_DDS_PROFILE)
+        _profile_path = path
+    return _profile_path
 
 
 def ros_environment(domain_id: Optional[int], localhost_only: bool = True) -> dict[str, str]:
@@ -69,4 +208,7 @@ def ros_environment(domain_id: Optional[int], localhost_only: bool = True) -> di
     # one BLAS thread per node: the nodes already share the cores, and the net solve's
     # small banded factorizations run faster single-threaded (benchmarks/bench_net.py)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # camera images need more room than Fast DDS's defaults (the module docstring)
+    if not env.get(PROFILE_VARIABLE):
+        env[PROFILE_VARIABLE] = str(fast_dds_profile())
     return env

@@ -3,7 +3,8 @@
 What is drawn, through a pinhole camera (``camera_model.PinholeCamera``):
 
 - the frame board on z = 0 with the scene's ArUco markers (``cv2.aruco.generateImageMarker``),
-  painted once into a texture of the plane and warped into each frame by its homography;
+  painted once into a texture of the plane and warped into the frame by its homography (board and
+  skin are drawn again only when the surface changes: a stream of frames reuses them);
 - the lattice skin: one quad per cell, corners midway between cell centres (flat at the
   initial layout unless a surface is given), Lambert-shaded by the quad's normal, far first;
 - the ball: a ray-cast sphere centred ``radius`` above the skin under its (x, y), Lambert
@@ -105,6 +106,7 @@ class SyntheticCamera:
         self._flat_cells = self._cell_polygons_world(self.flat_centres_m)
         self._gain_maps: dict[tuple[float, float], np.ndarray] = {}
         self._rng = np.random.default_rng()
+        self._background_key, self._background = None, None  # the last board + skin drawn (a stream reuses it)
 
     # --- geometry -------------------------------------------------------------------------------------------
     def _canvas(self):
@@ -202,15 +204,7 @@ class SyntheticCamera:
         rng = np.random.default_rng(imaging.seed) if imaging.seed is not None else self._rng
         light = np.asarray(imaging.light_direction, dtype=float)
         light /= np.linalg.norm(light)
-        width, height = self._canvas_size
-        plane_to_canvas = self._canvas_matrix @ np.column_stack(
-            [self.camera.rotation[:, 0], self.camera.rotation[:, 1], self.camera.translation_m])
-        homography = plane_to_canvas @ self._texture_to_world
-        image = cv2.warpPerspective(self._texture, homography, (width, height), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=TABLE_BGR)
-        cells = self._flat_cells if surface_centres_m is None else self._cell_polygons_world(
-            np.asarray(surface_centres_m, dtype=float))
-        self._draw_cells(image, cells, light, imaging.ambient)
+        image = self._board_and_skin(surface_centres_m, light, imaging.ambient).copy()
         if ball_centre_m is None and ball_xy_m is not None:
             ball_centre_m = self.ball_centre_m(ball_xy_m, surface_centres_m)
         if ball_centre_m is not None:
@@ -218,6 +212,22 @@ class SyntheticCamera:
         if self._distortion_maps is not None:
             image = cv2.remap(image, *self._distortion_maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return self._expose(image, imaging, rng)
+
+    def _board_and_skin(self, surface_centres_m, light, ambient) -> np.ndarray:
+        """The frame board and the lattice skin (no ball), drawn again only when the surface or light changes."""
+        surface = None if surface_centres_m is None else np.asarray(surface_centres_m, dtype=float)
+        key = (None if surface is None else surface.tobytes(), light.tobytes(), ambient)
+        if key != self._background_key:
+            width, height = self._canvas_size
+            plane_to_canvas = self._canvas_matrix @ np.column_stack(
+                [self.camera.rotation[:, 0], self.camera.rotation[:, 1], self.camera.translation_m])
+            homography = plane_to_canvas @ self._texture_to_world
+            image = cv2.warpPerspective(self._texture, homography, (width, height), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_CONSTANT, borderValue=TABLE_BGR)
+            cells = self._flat_cells if surface is None else self._cell_polygons_world(surface)
+            self._draw_cells(image, cells, light, ambient)
+            self._background_key, self._background = key, image
+        return self._background
 
     def _draw_cells(self, image, cells, light, ambient) -> None:
         quads, skins, normals = cells

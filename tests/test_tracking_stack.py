@@ -1,0 +1,274 @@
+"""The tracker in the stack: synthetic camera, tracker and recorder as real processes, and ``rads launch``."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import PointStamped
+from rosbags.highlevel import AnyReader
+
+from conftest import SCENES
+from ros_helpers import Peer, Process, fresh_domain_id, rads_process, started_pids
+from rads.bagfile import TYPESTORE
+from rads.stack import StackOptions, plan_stack, ros_environment
+from rads_model.ros_support import RELIABLE_QOS
+from rads_model.scene import load_scene
+from rads_tracking.calibration import save_calibration
+from rads_tracking.live import calibrate_simulated, simulated_camera
+from rads_tracking.renderer import Imaging, SyntheticCamera
+
+BALL = SCENES / "lattice_11x15_ball.yaml"
+RADIUS_M = 0.030
+CENTRE_XY = np.array([0.284, 0.208])   # the 11x15 bench's middle
+CIRCLE_M, PERIOD_S = 0.10, 16.0        # about 39 mm/s
+
+
+def read_bag(path: Path) -> dict[str, list]:
+    """topic -> [(receive ns, message)] with the rosbags reader."""
+    topics: dict[str, list] = {}
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for connection, timestamp, raw in reader.messages():
+            topics.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
+    return topics
+
+
+def header_s(message) -> float:
+    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+
+
+def tracker_statuses(topics) -> list:
+    return [status for _, array in topics.get("/diagnostics", []) for status in array.status
+            if status.name == "rads_tracker: ball"]
+
+
+def level(status) -> int:
+    """A DiagnosticStatus level as read from a bag (rosbags reads ``byte`` as an int)."""
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def value(status, key: str) -> str:
+    return next(v.value for v in status.values if v.key == key)
+
+
+def launch_env(tmp_path: Path, domain_id: int) -> dict[str, str]:
+    env = ros_environment(domain_id)   # what rads launch gives its nodes, the Fast DDS profile included
+    env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
+    return env
+
+
+def spec_process(spec, env, tmp_path: Path) -> Process:
+    """A node of a planned stack as its own process, with its parameters as the launcher passes them."""
+    params = tmp_path / f"{spec.name}.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": spec.parameters}}))
+    return Process([sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params)], env)
+
+
+def small_scene(tmp_path: Path) -> Path:
+    """The ball bench with a 320x240 camera (light frames for the runs that record or read video)."""
+    text = BALL.read_text().replace("width_px: 640", "width_px: 320").replace("height_px: 480", "height_px: 240")
+    path = tmp_path / "bench_320.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_tracked_position_follows_the_ball_truth(tmp_path):
+    """Synthetic camera -> tracker -> recorder, a peer moving the ball truth in a slow circle at 30 Hz."""
+    domain_id = fresh_domain_id()
+    env = launch_env(tmp_path, domain_id)
+    bag = tmp_path / "bag"
+    plan = plan_stack(load_scene(BALL), StackOptions(BALL, record_dir=bag, work_dir=tmp_path))
+    assert any("calibrated the simulated camera from a rendered frame of the markers" in n for n in plan.notes)
+    specs = {spec.name: spec for spec in plan.specs}
+    # the model node is left out: the peer is the ball's truth here
+    nodes = {name: spec_process(specs[name], env, tmp_path) for name in ("rads_camera", "rads_tracker",
+                                                                          "rads_recorder")}
+    peer = Peer(domain_id)
+    positions = []
+    try:
+        truth = peer.node.create_publisher(PointStamped, "/rads/model/ball", RELIABLE_QOS)
+        peer.node.create_subscription(PointStamped, "/rads/ball/position", positions.append, 10)
+        peer.spin_until(lambda: truth.get_subscription_count() >= 2, 60, "the camera and the recorder")
+        start, k, tracked_since = time.monotonic(), 0, None
+        while tracked_since is None or time.monotonic() - tracked_since < 8.0:
+            assert time.monotonic() - start < 60, "no tracked position within 60 s:\n" + \
+                "\n".join(p.output() for p in nodes.values())
+            peer.executor.spin_once(timeout_sec=max(0.0, start + k / 30 - time.monotonic()))
+            if time.monotonic() < start + k / 30:
+                continue
+            phase = 2 * math.pi * k / 30 / PERIOD_S
+            message = PointStamped()
+            message.header.stamp = peer.node.get_clock().now().to_msg()
+            message.header.frame_id = "rads_lattice"
+            message.point.x = float(CENTRE_XY[0] + CIRCLE_M * math.cos(phase))
+            message.point.y = float(CENTRE_XY[1] + CIRCLE_M * math.sin(phase))
+            message.point.z = RADIUS_M   # the ball's centre on the flat skin
+            truth.publish(message)
+            k += 1
+            if positions and tracked_since is None:
+                tracked_since = time.monotonic()
+    finally:
+        peer.close()
+    for name in ("rads_camera", "rads_tracker"):
+        assert nodes[name].finish(sig=signal.SIGINT) == 0, nodes[name].output()
+    assert nodes["rads_recorder"].finish(sig=signal.SIGINT) == 0, nodes["rads_recorder"].output()
+    topics = read_bag(bag)
+    truths = topics["/rads/model/ball"]
+    t_truth = np.array([header_s(m) for _, m in truths])
+    xy_truth = np.array([[m.point.x, m.point.y] for _, m in truths])
+    assert np.all(np.diff(t_truth) > 0)
+    recorded = [m for _, m in topics["/rads/ball/position"] if t_truth[0] <= header_s(m) <= t_truth[-1]]
+    assert len(recorded) >= 60, nodes["rads_tracker"].output()   # 2 s of 30 fps at least, out of about 8 s
+    t = np.array([header_s(m) for m in recorded])
+    xy = np.array([[m.point.x, m.point.y] for m in recorded])
+    expected = np.column_stack([np.interp(t, t_truth, xy_truth[:, 0]), np.interp(t, t_truth, xy_truth[:, 1])])
+    errors_mm = np.linalg.norm(xy - expected, axis=1) * 1e3
+    print(f"{len(recorded)} positions: error median {np.median(errors_mm):.2f} mm, p95 "
+          f"{np.percentile(errors_mm, 95):.2f} mm, max {errors_mm.max():.2f} mm")
+    assert np.median(errors_mm) <= 1.0 and np.percentile(errors_mm, 95) <= 3.0, \
+        f"median {np.median(errors_mm):.2f} mm, p95 {np.percentile(errors_mm, 95):.2f} mm, max {errors_mm.max():.2f}"
+    assert all(m.header.frame_id == "rads_lattice" for m in recorded)
+    assert np.allclose([m.point.z for m in recorded], RADIUS_M, atol=0.002)
+    # the velocity follows the circle: 2 pi r / T along the tangent
+    velocities = [m for _, m in topics["/rads/ball/velocity"] if t_truth[0] + 1 <= header_s(m) <= t_truth[-1]]
+    speed_mm_s = np.median([math.hypot(m.vector.x, m.vector.y) for m in velocities]) * 1e3
+    assert speed_mm_s == pytest.approx(2 * math.pi * CIRCLE_M / PERIOD_S * 1e3, abs=10), speed_mm_s
+    statuses = tracker_statuses(topics)
+    assert any(level(s) == 0 and s.message == "ball tracking" for s in statuses), [s.message for s in statuses]
+    assert "/camera/image_raw" not in topics  # images are recorded only when asked for
+    assert "frames" in nodes["rads_camera"].output() and "with the ball" in nodes["rads_camera"].output()
+
+
+def test_rads_launch_runs_the_camera_and_the_tracker(tmp_path):
+    """The default simulated bench with the tracker: calibrated from a rendered marker frame at start."""
+    bag = tmp_path / "bag"
+    env = launch_env(tmp_path, fresh_domain_id())
+    run = rads_process(["launch", str(BALL), "--record", str(bag), "--duration", "12"], env)
+    assert run.finish(timeout=120) == 0, run.output()
+    output = run.output()
+    assert {"rads_model", "rads_camera", "rads_tracker", "rads_recorder", "rads_sequencer"} == \
+        set(started_pids(output))
+    assert re.search(r"\[launch\] no --calibration: calibrated the simulated camera from a rendered frame of the "
+                     r"markers \(homography, markers 0, 1, 2, 3, [\d.]+ px rms\)", output), output
+    topics = read_bag(bag)
+    statuses = tracker_statuses(topics)
+    assert statuses and max(int(value(s, "frames")) for s in statuses) > 0, output   # the camera's frames arrived
+    assert "/camera/image_raw" not in topics
+    if "/rads/model/ball" in topics:   # a ball model publishes the truth: the tracker sees the ball
+        assert "/rads/ball/position" in topics and "/rads/ball/velocity" in topics
+    else:                              # no truth, no ball drawn: nothing to track, and the tracker says so
+        assert "/rads/ball/position" not in topics and "/rads/ball/velocity" not in topics
+        assert level(statuses[-1]) == 2 and statuses[-1].message == "ball lost (not in view)"
+    run_info = json.loads(topics["/rads/run_info"][0][1].data)
+    assert run_info["tracking"]["camera"] == "synthetic"
+    assert run_info["tracking"]["calibration_yaml"].count("rads-calibration-1") == 1   # the bag carries it
+    info = rads_process(["bag", "info", str(bag)], env)
+    assert info.finish() == 0
+    assert re.search(r"/diagnostics\s+diagnostic_msgs/msg/DiagnosticArray\s+\d+", info.output()), info.output()
+
+
+def test_launch_with_a_calibration_records_images_on_request(tmp_path):
+    scene_path = small_scene(tmp_path)
+    calibration, _ = calibrate_simulated(load_scene(scene_path))
+    save_calibration(calibration, tmp_path / "CAL.yaml")
+    bag = tmp_path / "bag"
+    env = launch_env(tmp_path, fresh_domain_id())
+    run = rads_process(["launch", str(scene_path), "--calibration", str(tmp_path / "CAL.yaml"), "--record", str(bag),
+                        "--record-images", "--duration", "8"], env)
+    assert run.finish(timeout=120) == 0, run.output()
+    assert "calibrated the simulated camera" not in run.output()
+    topics = read_bag(bag)
+    images = [m for _, m in topics.get("/camera/image_raw", [])]
+    assert len(images) >= 30, run.output()   # a second of frames at least
+    assert {(m.width, m.height, m.encoding, m.header.frame_id) for m in images} == {(320, 240, "bgr8", "camera")}
+    stamps = [header_s(m) for m in images]
+    assert np.all(np.diff(stamps) > 0)
+    metadata = (bag / "metadata.yaml").read_text()
+    assert "/camera/image_raw" in metadata and "best_effort" in metadata
+
+
+def test_launch_tracks_a_video_file_without_the_synthetic_camera(tmp_path):
+    """--camera VIDEO: the tracker reads the file itself; its positions lie on the ball's rendered path."""
+    scene_path = small_scene(tmp_path)
+    scene = load_scene(scene_path)
+    synthetic = SyntheticCamera(scene, simulated_camera(scene))
+    calibration, _ = calibrate_simulated(scene)
+    save_calibration(calibration, tmp_path / "CAL.yaml")
+    frames = 120
+    path = np.linspace([0.12, 0.14], [0.45, 0.27], frames)   # 4 s at 30 fps
+    video = tmp_path / "ball.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (320, 240))
+    assert writer.isOpened()
+    for k, xy in enumerate(path):
+        writer.write(synthetic.render(xy, Imaging(noise_sigma=2, seed=k)))
+    writer.release()
+    bag = tmp_path / "bag"
+    env = launch_env(tmp_path, fresh_domain_id())
+    run = rads_process(["launch", str(scene_path), "--camera", str(video), "--calibration", str(tmp_path / "CAL.yaml"),
+                        "--record", str(bag), "--duration", "14"], env)
+    assert run.finish(timeout=120) == 0, run.output()
+    output = run.output()
+    assert "rads_camera" not in started_pids(output) and "rads_tracker" in started_pids(output)
+    assert f"video {video} ended after {frames} frames" in output, output
+    topics = read_bag(bag)
+    positions = [m for _, m in topics.get("/rads/ball/position", [])]
+    assert len(positions) >= frames // 2, output   # frames the tracker could not keep up with are skipped
+    xy = np.array([[m.point.x, m.point.y] for m in positions])
+    direction = (path[-1] - path[0]) / np.linalg.norm(path[-1] - path[0])
+    offset = xy - path[0]
+    across_mm = np.abs(offset[:, 0] * direction[1] - offset[:, 1] * direction[0]) * 1e3
+    along = offset @ direction
+    print(f"{len(positions)} positions of {frames} frames: {np.median(across_mm):.2f} mm median off the path, "
+          f"{across_mm.max():.2f} mm max")
+    assert across_mm.max() <= 3.0, across_mm.max()
+    assert along.min() >= -0.005 and along.max() <= np.linalg.norm(path[-1] - path[0]) + 0.005
+    assert np.all(np.diff(along) > -0.002)   # the ball moves one way along its path, in stamp order
+    assert np.all(np.diff([header_s(m) for m in positions]) > 0)
+
+
+def test_stack_plans_the_tracking_nodes(tmp_path):
+    scene = load_scene(BALL)
+    names = lambda options: [s.name for s in plan_stack(scene, options).specs]  # noqa: E731
+    assert names(StackOptions(BALL, work_dir=tmp_path)) == ["rads_model", "rads_camera", "rads_tracker",
+                                                           "rads_sequencer"]
+    assert names(StackOptions(BALL, tracking=False)) == ["rads_model", "rads_sequencer"]
+    save_calibration(calibrate_simulated(scene)[0], tmp_path / "CAL.yaml")
+    plan = plan_stack(scene, StackOptions(BALL, camera="0", calibration=tmp_path / "CAL.yaml"))
+    assert [s.name for s in plan.specs] == ["rads_model", "rads_tracker", "rads_sequencer"]
+    assert plan.specs[1].parameters["camera"] == "0"
+    with pytest.raises(ValueError, match="needs --calibration"):
+        plan_stack(scene, StackOptions(BALL, camera="0"))
+    airfoil = SCENES / "lattice_8x11_airfoil.yaml"
+    assert "rads_tracker" not in [s.name for s in plan_stack(load_scene(airfoil), StackOptions(airfoil)).specs]
+    with pytest.raises(ValueError, match="no camera"):
+        plan_stack(load_scene(airfoil), StackOptions(airfoil, record_dir=tmp_path / "bag", record_images=True))
+    small = load_scene(small_scene(tmp_path))
+    with pytest.raises(ValueError, match="320x240"):   # a calibration for another image size
+        plan_stack(small, StackOptions(BALL, calibration=tmp_path / "CAL.yaml"))
+    plan = plan_stack(scene, StackOptions(BALL, record_dir=tmp_path / "bag", record_images=True, work_dir=tmp_path))
+    recorder = next(s for s in plan.specs if s.name == "rads_recorder")
+    assert "/camera/image_raw" in recorder.parameters["topics"] and "/rads/ball/velocity" in recorder.parameters["topics"]
+
+
+def test_launch_refuses_a_camera_without_a_calibration(tmp_path):
+    run = rads_process(["launch", str(BALL), "--camera", "0", "--duration", "1"], launch_env(tmp_path, 0))
+    assert run.finish(timeout=60) == 2
+    assert "rads: error: --camera 0 needs --calibration CAL.yaml" in run.output()
+
+
+def test_camera_node_help():
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-m", "rads_tracking.camera_node", "--help"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and "usage: python -m rads_tracking.camera_node" in done.stdout
+    assert "/camera/image_raw" in done.stdout and "/rads/model/ball" in done.stdout
