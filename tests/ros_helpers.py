@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import itertools
 import os
 import queue
@@ -23,11 +24,40 @@ from rclpy.executors import SingleThreadedExecutor
 from conftest import ROOT
 
 _domains = itertools.count((os.getpid() * 7) % 150 + 20)
+#: One lock file per domain id, shared by every test session on the machine.
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "rads-test-domains"
+_held_domains: dict[int, int] = {}  # domain id -> the open file holding its lock (for this process's life)
+
+
+def _lock_domain(domain_id: int) -> bool:
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    with contextlib.suppress(PermissionError):  # another user's directory: its mode stays theirs
+        os.chmod(DOMAIN_LOCKS, 0o1777)
+    try:
+        fd = os.open(DOMAIN_LOCKS / f"{domain_id}.lock", os.O_CREAT | os.O_RDONLY, 0o644)
+    except PermissionError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return False
+    _held_domains[domain_id] = fd
+    return True
 
 
 def fresh_domain_id() -> int:
-    """A ROS_DOMAIN_ID for one test (20..229), so tests never see each other's topics."""
-    return 20 + (next(_domains) - 20) % 210
+    """A ROS_DOMAIN_ID for one test (20..229), so tests never see each other's topics.
+
+    Test sessions running at the same time (several people share this machine) would otherwise pick
+    the same ids now and then and see each other's messages: a session locks each id it takes, until
+    it ends, and skips ids another session holds.  Once it has gone round, it reuses its own.
+    """
+    for _ in range(210):
+        domain_id = 20 + (next(_domains) - 20) % 210
+        if domain_id in _held_domains or _lock_domain(domain_id):
+            return domain_id
+    raise RuntimeError(f"every ROS domain id 20..229 is held by another test session ({DOMAIN_LOCKS})")
 
 
 def ros_env(tmp_path: Path, domain_id: int) -> dict[str, str]:

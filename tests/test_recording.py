@@ -114,6 +114,11 @@ def recovered_messages(mcap_file: Path) -> list[tuple[str, int, object]]:
     return messages
 
 
+def numbered(recovered) -> list:
+    """The test publisher's commands (joint ``k``, position k) among recovered messages."""
+    return [m for topic, _, m in recovered if topic == COMMAND_TOPIC and list(m.name) == ["k"]]
+
+
 @pytest.mark.parametrize("user", ["invoking_user", "nobody"])
 def test_killed_recorder_loses_at_most_its_flush_period(user):
     """SIGKILL at the worst moment (just before a flush is due) loses at most flush_period_s.
@@ -144,7 +149,7 @@ def test_killed_recorder_loses_at_most_its_flush_period(user):
             if grown != size:
                 size, now = grown, time.monotonic()
                 if live_k is None:
-                    ours = [m for t, _, m in recovered_messages(mcap_file) if t == COMMAND_TOPIC]
+                    ours = numbered(recovered_messages(mcap_file))
                     if ours:  # discovery is over: from here on what is sent reaches the recorder at once
                         live_k = int(ours[0].position[0])
                 elif kill_at is None:  # a flush of live traffic; the next ones follow every FLUSH_S
@@ -159,9 +164,11 @@ def test_killed_recorder_loses_at_most_its_flush_period(user):
         recovered = recovered_messages(mcap_file)
     sent = {int(k): int(stamp) for k, stamp in re.findall(r"^sent (\d+) (\d+)$", publisher.output(), re.M)}
     assert recovered[0][0] == "/rads/run_info"
-    ks = [int(m.position[0]) for topic, _, m in recovered if topic == COMMAND_TOPIC]
+    ours = numbered(recovered)
+    assert len(ours) == sum(topic == COMMAND_TOPIC for topic, _, _ in recovered)  # nothing else on the topic
+    ks = [int(m.position[0]) for m in ours]
     assert ks == list(range(ks[0], ks[0] + len(ks))), "the flushed part is one gap-free run"
-    assert ks[0] <= live_k and all(header_ns(m) == sent[int(m.position[0])] for t, _, m in recovered if t == COMMAND_TOPIC)
+    assert ks[0] <= live_k and all(header_ns(m) == sent[int(m.position[0])] for m in ours)
     latency_ms = max((t - header_ns(m)) / 1e6 for topic, t, m in recovered if topic == COMMAND_TOPIC)
     cutoff_ns = killed_ns - int((FLUSH_S + MARGIN_S) * 1e9)
     must_have = [k for k in sorted(sent) if k >= ks[0] and sent[k] < cutoff_ns]
