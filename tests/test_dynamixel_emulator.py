@@ -15,6 +15,7 @@ import pytest
 from rads_driver import dynamixel as dxl
 from rads_driver.dynamixel_bus import DynamixelBus
 from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator, ServoConfig
+from sdk_client import PatientPortHandler
 
 # e-Manual XM430-W350 control table: address, size [byte], name, access, initial value (None: varies).
 EMANUAL_TABLE = [
@@ -52,7 +53,7 @@ class Sdk:
     """The official client on one port."""
 
     def __init__(self, path: str, baud: int = 1_000_000):
-        self.port = sdk.PortHandler(path)
+        self.port = PatientPortHandler(path)
         assert self.port.openPort() and self.port.setBaudRate(baud)
         self.handler = sdk.PacketHandler(2.0)
 

@@ -13,6 +13,7 @@ from rads_driver import dynamixel as dxl
 from rads_driver import xseries as x
 from rads_driver.dynamixel_bus import BusTimeout, DynamixelBus, StatusError
 from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
+from sdk_client import PatientPortHandler
 
 
 def test_ping_instruction_matches_the_manual_byte_for_byte():
@@ -78,7 +79,7 @@ def emulator(tmp_path):
 
 
 def test_official_sdk_client_agrees_with_the_emulator(emulator):
-    port = sdk.PortHandler(emulator.path)
+    port = PatientPortHandler(emulator.path)
     assert port.openPort() and port.setBaudRate(1_000_000)
     handler = sdk.PacketHandler(2.0)
     try:
