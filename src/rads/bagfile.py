@@ -29,7 +29,9 @@ class RecorderError(RuntimeError):
 
 
 class BagRecorder:
-    def __init__(self, path: str | Path, run_info: dict, scene_text: str = ""):
+    def __init__(self, path: str | Path, run_info: dict, scene_text: str = "", defer_run_info: bool = False):
+        """``defer_run_info``: stamp the run info with the first message's time instead of
+        ``run_info["start_ns"]`` (a recorder on /clock time knows no bag time before that)."""
         self.path = Path(path)
         if self.path.exists():
             raise RecorderError(f"{self.path}: exists already; a bag is never overwritten")
@@ -47,13 +49,20 @@ class BagRecorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         info = TYPESTORE.types["std_msgs/msg/String"](data=json.dumps({**run_info, "scene": scene_text}))
-        self.write(RUN_INFO_TOPIC, "std_msgs/msg/String", run_info["start_ns"],
-                   bytes(TYPESTORE.serialize_cdr(info, "std_msgs/msg/String")))
+        self._run_info = bytes(TYPESTORE.serialize_cdr(info, "std_msgs/msg/String"))
+        if not defer_run_info:
+            self._write_run_info(run_info["start_ns"])
+
+    def _write_run_info(self, timestamp_ns: int) -> None:
+        data, self._run_info = self._run_info, None
+        self.write(RUN_INFO_TOPIC, "std_msgs/msg/String", timestamp_ns, data)
 
     def write(self, topic: str, msgtype: str, timestamp_ns: int, data: bytes, qos: Sequence[Qos] = ()) -> None:
         """Append one serialized (CDR) message; raises ``RecorderError`` on any I/O failure."""
         if self.closed:
             raise RecorderError(f"{self.path}: bag is closed")
+        if self._run_info is not None and topic != RUN_INFO_TOPIC:
+            self._write_run_info(timestamp_ns)
         try:
             connection = self._connections.get(topic)
             if connection is None:

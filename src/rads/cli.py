@@ -20,6 +20,7 @@ from rads_model.scene import Lock, load_scene
 
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
+from .play_commands import add_play_parser
 from .tracking_commands import add_tracking_commands
 from .servo_commands import add_parser as add_servo_parser
 
@@ -372,6 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("bag", help="bag directory")
     plot.add_argument("--out", required=True, help="PNG file to write")
     plot.set_defaults(handler=cmd_bag_plot)
+    add_play_parser(bag_commands)
     add_tracking_commands(commands)
     return parser
 

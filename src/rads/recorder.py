@@ -6,7 +6,8 @@ bag), ``run_info`` (JSON object stored in the bag), ``flush_period_s`` (1.0: how
 killed recorder can lose at most).  Topics of the stack have
 known types and are subscribed at once; other topics are subscribed as soon as
 discovery reports their type.  Images are subscribed best effort (as cameras publish them).
-Timestamps are receive times (ns), as rosbag2.
+Timestamps are receive times (ns), as rosbag2; with ``use_sim_time:=true`` they are /clock times
+and the run info is stamped with the first message's.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
 """
@@ -19,11 +20,13 @@ import sys
 import time
 from pathlib import Path
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, node_main,
+                                   uses_sim_time,
                                    positive)
 
 from .bagfile import BagRecorder, RecorderError
@@ -80,16 +83,21 @@ class RecorderNode(Node):
         scene_text = Path(scene_path).read_text() if scene_path else ""
         run_info = {"start_ns": time.time_ns(), "topics": self.topics, "scene_file": scene_path, **extra}
         try:
-            self.bag = BagRecorder(bag, run_info, scene_text)
+            self.bag = BagRecorder(bag, run_info, scene_text, defer_run_info=uses_sim_time(self))
         except RecorderError as error:
             raise NodeFailure(str(error)) from None
         self._recording = {}
         self.failure: RecorderError | None = None
         flush_s = declare(self, "flush_period_s", 1.0, "write buffered messages to disk this often [s]",
                           positive, "must be > 0")
+        # receive times from /clock under use_sim_time (as ros2 bag record --use-sim-time); discovery and
+        # flushes on the steady clock, so they go on whether /clock is published or not
+        node_clock = self.get_clock()
+        self._receive_ns = (lambda: node_clock.now().nanoseconds) if uses_sim_time(self) else time.time_ns
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
-        self.create_timer(0.5, self._discover)
-        self.create_timer(flush_s, self._flush)
+        self.create_timer(0.5, self._discover, clock=steady)
+        self.create_timer(flush_s, self._flush, clock=steady)
         self.get_logger().info(f"recording {len(self.topics)} topics to {bag}")
 
     def _discover(self) -> None:
@@ -111,7 +119,7 @@ class RecorderNode(Node):
             qos = [offered_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)] \
                 if topic not in self.bag.counts else ()
             try:
-                self.bag.write(topic, msgtype, time.time_ns(), data, qos)
+                self.bag.write(topic, msgtype, self._receive_ns(), data, qos)
             except RecorderError as error:
                 self.failure = error
                 raise NodeFailure(str(error)) from None

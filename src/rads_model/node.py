@@ -8,13 +8,14 @@ Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
 ``rate_hz`` (model step and state rate, default 100), ``surface_rate_hz``
 (default 10), ``fidelity`` (geometric | net_coarse | net: the surface level, see
 ``rads_model.surface``; the net levels solve the lattice net, warm-started).
+With ``use_sim_time:=true`` the stamps, the timers and the plant's step lengths
+follow ``/clock`` (``rads bag play --clock``).
 """
 
 from __future__ import annotations
 
 import math
 import sys
-import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, PointCloud2
@@ -24,7 +25,7 @@ from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
 from .plant import ServoPlant
 from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, LatestWorker,
-                          declare, joint_state, node_main, point_cloud, positive)
+                          declare, joint_state, node_main, point_cloud, positive, step_clock)
 from .scene import load_scene
 from .net_solver import NetSolverError
 from .surface import FIDELITIES, SurfaceModel
@@ -50,7 +51,8 @@ class ModelNode(Node):
         self.plant = ServoPlant(self.scene)
         self.infeasible = 0
         self.steps = 0
-        self._last_step = time.monotonic()
+        self._step_clock = step_clock(self)  # /clock under use_sim_time
+        self._last_step = self._step_clock()
         self.surface_pub = self.create_publisher(PointCloud2, SURFACE_TOPIC, RELIABLE_QOS)
         if self.mode == "plant":
             self.state_pub = self.create_publisher(JointState, STATE_TOPIC, RELIABLE_QOS)
@@ -87,8 +89,9 @@ class ModelNode(Node):
         self.plant.set_measured(measured)
 
     def on_tick(self) -> None:
-        now = time.monotonic()
-        dt = min(now - self._last_step, 0.5)  # a long stall must not teleport the servos
+        now = self._step_clock()
+        # a long stall must not teleport the servos; a looped /clock jumps back
+        dt = min(max(now - self._last_step, 0.0), 0.5)
         self._last_step = now
         if self.mode == "plant":
             self.plant.advance(dt)

@@ -45,6 +45,22 @@ def declare(node: Node, name: str, default, description: str, check: Callable[[o
     return value
 
 
+def uses_sim_time(node: Node) -> bool:
+    """True when the node runs on /clock (``use_sim_time:=true``, which rclpy declares on every node)."""
+    return bool(node.get_parameter("use_sim_time").value)
+
+
+def step_clock(node: Node) -> Callable[[], float]:
+    """Seconds to measure step lengths with: the node's clock under ``use_sim_time`` (the /clock time,
+    which a bag played faster runs faster), else the monotonic clock (immune to wall-clock jumps)."""
+    if uses_sim_time(node):
+        clock = node.get_clock()
+        return lambda: clock.now().nanoseconds * 1e-9
+    import time
+
+    return time.monotonic
+
+
 def positive(value) -> bool:
     return isinstance(value, (int, float)) and np.isfinite(value) and value > 0
 

@@ -1,0 +1,196 @@
+"""``rads bag play``: re-publish a recorded bag with its timing and QoS, optionally with /clock.
+
+The schedule is ``rads.bag_play``'s; this module is its rclpy side: one
+publisher per played topic with the QoS its publishers offered when it was
+recorded (reliability, durability, deadline, lifespan, liveliness; history
+keep-last ``--qos-depth``, as discovery does not carry the depth), and
+``/clock`` (rosgraph_msgs/Clock, reliable, depth 1) with ``--clock``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from .cli_common import positive_float
+
+#: rosbag2 publishes /clock at 40 Hz by default; the stack's nodes run at 100 Hz.
+DEFAULT_CLOCK_HZ = 100.0
+#: A recorded duration this long or longer is rclpy's "infinite" (the DDS default).
+_INFINITE_NS = 2**63 - 1 - 1_000_000_000
+
+
+def _duration(qos_time):
+    from rclpy.duration import Duration
+
+    ns = int(qos_time.sec) * 1_000_000_000 + int(qos_time.nsec)
+    return Duration() if ns >= _INFINITE_NS or ns <= 0 else Duration(nanoseconds=ns)
+
+
+def playback_qos(recorded, depth: int):
+    """(rclpy QoSProfile, note or None) from the offered profiles recorded for one topic.
+
+    All recorded publishers agreeing: their policies; none recorded or disagreeing: the ROS
+    default (reliable, volatile), with a note saying so (``ros2 bag play`` does the same).
+    """
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
+
+    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth)
+    if not recorded:
+        return profile, "no offered QoS recorded: reliable, volatile"
+    policies = {(q.reliability.value, q.durability.value, q.liveliness.value) for q in recorded}
+    if len(policies) > 1:
+        return profile, "its recorded publishers offered different QoS: reliable, volatile"
+    first = recorded[0]
+    # a policy discovery reported as unknown or system default keeps the ROS default
+    if first.reliability.value in (ReliabilityPolicy.RELIABLE.value, ReliabilityPolicy.BEST_EFFORT.value):
+        profile.reliability = ReliabilityPolicy(first.reliability.value)
+    if first.durability.value in (DurabilityPolicy.TRANSIENT_LOCAL.value, DurabilityPolicy.VOLATILE.value):
+        profile.durability = DurabilityPolicy(first.durability.value)
+    if first.liveliness.value in (LivelinessPolicy.AUTOMATIC.value, LivelinessPolicy.MANUAL_BY_TOPIC.value):
+        profile.liveliness = LivelinessPolicy(first.liveliness.value)
+    profile.deadline = _duration(first.deadline)
+    profile.lifespan = _duration(first.lifespan)
+    profile.liveliness_lease_duration = _duration(first.liveliness_lease_duration)
+    return profile, None
+
+
+def _policy_name(value) -> str:
+    return value.name.lower().replace("_", " ")
+
+
+def cmd_bag_play(args) -> int:
+    from .bag_play import BagSource, PlayError, PlayOptions, play
+    from .cli_common import UsageError
+    from .topic_tools import ros_session
+
+    bag_and_topics(args)
+    try:
+        options = PlayOptions(tuple(args.topics or ()), args.rate, args.start, args.loop,
+                              args.clock if args.clock is not None else None)
+    except PlayError as error:
+        raise UsageError(str(error)) from None
+    source = BagSource(args.bag)
+    try:
+        topics = source.select(options.topics)
+        if not topics:
+            raise PlayError(f"{args.bag}: no topics to play")
+        with ros_session(args.domain_id, args.network, "rads_player") as session:
+            from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+            from .topic_tools import message_class
+
+            publishers = {}
+            for topic in topics:
+                qos, note = playback_qos(topic.qos, args.qos_depth)
+                publishers[topic.topic] = session.node.create_publisher(message_class(topic.msgtype), topic.topic, qos)
+                print(f"[play] {topic.topic} ({topic.msgtype}, {topic.count} messages): "
+                      f"{_policy_name(qos.reliability)}, {_policy_name(qos.durability)}"
+                      f"{f' ({note})' if note else ''}", flush=True)
+            publish_clock = None
+            if options.clock_hz is not None:
+                from rosgraph_msgs.msg import Clock
+
+                clock_pub = session.node.create_publisher(
+                    Clock, "/clock", QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                                reliability=ReliabilityPolicy.RELIABLE))
+                clock_message = Clock()
+
+                def publish_clock(bag_ns: int) -> None:
+                    clock_message.clock.sec, clock_message.clock.nanosec = divmod(bag_ns, 1_000_000_000)
+                    clock_pub.publish(clock_message)
+
+            if not _wait_for_subscribers(publishers, args.wait_for_subscribers):
+                print("[play] interrupted before playing", flush=True)
+                return 0
+            if args.delay:
+                time.sleep(args.delay)
+            span = (source.end_ns - source.start_ns) * 1e-9 - options.start_s
+            print(f"[play] playing {sum(t.count for t in topics)} messages on {len(topics)} topics from "
+                  f"{args.bag}: {span:.2f} s of bag at rate {options.rate:g}"
+                  f"{f', /clock at {options.clock_hz:g} Hz' if options.clock_hz else ''}"
+                  f"{', looping' if options.loop else ''}", flush=True)
+            report = play(source, [t.topic for t in topics], options,
+                          lambda topic, raw: publishers[topic].publish(raw), publish_clock)
+            print(f"[play] {report.summary()}", flush=True)
+    except PlayError as error:
+        raise UsageError(str(error)) from None
+    finally:
+        source.close()
+    return 0
+
+
+def bag_and_topics(args) -> None:
+    """``BAG --topics A B`` or ``--topics A B BAG``: a missing positional bag is the last --topics value."""
+    from .cli_common import UsageError
+
+    if args.bag is None:
+        if not args.topics or len(args.topics) < 2:
+            raise UsageError("the bag directory is missing")
+        args.bag = args.topics.pop()
+
+
+def _wait_for_subscribers(publishers: dict, count: int) -> bool:
+    """Block until every played topic has ``count`` matched subscriptions; False on Ctrl-C."""
+    if count <= 0:
+        return True
+    waiting = [t for t, p in publishers.items() if p.get_subscription_count() < count]
+    if waiting:
+        print(f"[play] waiting for {count} subscriber(s) on {', '.join(waiting)}", flush=True)
+    try:
+        while any(p.get_subscription_count() < count for p in publishers.values()):
+            time.sleep(0.02)
+    except KeyboardInterrupt:
+        return False
+    return True
+
+
+def _non_negative(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+    return value
+
+
+def _depth(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+def add_play_parser(bag_commands) -> None:
+    play = bag_commands.add_parser(
+        "play", help="re-publish a bag with its recorded timing and QoS",
+        description="Re-publish a bag's messages at their recorded receive times (scaled by --rate), each topic "
+                    "with the QoS its publishers offered when recorded, as ros2 bag play does.  --clock also "
+                    "publishes /clock with the bag's time, for nodes run with use_sim_time:=true.  Ends with the "
+                    "achieved lateness (publish time minus due time).  /rads/run_info is played only if named.")
+    play.add_argument("bag", nargs="?", help="bag directory (before or after --topics)")
+    play.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to play (default: all)")
+    play.add_argument("--rate", type=positive_float, default=1.0, help="playback speed factor (default 1)")
+    play.add_argument("--start", type=_non_negative, default=0.0, metavar="S",
+                      help="start S seconds into the bag (default 0)")
+    play.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
+    play.add_argument("--clock", type=positive_float, nargs="?", const=DEFAULT_CLOCK_HZ, metavar="HZ",
+                      help=f"publish /clock at HZ (default {DEFAULT_CLOCK_HZ:g} when given without a rate)")
+    play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                      help="start once every played topic has N matched subscriptions (default 0)")
+    play.add_argument("--delay", type=_non_negative, default=0.0, metavar="S",
+                      help="wait S seconds before playing (default 0)")
+    play.add_argument("--qos-depth", type=_depth, default=100,
+                      help="keep-last depth of the publishers (default 100: 1 s at 100 Hz)")
+    play.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
+    play.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    play.set_defaults(handler=cmd_bag_play)
+
