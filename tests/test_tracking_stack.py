@@ -15,17 +15,22 @@ import numpy as np
 import pytest
 import yaml
 from geometry_msgs.msg import PointStamped
+from rclpy.qos import qos_profile_sensor_data
 from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import Image, PointCloud2
 
 from conftest import SCENES
-from ros_helpers import Peer, Process, fresh_domain_id, rads_process, started_pids
+from ros_helpers import Peer, Process, fresh_domain_id, rads_process, started_pids, wait_until
 from rads.bagfile import TYPESTORE
 from rads.stack import StackOptions, plan_stack, ros_environment
-from rads_model.ros_support import RELIABLE_QOS
+from rads_model.ros_support import RELIABLE_QOS, point_cloud
 from rads_model.scene import load_scene
+from rads_model.surface import cell_centres_m
 from rads_tracking.calibration import save_calibration
-from rads_tracking.live import calibrate_simulated, simulated_camera
+from rads_tracking.live import (MAX_EXTRAPOLATION_S, BallTruth, CaptureError, LiveCapture, calibrate_simulated,
+                                simulated_camera, surface_grid)
 from rads_tracking.renderer import Imaging, SyntheticCamera
+from rads_tracking.surface_heights import SurfaceHeights
 
 BALL = SCENES / "lattice_11x15_ball.yaml"
 RADIUS_M = 0.030
@@ -81,38 +86,58 @@ def small_scene(tmp_path: Path) -> Path:
     return path
 
 
+def sagging_skin(scene) -> np.ndarray:
+    """(rows, cols, 3) cell centres of a skin sagging up to 15 mm in the middle (the layout at the initial angle)."""
+    centres = cell_centres_m(scene, np.full((scene.lattice.rows, scene.lattice.cols), scene.cell.initial_angle_rad))
+    r2 = np.sum((centres[..., :2] - CENTRE_XY) ** 2, axis=-1)
+    centres[..., 2] = -0.015 * np.exp(-r2 / (2 * 0.15 ** 2))
+    return centres
+
+
 def test_tracked_position_follows_the_ball_truth(tmp_path):
-    """Synthetic camera -> tracker -> recorder, a peer moving the ball truth in a slow circle at 30 Hz."""
+    """Synthetic camera -> tracker -> recorder; a peer stands in for the model: a sagging skin at 10 Hz and
+    the ball's truth going round a slow circle on it at 30 Hz."""
     domain_id = fresh_domain_id()
     env = launch_env(tmp_path, domain_id)
     bag = tmp_path / "bag"
-    plan = plan_stack(load_scene(BALL), StackOptions(BALL, record_dir=bag, work_dir=tmp_path))
+    scene = load_scene(BALL)
+    plan = plan_stack(scene, StackOptions(BALL, record_dir=bag, work_dir=tmp_path))
     assert any("calibrated the simulated camera from a rendered frame of the markers" in n for n in plan.notes)
     specs = {spec.name: spec for spec in plan.specs}
-    # the model node is left out: the peer is the ball's truth here
+    specs["rads_tracker"].parameters["debug_image"] = True
+    # the model node is left out: the peer is the ball's truth and the surface here
     nodes = {name: spec_process(specs[name], env, tmp_path) for name in ("rads_camera", "rads_tracker",
                                                                           "rads_recorder")}
+    skin = sagging_skin(scene)
+    heights = SurfaceHeights(skin)
     peer = Peer(domain_id)
-    positions = []
+    positions, debug_images = [], []
     try:
         truth = peer.node.create_publisher(PointStamped, "/rads/model/ball", RELIABLE_QOS)
+        surface = peer.node.create_publisher(PointCloud2, "/rads/model/surface", RELIABLE_QOS)
         peer.node.create_subscription(PointStamped, "/rads/ball/position", positions.append, 10)
+        peer.node.create_subscription(Image, "/rads/ball/debug_image", debug_images.append, qos_profile_sensor_data)
         peer.spin_until(lambda: truth.get_subscription_count() >= 2, 60, "the camera and the recorder")
-        start, k, tracked_since = time.monotonic(), 0, None
+        start, due, k, tracked_since = time.monotonic(), time.monotonic(), 0, None
         while tracked_since is None or time.monotonic() - tracked_since < 8.0:
             assert time.monotonic() - start < 60, "no tracked position within 60 s:\n" + \
                 "\n".join(p.output() for p in nodes.values())
-            peer.executor.spin_once(timeout_sec=max(0.0, start + k / 30 - time.monotonic()))
-            if time.monotonic() < start + k / 30:
+            peer.executor.spin_once(timeout_sec=max(0.0, due - time.monotonic()))
+            if time.monotonic() < due:
                 continue
-            phase = 2 * math.pi * k / 30 / PERIOD_S
+            due = max(due + 1 / 30, time.monotonic())   # 30 Hz; a late peer skips, never bursts
+            now = peer.node.get_clock().now()
+            phase = 2 * math.pi * (now.nanoseconds * 1e-9 % PERIOD_S) / PERIOD_S   # the ball's place at that time
+            xy = CENTRE_XY + CIRCLE_M * np.array([math.cos(phase), math.sin(phase)])
             message = PointStamped()
-            message.header.stamp = peer.node.get_clock().now().to_msg()
+            message.header.stamp = now.to_msg()
             message.header.frame_id = "rads_lattice"
-            message.point.x = float(CENTRE_XY[0] + CIRCLE_M * math.cos(phase))
-            message.point.y = float(CENTRE_XY[1] + CIRCLE_M * math.sin(phase))
-            message.point.z = RADIUS_M   # the ball's centre on the flat skin
+            message.point.x, message.point.y = float(xy[0]), float(xy[1])
+            message.point.z = float(heights.height_m(xy)) + RADIUS_M   # the ball's centre, on the skin
             truth.publish(message)
+            if k % 3 == 0:
+                surface.publish(point_cloud(message.header.stamp, "rads_lattice",
+                                            {"x": skin[..., 0], "y": skin[..., 1], "z": skin[..., 2]}))
             k += 1
             if positions and tracked_since is None:
                 tracked_since = time.monotonic()
@@ -126,24 +151,34 @@ def test_tracked_position_follows_the_ball_truth(tmp_path):
     t_truth = np.array([header_s(m) for _, m in truths])
     xy_truth = np.array([[m.point.x, m.point.y] for _, m in truths])
     assert np.all(np.diff(t_truth) > 0)
-    recorded = [m for _, m in topics["/rads/ball/position"] if t_truth[0] <= header_s(m) <= t_truth[-1]]
+    def truth_known(stamp: float) -> bool:   # between two truths at most 0.1 s apart (the peer was not held up)
+        i = np.searchsorted(t_truth, stamp)
+        return 0 < i < len(t_truth) and t_truth[i] - t_truth[i - 1] <= 0.1
+
+    recorded = [m for _, m in topics["/rads/ball/position"] if truth_known(header_s(m))]
     assert len(recorded) >= 60, nodes["rads_tracker"].output()   # 2 s of 30 fps at least, out of about 8 s
     t = np.array([header_s(m) for m in recorded])
     xy = np.array([[m.point.x, m.point.y] for m in recorded])
     expected = np.column_stack([np.interp(t, t_truth, xy_truth[:, 0]), np.interp(t, t_truth, xy_truth[:, 1])])
     errors_mm = np.linalg.norm(xy - expected, axis=1) * 1e3
-    print(f"{len(recorded)} positions: error median {np.median(errors_mm):.2f} mm, p95 "
-          f"{np.percentile(errors_mm, 95):.2f} mm, max {errors_mm.max():.2f} mm")
     assert np.median(errors_mm) <= 1.0 and np.percentile(errors_mm, 95) <= 3.0, \
         f"median {np.median(errors_mm):.2f} mm, p95 {np.percentile(errors_mm, 95):.2f} mm, max {errors_mm.max():.2f}"
     assert all(m.header.frame_id == "rads_lattice" for m in recorded)
-    assert np.allclose([m.point.z for m in recorded], RADIUS_M, atol=0.002)
+    # the tracker put the ball on the published skin (15 mm sag: 3 mm of parallax error on the circle if not)
+    z_truth = np.interp(t, t_truth, [m.point.z for _, m in truths])
+    assert np.all(np.abs(np.array([m.point.z for m in recorded]) - z_truth) <= 0.001)
     # the velocity follows the circle: 2 pi r / T along the tangent
     velocities = [m for _, m in topics["/rads/ball/velocity"] if t_truth[0] + 1 <= header_s(m) <= t_truth[-1]]
     speed_mm_s = np.median([math.hypot(m.vector.x, m.vector.y) for m in velocities]) * 1e3
     assert speed_mm_s == pytest.approx(2 * math.pi * CIRCLE_M / PERIOD_S * 1e3, abs=10), speed_mm_s
     statuses = tracker_statuses(topics)
     assert any(level(s) == 0 and s.message == "ball tracking" for s in statuses), [s.message for s in statuses]
+    assert value(statuses[-1], "skin") == "surface" and int(value(statuses[-1], "surfaces")) > 0
+    # the debug view: downscaled, the detected outline drawn in green
+    assert debug_images, "no debug image"
+    view = np.frombuffer(bytes(debug_images[-1].data), np.uint8).reshape(240, 320, 3)
+    assert (debug_images[-1].width, debug_images[-1].height, debug_images[-1].encoding) == (320, 240, "bgr8")
+    assert np.count_nonzero((view[..., 1] > 200) & (view[..., 0] < 80) & (view[..., 2] < 80)) > 20
     assert "/camera/image_raw" not in topics  # images are recorded only when asked for
     assert "frames" in nodes["rads_camera"].output() and "with the ball" in nodes["rads_camera"].output()
 
@@ -162,6 +197,8 @@ def test_rads_launch_runs_the_camera_and_the_tracker(tmp_path):
     topics = read_bag(bag)
     statuses = tracker_statuses(topics)
     assert statuses and max(int(value(s, "frames")) for s in statuses) > 0, output   # the camera's frames arrived
+    assert max(int(value(s, "surfaces")) for s in statuses) > 0   # and the model's surfaces
+    assert "debug image on" not in output   # only when asked for
     assert "/camera/image_raw" not in topics
     if "/rads/model/ball" in topics:   # a ball model publishes the truth: the tracker sees the ball
         assert "/rads/ball/position" in topics and "/rads/ball/velocity" in topics
@@ -227,8 +264,6 @@ def test_launch_tracks_a_video_file_without_the_synthetic_camera(tmp_path):
     offset = xy - path[0]
     across_mm = np.abs(offset[:, 0] * direction[1] - offset[:, 1] * direction[0]) * 1e3
     along = offset @ direction
-    print(f"{len(positions)} positions of {frames} frames: {np.median(across_mm):.2f} mm median off the path, "
-          f"{across_mm.max():.2f} mm max")
     assert across_mm.max() <= 3.0, across_mm.max()
     assert along.min() >= -0.005 and along.max() <= np.linalg.norm(path[-1] - path[0]) + 0.005
     assert np.all(np.diff(along) > -0.002)   # the ball moves one way along its path, in stamp order
@@ -272,3 +307,51 @@ def test_camera_node_help():
                           text=True, timeout=60)
     assert done.returncode == 0 and "usage: python -m rads_tracking.camera_node" in done.stdout
     assert "/camera/image_raw" in done.stdout and "/rads/model/ball" in done.stdout
+
+
+def test_ball_truth_is_extrapolated_to_the_render_time_and_held_when_it_stops():
+    truth = BallTruth()
+    assert truth.at(1.0) is None
+    truth.add(1.0, (0.1, 0.2, 0.03))
+    assert truth.at(5.0).tolist() == [0.1, 0.2, 0.03]
+    truth.add(1.1, (0.11, 0.2, 0.03))   # 0.1 m/s along x
+    assert truth.at(1.15) == pytest.approx([0.115, 0.2, 0.03])
+    assert truth.at(1.05) == pytest.approx([0.105, 0.2, 0.03])   # between the samples
+    assert truth.at(9.0) == pytest.approx([0.11 + 0.1 * MAX_EXTRAPOLATION_S, 0.2, 0.03])   # then held
+    truth.add(0.5, (0.3, 0.3, 0.03))   # time went back (a replay restarted): start over
+    assert truth.at(0.6).tolist() == [0.3, 0.3, 0.03]
+    truth.add(2.0, (0.4, 0.3, 0.03))   # a gap of 1.5 s: no velocity across it
+    assert truth.at(2.1).tolist() == [0.4, 0.3, 0.03]
+    with pytest.raises(ValueError, match="finite"):
+        truth.add(3.0, (math.nan, 0.0, 0.0))
+
+
+def test_surface_grid_checks_the_cloud_against_the_lattice():
+    columns = {"x": np.arange(6.0), "y": np.zeros(6), "z": np.ones(6), "angle": np.zeros(6)}
+    grid = surface_grid(columns, 2, 3)
+    assert grid.shape == (2, 3, 3) and grid[1, 0].tolist() == [3.0, 0.0, 1.0]
+    with pytest.raises(ValueError, match="6 points, the scene's lattice 3x3 has 9 cells"):
+        surface_grid(columns, 3, 3)
+    with pytest.raises(ValueError, match="no z field"):
+        surface_grid({"x": columns["x"], "y": columns["y"]}, 2, 3)
+
+
+def test_live_capture_plays_a_video_at_its_frame_rate_and_keeps_the_newest_frame(tmp_path):
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 20.0, (64, 48))
+    for k in range(10):
+        writer.write(np.full((48, 64, 3), 20 * k, np.uint8))
+    writer.release()
+    with pytest.raises(CaptureError, match="neither a camera"):
+        LiveCapture(str(tmp_path / "missing.avi"), time.monotonic_ns)
+    capture = LiveCapture(str(video), time.monotonic_ns)
+    assert capture.kind == "video" and capture.fps == 20.0 and capture.size == (64, 48)
+    started = time.monotonic()
+    capture.start()
+    wait_until(lambda: capture.ended, 30, "the video to end")
+    assert time.monotonic() - started >= 9 / 20 - 0.01   # paced at 20 fps, not read as fast as possible
+    assert capture.frames == 10
+    last = capture.take()   # nobody took the others: only the newest is left
+    assert last.index == 9 and last.image[0, 0, 0] == 180 and capture.dropped == 9
+    assert capture.take() is None
+    capture.stop()

@@ -34,8 +34,10 @@ from .renderer import Imaging, SyntheticCamera
 
 #: The truth is extrapolated at most this far past its last sample (the ball is then held there).
 MAX_EXTRAPOLATION_S = 0.25
-#: Two samples further apart than this give no velocity (the truth stopped and restarted).
+#: Two samples further apart than this give no velocity (the truth stopped and restarted), nor closer than
+#: the minimum (a burst from a publisher catching up).
 MAX_SAMPLE_GAP_S = 0.5
+MIN_SAMPLE_GAP_S = 1e-3
 
 
 class BallTruth:
@@ -67,7 +69,7 @@ class BallTruth:
         if len(self._samples) < 2:
             return p1.copy()
         t0, p0 = self._samples[0]
-        if t1 - t0 > MAX_SAMPLE_GAP_S:
+        if not MIN_SAMPLE_GAP_S <= t1 - t0 <= MAX_SAMPLE_GAP_S:
             return p1.copy()
         dt = float(np.clip(time_s - t1, t0 - t1, self.max_extrapolation_s))
         return p1 + (p1 - p0) * (dt / (t1 - t0))
