@@ -13,7 +13,7 @@ acceleration a and the spin w (inertia I = k m R^2; k = 2/5 solid, 2/3 hollow) g
   with the rolling resistance a torque c_rr R N opposing the rolling; it holds while the friction
   it needs, f/m = a_t + g e_z,t, stays within mu_s N.
 - slipping (``SLIPPING``): friction mu_k N against the slip velocity v_rel - R w x n; the spin
-  follows the torques of friction and rolling resistance.
+  follows the torques of friction and rolling resistance (the latter linear below ``SPIN_SCALE``).
 - at rest on the skin (``STUCK``): the ball rides the skin with v_h = 0 while the resistance this
   needs, rho = (1 + k) A e_z,t - drive, stays within c_rr N and the friction (A + g) e_z,t within
   mu_s N.  On a static slope of gradient G both reduce to |G| <= min(c_rr, mu_s).
@@ -46,6 +46,9 @@ EDGE_ACTIONS = ("leave", "stop")
 #: then set exactly (at rest, or rolling) and the stiction and friction limits decide what follows.
 REST_SPEED = 1e-4
 SLIP_SPEED = 1e-4
+#: A slipping ball's rolling-resistance torque grows linearly up to its full value c_rr R N over
+#: this spin (rad/s), so it can hold a spin at zero instead of flipping its sign every step.
+SPIN_SCALE = 1.0
 _TINY = 1e-12
 
 
@@ -177,8 +180,7 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
         slide_f = tuple(-kinetic * e_s[i] for i in range(3))
         slide_acc = tuple(slide_f[i] - g * ez_t[i] + a_n * n[i] for i in range(3))
         w_t = tuple(w[i] - w_n * n[i] for i in range(3))
-        w_t_norm = np.sqrt(_dot(w_t, w_t))
-        inv_wt = 1.0 / np.where(w_t_norm > 1e-9, w_t_norm, np.inf)
+        inv_wt = 1.0 / np.maximum(np.sqrt(_dot(w_t, w_t)), SPIN_SCALE)
         n_x_f = _cross(n, slide_f)
         slide_dw = tuple((-n_x_f[i] - resist * w_t[i] * inv_wt) / (k * r) for i in range(3))
     else:

@@ -25,9 +25,14 @@ from typing import NamedTuple
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .ball import (AT_FRAME, FLIGHT, LEFT, REST_SPEED, ROLLING, SLIP_SPEED, SLIPPING, STUCK, BallError,
+from .ball import (AT_FRAME, FLIGHT, LEFT, MODE_NAMES, REST_SPEED, ROLLING, SLIP_SPEED, SLIPPING, STUCK, BallError,
                    BallParameters, dynamics, land, on_surface, roll_spin)
 from .ball_surface import CentreSurface, SurfacePoint
+
+
+#: How far (m) a ball in flight may enter the skin before it counts as landed (a flight that starts
+#: on the skin must not land at once).
+LANDING_DEPTH = 1e-9
 
 
 class BallState(NamedTuple):
@@ -119,7 +124,7 @@ def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
             y[0, off] = np.clip(y[0, off], x_min, x_max)
             y[1, off] = np.clip(y[1, off], y_min, y_max)
             y[3:, off] = 0.0
-    landed = (mode == FLIGHT) & (y[2] <= sp.h)
+    landed = (mode == FLIGHT) & (y[2] < sp.h - LANDING_DEPTH)
     if landed.any():
         land(y, sp, landed)
         mode[landed] = SLIPPING
@@ -150,12 +155,12 @@ def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
     if stops.any() or grips.any():
         limits = dynamics(p, mode, y, sp, limits=True)[1]
     nm = np.maximum(limits.normal_per_mass, 0.0)
-    slides = (mode == ROLLING) & (limits.rolling_friction > p.static_friction * nm)
-    stuck = mode == STUCK
-    to_slip = stuck & (limits.rest_friction > p.static_friction * nm)
-    to_roll = stuck & ~to_slip & (limits.rest_push > p.rolling_resistance * nm)
-    mode[slides | to_slip] = SLIPPING
-    mode[to_roll] = ROLLING
+    # at rest while both the rolling resistance and friction hold it; otherwise it starts rolling ...
+    released = (mode == STUCK) & ((limits.rest_push > p.rolling_resistance * nm)
+                                  | (limits.rest_friction > p.static_friction * nm))
+    mode[released] = ROLLING
+    # ... unless rolling would need more friction than static friction gives: then it slips
+    mode[(mode == ROLLING) & (limits.rolling_friction > p.static_friction * nm)] = SLIPPING
     changed = np.flatnonzero(mode != before)
     altered = bool(len(changed) or landed.any() or stops.any() or grips.any() or off.any())
     events = [(int(b), float(t), int(before[b]), int(mode[b])) for b in changed]
@@ -229,6 +234,8 @@ MAX_SEGMENTS = 100_000
 #: A rolling ball whose velocity turns square to its heading has stopped if it is slower than this
 #: (m/s); faster, it only changed direction.
 TURN_SPEED = 10 * REST_SPEED
+#: Mode changes in a row at one instant that count as chattering (an error, rather than a hang).
+MAX_CHANGES_AT_ONCE = 50
 
 
 def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState, duration: float,
@@ -250,7 +257,7 @@ def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState,
     t_end = start.t + duration
     samples = start.t + record_dt * np.arange(int(math.floor(duration / record_dt + 1e-9)) + 1)
     times, ys, modes, events = [], [], [], []
-    state, segments = start, 0
+    state, segments, at_once = start, 0, 0
     while True:
         mode = int(state.mode[0])
         pending = samples[(samples >= state.t) & (samples <= t_end)]
@@ -274,6 +281,10 @@ def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState,
             values = result.sol(inside)
             for i, ts in enumerate(inside):
                 times.append(ts), ys.append(values[:, i]), modes.append(mode)
+        at_once = at_once + 1 if t_stop <= state.t else 0
+        if at_once > MAX_CHANGES_AT_ONCE:
+            raise BallError(f"the ball chatters between modes at t = {t_stop:.6f} s (last mode "
+                            f"{MODE_NAMES[mode]}): {at_once} changes without time passing")
         reached = BallState(t_stop, result.y[:, -1:].copy(), state.mode.copy())
         if result.status == 1:  # an event: make its change, then whatever follows at once
             kind = next(e.kind for e, hits in zip(model.events, result.t_events) if len(hits))
@@ -311,11 +322,8 @@ def _force(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
     elif kind == "grips":
         roll_spin(p, y, sp, slice(None))
         new = ROLLING
-    else:  # breaks free: past the friction limit (slips) or past the rolling resistance (rolls)
-        limits = dynamics(p, state.mode, y, sp, limits=True)[1]
-        by_friction = float(limits.rest_friction[0]) / max(p.static_friction, 1e-300)
-        by_resistance = float(limits.rest_push[0]) / max(p.rolling_resistance, 1e-300)
-        new = SLIPPING if by_friction >= by_resistance else ROLLING
+    else:  # breaks free: it rolls, or slips if rolling needs more friction (settle decides)
+        new = ROLLING
     forced = BallState(state.t, y, np.array([new]))
     settled, changes, _ = settle(p, surface, forced, wave, sp)
     return settled, [(0, float(state.t), mode, new)] + changes
@@ -333,8 +341,8 @@ class _Segment:
         def edge(t, y):
             return min(y[0] - x_min, x_max - y[0], y[1] - y_min, y_max - y[1])
 
-        def lands(t, y):
-            return y[2] - self._at(t, y)[0].h[0]
+        def lands(t, y):  # a nanometre into the skin: a flight that starts on the skin does not land at once
+            return y[2] - self._at(t, y)[0].h[0] + LANDING_DEPTH
 
         def lifts(t, y):
             return self._at(t, y)[2].normal_per_mass[0]

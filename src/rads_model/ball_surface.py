@@ -167,13 +167,13 @@ def sphere_envelope(skin: np.ndarray, grid: Grid, radius: float) -> np.ndarray:
             value = padded[pj + rows + oj, pi + cols + oi] + cap[oj + rj + 1, oi + ri + 1]
             samples[sj, si] = value
     f0 = samples[0, 0]
-    gx = (samples[0, 1] - samples[0, -1]) / 2
-    gy = (samples[1, 0] - samples[-1, 0]) / 2
-    kxx = samples[0, 1] - 2 * f0 + samples[0, -1]
-    kyy = samples[1, 0] - 2 * f0 + samples[-1, 0]
-    kxy = (samples[1, 1] - samples[1, -1] - samples[-1, 1] + samples[-1, -1]) / 4
-    det = kxx * kyy - kxy ** 2
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):  # neighbours beyond the frame or the ball: -inf
+        gx = (samples[0, 1] - samples[0, -1]) / 2
+        gy = (samples[1, 0] - samples[-1, 0]) / 2
+        kxx = samples[0, 1] - 2 * f0 + samples[0, -1]
+        kyy = samples[1, 0] - 2 * f0 + samples[-1, 0]
+        kxy = (samples[1, 1] - samples[1, -1] - samples[-1, 1] + samples[-1, -1]) / 4
+        det = kxx * kyy - kxy ** 2
         dx = -(kyy * gx - kxy * gy) / det
         dy = -(kxx * gy - kxy * gx) / det
         gain = 0.5 * (gx * dx + gy * dy)  # q(d) - f0 at the vertex, >= 0 for a maximum

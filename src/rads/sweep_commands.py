@@ -1,0 +1,133 @@
+"""``rads sweep``: the ball's regime map over row orders, frequencies and amplitudes (headless)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+
+from .cli_common import FIDELITIES, UsageError, positive_float
+
+DEFAULT_ORDERS = "012,021,102,120,201,210"
+
+
+def parse_values(spec: str, what: str) -> list[float]:
+    """'a,b,c' or 'start:stop:step' (stop included) -> floats."""
+    spec = spec.strip()
+    try:
+        if ":" in spec:
+            parts = [float(p) for p in spec.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not all(math.isfinite(v) for v in parts) or step <= 0 or stop < start:
+                raise UsageError(f"{what}: {spec!r} needs start <= stop and a step > 0")
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            values = [round(start + k * step, 10) for k in range(count)]
+        else:
+            values = [float(p) for p in spec.split(",") if p.strip()]
+    except ValueError:
+        raise UsageError(f"{what}: expected a comma list or start:stop:step, got {spec!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{what}: no finite values in {spec!r}")
+    return values
+
+
+def parse_orders(spec: str, rows: int) -> list[tuple[int, ...]]:
+    """'012,021' -> [(0, 1, 2), (0, 2, 1)]; each a permutation of the scene's row indices."""
+    orders = []
+    for item in filter(None, (p.strip() for p in spec.split(","))):
+        if not item.isdigit() or sorted(int(c) for c in item) != list(range(rows)):
+            raise UsageError(f"--orders: {item!r} is not an order of the scene's {rows} rows "
+                             f"(a permutation of {''.join(str(r) for r in range(rows))})")
+        orders.append(tuple(int(c) for c in item))
+    if not orders:
+        raise UsageError(f"--orders: no orders in {spec!r}")
+    return orders
+
+
+def _point_mm(spec: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in spec.split(","))
+    except ValueError:
+        raise UsageError(f"--ball-start: expected X,Y in mm, got {spec!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise UsageError(f"--ball-start: must be finite, got {spec!r}")
+    return x, y
+
+
+def cmd_sweep(args) -> int:
+    from rads_model.scene import load_scene
+    from rads_model.sweep import SweepSettings, plan, run_sweep
+    from rads_model.sweep_report import plot_map, text_map, write_csv
+    from rads_model.wave_surface import PeriodSettings
+
+    scene = load_scene(args.scene)
+    if scene.ball is None:
+        raise UsageError(f"{args.scene}: the scene has no ball section: nothing to sweep")
+    if scene.sequence is None:
+        raise UsageError(f"{args.scene}: the scene has no sequence section (rows of servos to fire)")
+    orders = parse_orders(args.orders, len(scene.sequence.rows))
+    frequencies = parse_values(args.frequencies, "--frequencies")
+    amplitudes = parse_values(args.amplitudes, "--amplitudes")
+    start = None
+    if args.ball_start:
+        x_mm, y_mm = _point_mm(args.ball_start)
+        start = (x_mm * 1e-3, y_mm * 1e-3)
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep_%Y%m%d_%H%M%S")
+    if out.exists() and any(out.iterdir()):
+        raise UsageError(f"--out {out}: exists and is not empty")
+    settings = SweepSettings(duration_s=args.duration, ball_start_m=start, dt_s=args.dt_ms * 1e-3, edge=args.edge,
+                             period=dataclasses.replace(PeriodSettings(), phases=args.phases, fidelity=args.fidelity))
+    try:
+        units = plan(scene, orders, frequencies, amplitudes, settings)
+    except ValueError as error:  # an amplitude the servos cannot make, a frequency out of range
+        raise UsageError(str(error)) from None
+    total = sum(len(u.frequencies_hz) for u in units)
+    print(f"[sweep] {scene.name}: {len(orders)} orders x {len(frequencies)} frequencies x {len(amplitudes)} "
+          f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on "
+          f"{args.workers or 'all'} worker(s); {args.fidelity} surface, {args.phases} phases per period, "
+          f"RK4 {args.dt_ms:g} ms", file=sys.stderr, flush=True)
+
+    def progress(done: int, count: int, elapsed: float) -> None:
+        eta = elapsed / done * (count - done) if done else math.nan
+        print(f"\r[sweep] {done}/{count} settings, {elapsed:6.1f} s elapsed, about {eta:5.0f} s left ",
+              end="", file=sys.stderr, flush=True)
+
+    began = time.monotonic()
+    results = run_sweep(units, args.workers, progress)
+    print(file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = write_csv(results, out / "regimes.csv")
+    png = plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {args.duration:g} s runs")
+    print(text_map(results))
+    print(f"\n{total} settings in {time.monotonic() - began:.1f} s\ncsv: {csv_path.resolve()}\npng: {png.resolve()}")
+    return 0
+
+
+def register(commands) -> None:
+    """Add ``sweep`` to the ``rads`` subcommands."""
+    sweep = commands.add_parser(
+        "sweep", help="the ball's regime map over row orders, frequencies and amplitudes",
+        description="Run the headless ball simulation over a grid of travelling waves (row order, frequency, "
+                    "amplitude) in parallel, classify each run (follows the wave, back and forth, static at an "
+                    "equilibrium, rolls back against the wave, leaves the surface) and write regimes.csv and a "
+                    "heat map regimes.png.  Lists: a comma list or start:stop:step.")
+    sweep.add_argument("scene", help="scene YAML file with a ball and a sequence section")
+    sweep.add_argument("--orders", default=DEFAULT_ORDERS, help=f"row firing orders (default {DEFAULT_ORDERS})")
+    sweep.add_argument("--frequencies", default="0.1:5:0.1", help="wave frequencies in Hz (default 0.1:5:0.1)")
+    sweep.add_argument("--amplitudes", default="10,15,20", help="wave amplitudes in deg (default 10,15,20)")
+    sweep.add_argument("--ball-start", metavar="X,Y", help="ball start in mm (default: the scene's)")
+    sweep.add_argument("--duration", type=positive_float, default=10.0, help="seconds per run (default 10)")
+    sweep.add_argument("--out", help="output folder (default runs/sweep_<time>)")
+    sweep.add_argument("--workers", type=int, help="processes (default: the local cores)")
+    sweep.add_argument("--fidelity", choices=[f for f in FIDELITIES if f != "geometric"], default="net_coarse",
+                       help="surface level (default net_coarse)")
+    sweep.add_argument("--phases", type=int, default=32, help="surfaces per wave period (default 32)")
+    sweep.add_argument("--dt-ms", type=positive_float, default=2.0, help="ball integration step in ms (default 2)")
+    sweep.add_argument("--edge", choices=["leave", "stop"], default="leave",
+                       help="at the frame's edge the ball leaves the surface (default) or stops there")
+    sweep.set_defaults(handler=cmd_sweep)

@@ -1,0 +1,199 @@
+"""The regime sweep: a ball under travelling waves over a grid of row orders, frequencies, amplitudes.
+
+The work unit is a pure, picklable function of (scene, setting group): ``run_unit(SweepUnit)``
+builds one period of surfaces per distinct servo motion (``wave_surface``: one for every
+frequency the servos follow exactly, one per frequency where their rate limit binds), stacks them,
+runs every frequency's ball in one batched fixed-step integration on its own table, and classifies
+each run (``regimes``).  ``plan`` cuts a grid into units, ``run_sweep`` runs them on local
+processes (``concurrent.futures``); any other executor that maps ``run_unit`` over ``plan``'s units
+gives the same results.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+
+from .ball import FLIGHT, LEFT, BallParameters
+from .ball_sim import Wave, simulate_fixed, start_at_rest
+from .ball_surface import stack
+from .regimes import Thresholds, classify, wave_direction
+from .scene import Scene
+from .surface import SurfaceModel
+from .wave_surface import PeriodSettings, WaveSurfaceError, is_rate_limited, surface_period, wave_sequence
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """One run per setting: ``duration_s`` of a ball started at rest at ``ball_start_m`` (default:
+    the scene's), RK4 step ``dt_s``, samples every ``record_dt_s``; surfaces per ``period``; what the
+    frame's edge does; the regime thresholds; at most ``max_tables`` surface periods per unit."""
+
+    duration_s: float = 10.0
+    ball_start_m: Optional[tuple[float, float]] = None
+    dt_s: float = 0.002
+    record_dt_s: float = 0.02
+    period: PeriodSettings = field(default_factory=PeriodSettings)
+    edge: str = "leave"
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    max_tables: int = 16
+
+    def __post_init__(self):
+        for name in ("duration_s", "dt_s", "record_dt_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise WaveSurfaceError(f"{name} must be > 0, got {value}")
+        if self.max_tables < 1:
+            raise WaveSurfaceError(f"max_tables must be >= 1, got {self.max_tables}")
+
+
+@dataclass(frozen=True)
+class SweepUnit:
+    """Frequencies of one (order, amplitude) run together: they share surfaces where they can."""
+
+    scene: Scene
+    order: tuple[int, ...]
+    amplitude_deg: float
+    frequencies_hz: tuple[float, ...]
+    settings: SweepSettings
+
+
+@dataclass(frozen=True)
+class SettingResult:
+    """One setting's run (SI units; mm only where the name says so)."""
+
+    order: tuple[int, ...]
+    amplitude_deg: float
+    frequency_hz: float
+    regime: str
+    mean_velocity: tuple[float, float]
+    displacement: tuple[float, float]
+    along_wave: float
+    amplitude: float
+    where: tuple[float, float]
+    left_at: float
+    rate_limited: bool
+    infeasible_steps: int
+    flights: int
+    net_periods: int
+
+    @property
+    def order_text(self) -> str:
+        return "".join(str(r) for r in self.order)
+
+
+def row_lags(scene: Scene, order: tuple[int, ...]) -> np.ndarray:
+    """Each row's firing lag (fraction of a period) for a firing order, as the schedule fires them."""
+    sequence = scene.sequence
+    lags = np.empty(len(sequence.rows))
+    for rank, row in enumerate(order):
+        degrees = sequence.phase_offsets_deg[rank] if sequence.phase_offsets_deg is not None \
+            else sequence.phase_step_deg * rank
+        lags[row] = (degrees / 360.0) % 1.0
+    return lags
+
+
+def direction_of(scene: Scene, order: tuple[int, ...], centres_m: np.ndarray) -> np.ndarray:
+    """The wave's travel direction in the plane (unit, or zero) from the rows' servo cells."""
+    positions = []
+    for row in scene.sequence.rows:
+        cells = [scene.actuator(name).cell for name in row]
+        positions.append(np.mean([centres_m[c[0], c[1], :2] for c in cells], axis=0))
+    return wave_direction(np.array(positions), row_lags(scene, order))
+
+
+def run_unit(unit: SweepUnit) -> list[SettingResult]:
+    """Every frequency of one unit: surfaces, one batched ball integration, regimes."""
+    scene, settings = unit.scene, unit.settings
+    if scene.ball is None:
+        raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
+    frequencies = sorted(unit.frequencies_hz)
+    surface_model = SurfaceModel(scene, settings.period.fidelity)  # warm from one period to the next
+    tables, table_of, periods = [], {}, []
+    shared = None
+    for f in frequencies:
+        sequence = wave_sequence(scene, unit.order, unit.amplitude_deg, f)
+        if not is_rate_limited(scene, sequence) and shared is not None:
+            table_of[f] = shared
+            continue
+        period = surface_period(scene, sequence, settings.period, surface_model,
+                                tables[0].grid if tables else None)
+        table_of[f] = len(tables)
+        if not period.rate_limited:
+            shared = len(tables)
+        tables.append(period.surface)
+        periods.append(period)
+    surface = stack(tables)
+    ball = BallParameters.from_scene(scene.ball, settings.edge)
+    start = settings.ball_start_m or tuple(v * 1e-3 for v in scene.ball.initial_xy_mm)
+    count = len(frequencies)
+    wave = Wave(np.array(frequencies), np.zeros(count), np.array([table_of[f] for f in frequencies]))
+    state = start_at_rest(ball, surface, np.tile(start, (count, 1)), 0.0, wave)
+    run = simulate_fixed(ball, surface, state, settings.duration_s, settings.dt_s, wave, settings.record_dt_s)
+    direction = direction_of(scene, unit.order, periods[0].centres_m.mean(axis=0))
+    results = []
+    for i, f in enumerate(frequencies):
+        period = periods[table_of[f]]
+        left = [e[1] for e in run.events if e[0] == i and e[3] >= LEFT]
+        flights = sum(1 for e in run.events if e[0] == i and e[3] == FLIGHT)
+        motion = classify(run.t, run.xy[:, i], direction, left[0] if left else math.nan, settings.thresholds)
+        results.append(SettingResult(tuple(unit.order), unit.amplitude_deg, f, motion.regime, motion.mean_velocity,
+                                     motion.displacement, motion.along_wave, motion.amplitude, motion.where,
+                                     motion.left_at, period.rate_limited, period.infeasible_steps, flights,
+                                     period.net_periods))
+    return results
+
+
+def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterable[float],
+         amplitudes_deg: Iterable[float], settings: SweepSettings = SweepSettings()) -> list[SweepUnit]:
+    """Units of work for a grid: per (order, amplitude), the frequencies the servos follow exactly
+    (one shared period of surfaces) and the rate-limited ones in groups of ``max_tables``."""
+    if scene.ball is None:
+        raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
+    frequencies = sorted(set(float(f) for f in frequencies_hz))
+    units = []
+    for order in orders:
+        for amplitude in amplitudes_deg:
+            free, limited = [], []
+            for f in frequencies:
+                sequence = wave_sequence(scene, tuple(order), amplitude, f)
+                (limited if is_rate_limited(scene, sequence) else free).append(f)
+            groups = [free] if free else []
+            size = settings.max_tables
+            groups += [limited[k:k + size] for k in range(0, len(limited), size)]
+            units += [SweepUnit(scene, tuple(order), float(amplitude), tuple(g), settings) for g in groups]
+    return units
+
+
+def run_sweep(units: list[SweepUnit], workers: int | None = None,
+              progress: Callable[[int, int, float], None] | None = None) -> list[SettingResult]:
+    """Run units on ``workers`` local processes (default: the cores); ``progress(done, total, elapsed_s)``
+    after each unit.  Results in the order of the units."""
+    workers = workers or os.cpu_count() or 1
+    total = sum(len(u.frequencies_hz) for u in units)
+    started = time.monotonic()
+    done, results = 0, [None] * len(units)
+    previous = os.environ.get("OPENBLAS_NUM_THREADS")
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # one BLAS thread per worker: the workers fill the cores
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_unit, unit): k for k, unit in enumerate(units)}
+            for future in as_completed(futures):
+                k = futures[future]
+                results[k] = future.result()
+                done += len(units[k].frequencies_hz)
+                if progress is not None:
+                    progress(done, total, time.monotonic() - started)
+    finally:
+        if previous is None:
+            os.environ.pop("OPENBLAS_NUM_THREADS", None)
+        else:
+            os.environ["OPENBLAS_NUM_THREADS"] = previous
+    return [r for unit_results in results for r in unit_results]

@@ -1,0 +1,107 @@
+"""What a regime sweep writes: a CSV row per setting and a heat map (order x frequency, a panel per
+amplitude), plus a text map for the terminal."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .regimes import REGIME_LABELS, REGIMES
+from .sweep import SettingResult
+
+COLUMNS = ("order", "amplitude_deg", "frequency_hz", "regime", "mean_vx_mm_s", "mean_vy_mm_s", "displacement_x_mm",
+           "displacement_y_mm", "along_wave_mm", "oscillation_amplitude_mm", "where_x_mm", "where_y_mm", "left_at_s",
+           "rate_limited", "infeasible_steps", "flights", "net_periods")
+#: One letter per regime for the text map.
+LETTERS = {"follows": "F", "back_and_forth": "B", "static": "S", "rolls_back": "R", "leaves": "L"}
+COLOURS = {"follows": "#2ca02c", "back_and_forth": "#1f77b4", "static": "#bbbbbb", "rolls_back": "#d62728",
+           "leaves": "#ff7f0e"}
+
+
+def _mm(value: float) -> str:
+    return "" if math.isnan(value) else f"{value * 1e3:.2f}"
+
+
+def write_csv(results: Sequence[SettingResult], path: Path) -> Path:
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(COLUMNS)
+        for r in results:
+            writer.writerow([r.order_text, f"{r.amplitude_deg:g}", f"{r.frequency_hz:g}", r.regime,
+                             _mm(r.mean_velocity[0]), _mm(r.mean_velocity[1]), _mm(r.displacement[0]),
+                             _mm(r.displacement[1]), _mm(r.along_wave), _mm(r.amplitude), _mm(r.where[0]),
+                             _mm(r.where[1]), "" if math.isnan(r.left_at) else f"{r.left_at:.3f}",
+                             int(r.rate_limited), r.infeasible_steps, r.flights, r.net_periods])
+    return path
+
+
+def _grid(results: Sequence[SettingResult]):
+    orders = list(dict.fromkeys(r.order_text for r in results))
+    frequencies = sorted({r.frequency_hz for r in results})
+    amplitudes = sorted({r.amplitude_deg for r in results})
+    return orders, frequencies, amplitudes
+
+
+def text_map(results: Sequence[SettingResult]) -> str:
+    """One block per amplitude: a row per order, a letter per frequency (F follows, B back and
+    forth, S static, R rolls back, L leaves)."""
+    orders, frequencies, amplitudes = _grid(results)
+    lookup = {(r.order_text, r.amplitude_deg, r.frequency_hz): r.regime for r in results}
+    lines = ["regimes: " + ", ".join(f"{LETTERS[k]} {REGIME_LABELS[k]}" for k in REGIMES)]
+    for amplitude in amplitudes:
+        lines.append(f"amplitude {amplitude:g} deg, frequencies {frequencies[0]:g}..{frequencies[-1]:g} Hz:")
+        for order in orders:
+            row = "".join(LETTERS.get(lookup.get((order, amplitude, f)), ".") for f in frequencies)
+            lines.append(f"  {order:>6s}  {row}")
+        counts = Counter(r.regime for r in results if r.amplitude_deg == amplitude)
+        lines.append("          " + ", ".join(f"{REGIME_LABELS[k]} {counts[k]}" for k in REGIMES if counts[k]))
+    return "\n".join(lines)
+
+
+def plot_map(results: Sequence[SettingResult], path: Path, title: str) -> Path:
+    """Heat map of regimes: orders down, frequencies across, one panel per amplitude."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    orders, frequencies, amplitudes = _grid(results)
+    index = {(r.order_text, r.amplitude_deg, r.frequency_hz): REGIMES.index(r.regime) for r in results}
+    cmap = ListedColormap([COLOURS[k] for k in REGIMES])
+    fig, axes = plt.subplots(len(amplitudes), 1, figsize=(max(6.0, 0.16 * len(frequencies) + 2),
+                                                           1.0 + 0.45 * len(orders) * len(amplitudes) + 0.6),
+                             squeeze=False)
+    edges = _edges(frequencies)
+    for ax, amplitude in zip(axes[:, 0], amplitudes):
+        grid = np.full((len(orders), len(frequencies)), np.nan)
+        for i, order in enumerate(orders):
+            for j, f in enumerate(frequencies):
+                grid[i, j] = index.get((order, amplitude, f), np.nan)
+        ax.pcolormesh(edges, np.arange(len(orders) + 1), np.ma.masked_invalid(grid), cmap=cmap, vmin=-0.5,
+                      vmax=len(REGIMES) - 0.5)
+        ax.set_yticks(np.arange(len(orders)) + 0.5, orders)
+        ax.set_ylabel("order")
+        ax.set_title(f"amplitude {amplitude:g} deg", fontsize=10)
+    axes[-1, 0].set_xlabel("frequency [Hz]")
+    fig.legend(handles=[Patch(color=COLOURS[k], label=REGIME_LABELS[k]) for k in REGIMES], loc="lower center",
+               ncol=len(REGIMES), fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _edges(values: list[float]) -> np.ndarray:
+    values = np.asarray(values, dtype=float)
+    if len(values) == 1:
+        return np.array([values[0] - 0.5, values[0] + 0.5])
+    middle = (values[1:] + values[:-1]) / 2
+    return np.concatenate([[2 * values[0] - middle[0]], middle, [2 * values[-1] - middle[-1]]])

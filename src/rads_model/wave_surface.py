@@ -1,0 +1,206 @@
+"""One period of surfaces under a periodic row schedule, for the ball to roll on at any frequency.
+
+The lattice and its net are quasi-static: the surface at a moment depends on the servo angles and
+the lattice's history, not on how fast they got there.  Under a periodic schedule the history
+settles (the play operator after a period, the net's warm-started shape after a few), and from
+then on the surface is a function of the wave's phase alone.  So one period of surfaces at N
+phases serves every frequency whose servo motion has the same shape: time maps to phase as
+u = f t.  The servos' rate limit (``max_speed_deg_s``) is the exception: where the commanded
+sine is faster than the servo can follow (2 pi f A > max speed), the servo motion flattens into a
+frequency-dependent ramp, and that frequency gets its own period of surfaces.
+
+``servo_waveform`` gives the steady servo angles over one period (the plant's rate limiter run to
+its periodic state), ``surface_period`` the surfaces: the kinematic model driven through the
+waveform (sub-sampled between phases) until its history settles, then the net at each phase until
+the first phase of the next period repeats this period's within ``closure_mm`` (the net solves
+are deterministic from their warm start, so the rest of the period repeats too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rads_control.sequence import Schedule
+
+from .ball_surface import DEFAULT_SPACING_M, CentreSurface, Grid, centre_node_data, skin_grid
+from .kinematics import KinematicsError
+from .lattice_model import LatticeModel
+from .net_solver import NetSolverError
+from .scene import Scene, Sequence
+from .surface import FIDELITIES, SurfaceModel
+
+
+class WaveSurfaceError(ValueError):
+    """A schedule or setting the wave surfaces cannot be built for; the message says why."""
+
+
+@dataclass(frozen=True)
+class PeriodSettings:
+    """How one period of surfaces is built: phases per period, the net level, the centre-surface grid,
+    kinematic sub-steps per phase, and when the net's history counts as settled."""
+
+    phases: int = 32
+    fidelity: str = "net_coarse"
+    spacing_m: float = DEFAULT_SPACING_M
+    substeps: int = 4
+    kinematic_periods: int = 2
+    max_net_periods: int = 8
+    closure_mm: float = 0.01
+    time_interpolation: str = "cubic"
+
+    def __post_init__(self):
+        if self.phases < 4:
+            raise WaveSurfaceError(f"phases must be >= 4, got {self.phases}")
+        if self.fidelity not in FIDELITIES:
+            raise WaveSurfaceError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        if not (self.substeps >= 1 and self.kinematic_periods >= 1 and self.max_net_periods >= 1):
+            raise WaveSurfaceError("substeps, kinematic_periods and max_net_periods must be >= 1")
+        if not (math.isfinite(self.closure_mm) and self.closure_mm > 0):
+            raise WaveSurfaceError(f"closure_mm must be > 0, got {self.closure_mm}")
+
+
+@dataclass(frozen=True)
+class WavePeriod:
+    """One period of surfaces: the ball-centre surface over phase, and how it was obtained."""
+
+    surface: CentreSurface
+    centres_m: np.ndarray  # (phases, rows, cols, 3) cell centres
+    rate_limited: bool
+    net_periods: int  # periods of net solves until one repeated the previous
+    closure_mm: float  # largest height change between the last two periods
+    infeasible_steps: int  # kinematic steps the lattice could not follow (kept its state, as the node does)
+    unsolved: int  # net solves that failed (the previous surface kept)
+    solves: int
+
+
+def wave_sequence(scene: Scene, order: tuple[int, ...], amplitude_deg: float, frequency_hz: float) -> Sequence:
+    """The scene's sequence as a travelling wave with this row order, amplitude and frequency."""
+    if scene.sequence is None:
+        raise WaveSurfaceError(f"scene {scene.name!r} has no sequence section (rows of servos to fire)")
+    return dataclasses.replace(scene.sequence, pattern="travelling_forward", order=tuple(order),
+                               amplitude_deg=float(amplitude_deg), frequency_hz=float(frequency_hz), cycles=0)
+
+
+#: Rate-limiter steps per waveform sample.
+LIMITER_STEPS = 10
+
+
+def _speeds(scene: Scene, names) -> np.ndarray:
+    return np.array([scene.max_speed_si(scene.actuator(name)) for name in names])
+
+
+def _commanded(schedule: Schedule, samples: int) -> np.ndarray:
+    """(samples, actuators) commanded targets at phases k / samples of a period once every row runs
+    (the schedule starts each row after its lag: the first periods are a start-up)."""
+    sequence = schedule.sequence
+    lags_deg = sequence.phase_offsets_deg or (sequence.phase_step_deg * (len(sequence.rows) - 1),)
+    settled = 1 + math.ceil(max(max(lags_deg), 0.0) / 360.0)
+    period = 1.0 / sequence.frequency_hz
+    return np.array([schedule.targets_array(period * (settled + k / samples)) for k in range(samples)])
+
+
+def is_rate_limited(scene: Scene, sequence: Sequence, samples: int = 400) -> bool:
+    """Whether some actuator cannot follow its commanded motion: the steepest step between
+    ``samples`` phases of a period is faster than its max speed (2 pi f A > max speed for a sine)."""
+    schedule = Schedule(scene, sequence)
+    targets = _commanded(schedule, samples)
+    rate = np.abs(np.diff(np.vstack([targets, targets[:1]]), axis=0)).max(axis=0) * samples * sequence.frequency_hz
+    return bool((rate > _speeds(scene, schedule.names) * (1 + 1e-9)).any())
+
+
+def servo_waveform(scene: Scene, sequence: Sequence, samples: int) -> tuple[tuple[str, ...], np.ndarray]:
+    """Actuator names and their steady positions (samples, actuators) at phases k / samples of one
+    period: the commanded targets, or where a rate limit binds, the plant's rate limiter (servos
+    move toward their target at their max speed) run for three periods to its periodic state."""
+    if sequence.hold_s:
+        raise WaveSurfaceError("hold_s > 0: the wave is not periodic in its frequency alone")
+    schedule = Schedule(scene, sequence)
+    if not is_rate_limited(scene, sequence):
+        return tuple(schedule.names), _commanded(schedule, samples)
+    targets = _commanded(schedule, samples * LIMITER_STEPS)
+    step = _speeds(scene, schedule.names) / (sequence.frequency_hz * samples * LIMITER_STEPS)
+    position = targets[0].copy()
+    out = np.empty((samples, len(position)))
+    for period in range(3):
+        for k in range(samples * LIMITER_STEPS):
+            following = (k + 1) % (samples * LIMITER_STEPS)
+            position = position + np.clip(targets[following] - position, -step, step)
+            if period == 2 and following % LIMITER_STEPS == 0:
+                out[following // LIMITER_STEPS] = position
+    return tuple(schedule.names), out
+
+
+def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = PeriodSettings(),
+                   surface_model: SurfaceModel | None = None, grid: Grid | None = None) -> WavePeriod:
+    """One settled period of surfaces at ``settings.phases`` phases; see the module docstring.
+
+    ``surface_model`` (same scene and fidelity) warm-starts the net from an earlier period (a
+    neighbouring frequency) and is left at this period's last solve.
+    """
+    if scene.ball is None:
+        raise WaveSurfaceError(f"scene {scene.name!r} has no ball")
+    n, sub = settings.phases, settings.substeps
+    names, wave = servo_waveform(scene, sequence, n * sub)
+    expanding = [i for i, name in enumerate(names) if scene.actuator(name).kind == "expanding"]
+    linear = [i for i, name in enumerate(names) if scene.actuator(name).kind == "linear"]
+    model = LatticeModel(scene)
+    infeasible = 0
+    stages: dict = {}
+
+    def drive(index: int) -> None:
+        nonlocal infeasible
+        row = wave[index % (n * sub)]
+        stages.update({names[i]: row[i] for i in linear})
+        try:
+            model.command({names[i]: row[i] for i in expanding})
+        except KinematicsError:  # the lattice cannot take this step: it keeps its state (as the node does)
+            infeasible += 1
+
+    for k in range(settings.kinematic_periods * n * sub):
+        drive(k + 1)
+    if surface_model is None:
+        surface_model = SurfaceModel(scene, settings.fidelity)
+    elif surface_model.fidelity != settings.fidelity or surface_model.scene is not scene:
+        raise WaveSurfaceError("the surface model to warm-start from belongs to another scene or level")
+    unsolved = solves = 0
+    closure = math.inf
+    last = ahead = None
+
+    def solve(phase: int) -> np.ndarray:
+        nonlocal unsolved, solves, last
+        for k in range(sub):
+            drive(phase * sub + k + 1)
+        solves += 1
+        try:
+            last = surface_model.centres_m(model.cell_angles_rad, stages)
+        except NetSolverError as error:  # keep the last surface, as the node does; none yet: give up
+            unsolved += 1
+            if last is None:
+                raise WaveSurfaceError(f"the net did not solve at the first phase: {error}") from None
+        return last
+
+    for period in range(1, settings.max_net_periods + 1):
+        centres = np.empty((n,) + (scene.lattice.rows, scene.lattice.cols, 3))
+        start = 1 if ahead is not None else 0
+        if ahead is not None:
+            centres[0] = ahead
+        for phase in range(start, n):
+            centres[phase] = solve(phase)
+        # the net's history has settled when the next period starts as this one did (the solves are
+        # deterministic from a warm start): one solve checks it
+        ahead = solve(0)
+        closure = float(np.abs(ahead[..., 2] - centres[0][..., 2]).max() * 1e3)
+        if closure <= settings.closure_mm:
+            break
+    # solve(k) leaves the servos at phase (k + 1) / n: shift so index k is phase k / n
+    centres = np.roll(centres, 1, axis=0)
+    grid = grid or skin_grid(centres.mean(axis=0), settings.spacing_m)
+    data = np.stack([centre_node_data(c, grid, scene.ball.radius_m) for c in centres])
+    surface = CentreSurface.from_node_data(grid, np.arange(n) / n, data, scene.ball.radius_m, periodic=True,
+                                           time_interpolation=settings.time_interpolation)
+    return WavePeriod(surface, centres, is_rate_limited(scene, sequence), period, closure, infeasible, unsolved,
+                      solves)
