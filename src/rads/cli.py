@@ -21,6 +21,7 @@ from rads_model.scene import Lock, load_scene
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
 from .play_commands import add_play_parser
+from .sweep_commands import register as register_sweep
 from .tracking_commands import add_tracking_commands
 from .servo_commands import add_parser as add_servo_parser
 
@@ -360,6 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("--crowns", help="available lock angles in deg, comma separated (default: 22..48 set)")
     design.add_argument("--out", help="PNG comparing target and prediction")
     design.set_defaults(handler=cmd_design)
+
+    register_sweep(commands)
 
     bag = commands.add_parser("bag", help="inspect recorded bags", description="Inspect recorded bags.")
     bag_commands = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
