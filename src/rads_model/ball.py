@@ -108,6 +108,7 @@ class Limits(NamedTuple):
     rolling_friction: np.ndarray  # friction a rolling ball needs
     rest_friction: np.ndarray  # friction a ball at rest needs
     rest_push: np.ndarray  # resistance a ball at rest needs
+    rest_push_vector: np.ndarray  # its direction and size (3, B): the ball is pushed the other way
 
 
 def _cross(a, b):
@@ -203,7 +204,7 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
         return out
     rest_friction = (big_a + g) * np.sqrt(_dot(ez_t, ez_t))
     return out, Limits(nm, speed, slip_speed, np.array(slip), np.sqrt(_dot(roll_friction, roll_friction)), rest_friction,
-                       np.sqrt(_dot(rest_push, rest_push)))
+                       np.sqrt(_dot(rest_push, rest_push)), np.array(rest_push))
 
 
 def on_surface(y: np.ndarray, sp: SurfacePoint, index) -> None:

@@ -234,6 +234,8 @@ MAX_SEGMENTS = 100_000
 #: A rolling ball whose velocity turns square to its heading has stopped if it is slower than this
 #: (m/s); faster, it only changed direction.
 TURN_SPEED = 10 * REST_SPEED
+#: A rolling ball has stopped once its velocity points back against its heading by this much (m/s).
+REVERSE_SPEED = 1e-6
 #: Mode changes in a row at one instant that count as chattering (an error, rather than a hang).
 MAX_CHANGES_AT_ONCE = 50
 
@@ -349,8 +351,8 @@ class _Segment:
 
         heading = np.zeros(2)  # a rolling ball stops where its velocity turns against its heading
 
-        def stops(t, y):
-            return y[3] * heading[0] + y[4] * heading[1]
+        def stops(t, y):  # turned back by REVERSE_SPEED: a ball released at its threshold does not stop at once
+            return y[3] * heading[0] + y[4] * heading[1] + REVERSE_SPEED
 
         def slides(t, y):
             lim = self._at(t, y)[2]
@@ -374,12 +376,12 @@ class _Segment:
         self.heading = heading
 
     def aim(self, t0: float, y0: np.ndarray) -> None:
-        """The heading ``stops`` watches: the velocity at the start, or the push from rest."""
+        """The heading ``stops`` watches: the velocity at the start, or from rest the way the ball is pushed."""
         speed = math.hypot(y0[3], y0[4])
         if speed > 0:
             self.heading[:] = y0[3:5] / speed
         else:
-            push = self._at(t0, y0)[1][3:5]
+            push = -self._at(t0, y0)[2].rest_push_vector[:2, 0]
             size = math.hypot(push[0], push[1])
             self.heading[:] = push / size if size > 0 else 0.0
 
