@@ -14,8 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-from rads_model.lattice_model import LatticeModel
-from rads_model.report import grid_table, pinned_marks, state_summary
 from rads_model.scene import Lock, load_scene
 
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
@@ -23,6 +21,7 @@ from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_val
 from .play_commands import add_play_parser
 from .sweep_commands import register as register_sweep
 from .tracking_commands import add_tracking_commands
+from .topic_commands import add_topic_commands
 from .servo_commands import add_parser as add_servo_parser
 
 
@@ -82,6 +81,9 @@ def cmd_predict(args) -> int:
     scene = load_scene(args.scene)
     if args.lock:
         scene = dataclasses.replace(scene, locks=scene.locks + tuple(_parse_lock(s) for s in args.lock))
+    from rads_model.lattice_model import LatticeModel  # scipy: imported only by the commands that need it
+    from rads_model.report import grid_table, pinned_marks, state_summary
+
     model = LatticeModel(scene)
     surface = None
     if args.fidelity != "geometric":
@@ -378,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot.set_defaults(handler=cmd_bag_plot)
     add_play_parser(bag_commands)
     add_tracking_commands(commands)
+    add_topic_commands(commands)
     return parser
 
 

@@ -116,10 +116,28 @@ def message_class(msgtype: str):
 
 # ---------------------------------------------------------------- topics
 
+#: Keep listening while the graph still changed this recently (discovery trickles in on a busy machine).
+SETTLE_S = 1.0
+
+
+def settled(session: Session, spin_s: float, look: Callable[[], object]):
+    """``look()`` after at least ``spin_s`` of discovery, longer (up to twice that) while its answer
+    still changed within the last ``SETTLE_S``."""
+    start = time.monotonic()
+    answer, changed = look(), start
+    while True:
+        now = time.monotonic()
+        if now - start >= 2 * spin_s or (now - start >= spin_s and now - changed >= SETTLE_S):
+            return answer
+        session.spin_for(0.1)
+        latest = look()
+        if latest != answer:
+            answer, changed = latest, time.monotonic()
+
+
 def topic_types(session: Session, spin_s: float) -> dict[str, list[str]]:
-    """Every topic the graph shows within ``spin_s`` seconds of discovery, with its types."""
-    session.spin_for(spin_s)
-    return dict(session.node.get_topic_names_and_types())
+    """Every topic the graph shows after ``spin_s`` seconds of discovery (``settled``), with its types."""
+    return settled(session, spin_s, lambda: dict(session.node.get_topic_names_and_types()))
 
 
 def wait_for_topic(session: Session, topic: str, timeout_s: float | None) -> str:
@@ -179,14 +197,14 @@ class RateWindow:
 # ---------------------------------------------------------------- nodes and parameters
 
 def node_names(session: Session, spin_s: float, hidden: bool = False) -> list[str]:
-    """Fully qualified names of the nodes discovered within ``spin_s`` (hidden ``_`` names only if asked)."""
-    session.spin_for(spin_s)
-    names = set()
-    for name, namespace in session.node.get_node_names_and_namespaces():
-        if name == session.node.get_name() or (name.startswith("_") and not hidden):
-            continue
-        names.add(namespace.rstrip("/") + "/" + name)
-    return sorted(names)
+    """Fully qualified names of the nodes discovered after ``spin_s`` (``settled``); hidden ``_`` names
+    only if asked."""
+    def look() -> list[str]:
+        return sorted({namespace.rstrip("/") + "/" + name
+                       for name, namespace in session.node.get_node_names_and_namespaces()
+                       if name != session.node.get_name() and (hidden or not name.startswith("_"))})
+
+    return settled(session, spin_s, look)
 
 
 def qualified(node_name: str) -> str:
@@ -209,6 +227,10 @@ def _result(session: Session, future, what: str, timeout_s: float):
     return future.result()
 
 
+PARAMETER_TYPES = ("bool", "integer", "double", "string", "byte_array", "bool_array", "integer_array",
+                   "double_array", "string_array")
+
+
 def get_parameter(session: Session, node_name: str, name: str, timeout_s: float = 10.0):
     """(python value, type name) of a remote node's parameter; ``ToolError`` if it is not set."""
     from rcl_interfaces.msg import ParameterType
@@ -216,11 +238,11 @@ def get_parameter(session: Session, node_name: str, name: str, timeout_s: float 
 
     client = _parameter_client(session, node_name, timeout_s)
     reply = _result(session, client.get_parameters([name]), f"get {name} on {qualified(node_name)}", timeout_s)
-    (value,) = reply.values
-    if value.type == ParameterType.PARAMETER_NOT_SET:
+    if not reply.values or reply.values[0].type == ParameterType.PARAMETER_NOT_SET:
         raise ToolError(f"node {qualified(node_name)} has no parameter {name!r}")
-    type_name = {v: k for k, v in vars(ParameterType).items() if k.startswith("PARAMETER_")}[value.type]
-    return parameter_value_to_python(value), type_name.removeprefix("PARAMETER_").lower()
+    value = reply.values[0]
+    types = {getattr(ParameterType, f"PARAMETER_{kind.upper()}"): kind for kind in PARAMETER_TYPES}
+    return parameter_value_to_python(value), types[value.type]
 
 
 def coerce(value, current_type: str):
