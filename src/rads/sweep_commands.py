@@ -18,22 +18,20 @@ def parse_values(spec: str, what: str) -> list[float]:
     """'a,b,c' or 'start:stop:step' (stop included) -> floats."""
     spec = spec.strip()
     try:
-        if ":" in spec:
-            parts = [float(p) for p in spec.split(":")]
-            if len(parts) != 3:
-                raise ValueError
-            start, stop, step = parts
-            if not all(math.isfinite(v) for v in parts) or step <= 0 or stop < start:
-                raise UsageError(f"{what}: {spec!r} needs start <= stop and a step > 0")
-            count = int(math.floor((stop - start) / step + 1e-9)) + 1
-            values = [round(start + k * step, 10) for k in range(count)]
-        else:
-            values = [float(p) for p in spec.split(",") if p.strip()]
+        parts = [float(p) for p in spec.split(":" if ":" in spec else ",") if p.strip()]
     except ValueError:
         raise UsageError(f"{what}: expected a comma list or start:stop:step, got {spec!r}") from None
-    if not values or not all(math.isfinite(v) for v in values):
+    if not parts or not all(math.isfinite(v) for v in parts):
         raise UsageError(f"{what}: no finite values in {spec!r}")
-    return values
+    if ":" not in spec:
+        return parts
+    if len(parts) != 3:
+        raise UsageError(f"{what}: expected start:stop:step, got {spec!r}")
+    start, stop, step = parts
+    if step <= 0 or stop < start:
+        raise UsageError(f"{what}: {spec!r} needs start <= stop and a step > 0")
+    count = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return [round(start + k * step, 10) for k in range(count)]
 
 
 def parse_orders(spec: str, rows: int) -> list[tuple[int, ...]]:

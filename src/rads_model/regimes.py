@@ -51,7 +51,7 @@ class Motion:
     mean_velocity: tuple[float, float]  # net displacement / duration
     displacement: tuple[float, float]  # end - start
     along_wave: float  # displacement along the wave's direction (0 without one)
-    amplitude: float  # half the extent of the motion about its trend, along its main axis
+    amplitude: float  # half the extent of the motion about its net drift, along its main axis
     where: tuple[float, float]  # mean position over the second half (the equilibrium when static)
     left_at: float  # time the ball left the surface (nan if it did not)
 
@@ -116,10 +116,10 @@ def classify(t: np.ndarray, xy: np.ndarray, direction: np.ndarray, left_at: floa
 
 
 def _amplitude(t: np.ndarray, xy: np.ndarray) -> float:
-    """Half the extent, along the main axis, of the positions about their straight-line trend."""
-    design = np.column_stack([np.ones_like(t), t - t.mean()])
-    trend = design @ np.linalg.lstsq(design, xy, rcond=None)[0]
-    residual = xy - trend
+    """Half the extent, along the main axis, of the positions about the straight line from the first
+    to the last (the net drift)."""
+    fraction = ((t - t[0]) / (t[-1] - t[0]))[:, None]
+    residual = xy - (xy[0] + fraction * (xy[-1] - xy[0]))
     if not np.any(residual):
         return 0.0
     axis = np.linalg.svd(residual - residual.mean(axis=0), full_matrices=False)[2][0]

@@ -85,8 +85,9 @@ def wave_sequence(scene: Scene, order: tuple[int, ...], amplitude_deg: float, fr
                                amplitude_deg=float(amplitude_deg), frequency_hz=float(frequency_hz), cycles=0)
 
 
-#: Rate-limiter steps per waveform sample.
+#: Rate-limiter steps per waveform sample, and the most periods it may take to settle.
 LIMITER_STEPS = 10
+MAX_LIMITER_PERIODS = 50
 
 
 def _speeds(scene: Scene, names) -> np.ndarray:
@@ -115,7 +116,7 @@ def is_rate_limited(scene: Scene, sequence: Sequence, samples: int = 400) -> boo
 def servo_waveform(scene: Scene, sequence: Sequence, samples: int) -> tuple[tuple[str, ...], np.ndarray]:
     """Actuator names and their steady positions (samples, actuators) at phases k / samples of one
     period: the commanded targets, or where a rate limit binds, the plant's rate limiter (servos
-    move toward their target at their max speed) run for three periods to its periodic state."""
+    move toward their target at their max speed) run until it is periodic."""
     if sequence.hold_s:
         raise WaveSurfaceError("hold_s > 0: the wave is not periodic in its frequency alone")
     schedule = Schedule(scene, sequence)
@@ -125,12 +126,14 @@ def servo_waveform(scene: Scene, sequence: Sequence, samples: int) -> tuple[tupl
     step = _speeds(scene, schedule.names) / (sequence.frequency_hz * samples * LIMITER_STEPS)
     position = targets[0].copy()
     out = np.empty((samples, len(position)))
-    for period in range(3):
+    for _ in range(MAX_LIMITER_PERIODS):  # until a period ends where it started: the periodic state
+        start = position.copy()
         for k in range(samples * LIMITER_STEPS):
-            following = (k + 1) % (samples * LIMITER_STEPS)
-            position = position + np.clip(targets[following] - position, -step, step)
-            if period == 2 and following % LIMITER_STEPS == 0:
-                out[following // LIMITER_STEPS] = position
+            if k % LIMITER_STEPS == 0:
+                out[k // LIMITER_STEPS] = position
+            position = position + np.clip(targets[(k + 1) % len(targets)] - position, -step, step)
+        if np.abs(position - start).max() <= 1e-12:
+            break
     return tuple(schedule.names), out
 
 

@@ -1,0 +1,105 @@
+"""The regime sweep: rate limits and shared surface periods, units of work, and the rads sweep command."""
+
+import csv
+import dataclasses
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rads.cli import main
+from rads.sweep_commands import parse_orders, parse_values
+from rads.cli_common import UsageError
+from rads_model.regimes import REGIMES
+from rads_model.scene import load_scene
+from rads_model.sweep import SweepSettings, SweepUnit, plan, run_unit
+from rads_model.wave_surface import (PeriodSettings, WaveSurfaceError, is_rate_limited, servo_waveform,
+                                     surface_period, wave_sequence)
+
+BENCH = Path(__file__).resolve().parent.parent / "scenes" / "lattice_11x15_ball.yaml"
+QUICK = PeriodSettings(phases=8, substeps=2, spacing_m=0.01)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene(BENCH)
+
+
+def test_the_servos_follow_the_sine_up_to_their_rate_limit(scene):
+    # a servo at 120 deg/s follows A sin(2 pi f t) while 2 pi f A <= 120 deg/s: f <= 1.273 Hz at 15 deg
+    limit = 120.0 / (2 * math.pi * 15.0)
+    assert not is_rate_limited(scene, wave_sequence(scene, (0, 1, 2), 15.0, 0.99 * limit))
+    assert is_rate_limited(scene, wave_sequence(scene, (0, 1, 2), 15.0, 1.01 * limit))
+    f, samples = 3.0, 64
+    names, wave = servo_waveform(scene, wave_sequence(scene, (0, 1, 2), 15.0, f), samples)
+    step = np.abs(np.diff(np.vstack([wave, wave[:1]]), axis=0))  # periodic: the last sample wraps to the first
+    assert step.max() <= math.radians(120.0) / (f * samples) * (1 + 1e-9)
+    amplitude = (wave.max(axis=0) - wave.min(axis=0)) / 2
+    # a triangle at full speed: it reaches about 120 deg/s / (4 f) = 10 deg, short of the 15 commanded
+    assert np.degrees(amplitude) == pytest.approx(120.0 / (4 * f), rel=0.05)
+
+
+def test_one_period_of_surfaces_serves_every_frequency_the_servos_follow(scene):
+    slow = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 0.2), QUICK)
+    fast = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 0.9), QUICK, grid=slow.surface.grid)
+    assert not slow.rate_limited and not fast.rate_limited
+    np.testing.assert_allclose(fast.centres_m, slow.centres_m, atol=QUICK.closure_mm * 1e-3)
+    assert slow.closure_mm <= QUICK.closure_mm
+    limited = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 3.0), QUICK, grid=slow.surface.grid)
+    assert limited.rate_limited
+    assert np.abs(limited.centres_m[..., 2]).max() < np.abs(slow.centres_m[..., 2]).max()  # the servos move less
+
+
+def test_a_grid_is_cut_into_units_that_share_surfaces(scene):
+    settings = SweepSettings(max_tables=4)
+    frequencies = np.round(np.arange(0.5, 3.01, 0.5), 3)  # limited from 1.27 Hz at 15 deg: 1.5 .. 3.0
+    units = plan(scene, [(0, 1, 2), (0, 2, 1)], frequencies, [15.0], settings)
+    groups = [u.frequencies_hz for u in units]
+    assert groups == [(0.5, 1.0), (1.5, 2.0, 2.5, 3.0)] * 2
+    assert [u.order for u in units] == [(0, 1, 2)] * 2 + [(0, 2, 1)] * 2
+    assert pickle.loads(pickle.dumps(units[0])) == units[0]  # a unit travels to any worker
+    no_ball = dataclasses.replace(scene, ball=None)
+    with pytest.raises(WaveSurfaceError, match="no ball"):
+        plan(no_ball, [(0, 1, 2)], [1.0], [15.0])
+
+
+def test_a_unit_runs_every_frequency_and_classifies_each(scene):
+    unit = SweepUnit(scene, (0, 1, 2), 15.0, (0.5, 3.0), SweepSettings(duration_s=1.0, period=QUICK))
+    results = run_unit(unit)
+    assert [r.frequency_hz for r in results] == [0.5, 3.0]
+    assert [r.rate_limited for r in results] == [False, True]
+    for r in results:
+        assert r.regime in REGIMES
+        assert all(math.isfinite(v) for v in r.mean_velocity + r.displacement + r.where)
+    back = pickle.loads(pickle.dumps(results))
+    assert [(r.frequency_hz, r.regime, r.where) for r in back] == [(r.frequency_hz, r.regime, r.where) for r in results]
+
+
+def test_lists_and_ranges_on_the_command_line():
+    assert parse_values("0.1:0.5:0.1", "f") == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])
+    assert parse_values("10,15,20", "a") == [10.0, 15.0, 20.0]
+    assert parse_orders("012,210", 3) == [(0, 1, 2), (2, 1, 0)]
+    with pytest.raises(UsageError, match="permutation"):
+        parse_orders("011", 3)
+    with pytest.raises(UsageError, match="start:stop:step"):
+        parse_values("1:x:2", "--frequencies")
+    with pytest.raises(UsageError, match="step > 0"):
+        parse_values("1:2:0", "--frequencies")
+
+
+def test_rads_sweep_writes_the_csv_and_the_heat_map(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    status = main(["sweep", str(BENCH), "--orders", "012,021", "--frequencies", "0.5", "--amplitudes", "15",
+                   "--duration", "0.5", "--phases", "8", "--workers", "1", "--out", str(out)])
+    assert status == 0
+    with open(out / "regimes.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["order"], r["frequency_hz"], r["amplitude_deg"]) for r in rows] == [("012", "0.5", "15"),
+                                                                                   ("021", "0.5", "15")]
+    assert all(r["regime"] in REGIMES for r in rows)
+    assert (out / "regimes.png").stat().st_size > 1000
+    assert "amplitude 15 deg" in capsys.readouterr().out
+    assert main(["sweep", str(BENCH), "--orders", "013", "--out", str(tmp_path / "x")]) == 2
+    assert "not an order" in capsys.readouterr().err
