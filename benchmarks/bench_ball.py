@@ -186,7 +186,7 @@ def savings(scene) -> None:
                  f"{1 + limited} of {len(frequencies)} periods built"])
     units = plan(scene, [order], frequencies, [amplitude], SWEEP)
     rows.append(["  the same, as sweep units", f"{len(units)} units, batches of "
-                 f"{'/'.join(str(len(u.frequencies_hz)) for u in units)} balls", "-"])
+                 f"{'/'.join(str(u.count) for u in units)} balls", "-"])
     # one servo moves: only its die-off region changes angle
     model = LatticeModel(scene)
     surface_model = SurfaceModel(scene, "net_coarse")

@@ -53,12 +53,13 @@ def test_one_period_of_surfaces_serves_every_frequency_the_servos_follow(scene):
 
 
 def test_a_grid_is_cut_into_units_that_share_surfaces(scene):
-    settings = SweepSettings(max_tables=4)
-    frequencies = np.round(np.arange(0.5, 3.01, 0.5), 3)  # limited from 1.27 Hz at 15 deg: 1.5 .. 3.0
-    units = plan(scene, [(0, 1, 2), (0, 2, 1)], frequencies, [15.0], settings)
-    groups = [u.frequencies_hz for u in units]
-    assert groups == [(0.5, 1.0), (1.5, 2.0, 2.5, 3.0)] * 2
-    assert [u.order for u in units] == [(0, 1, 2)] * 2 + [(0, 2, 1)] * 2
+    # at 15 deg the servos follow up to 1.27 Hz: 0.5 and 1.0 share one period, 1.5 .. 3.0 need one each
+    frequencies = np.round(np.arange(0.5, 3.01, 0.5), 3)
+    units = plan(scene, [(0, 1, 2), (0, 2, 1)], frequencies, [15.0])
+    assert [u.order for u in units] == [(0, 1, 2), (0, 2, 1)]
+    assert units[0].settings_list == tuple((15.0, f) for f in frequencies)
+    small = plan(scene, [(0, 1, 2)], frequencies, [15.0], SweepSettings(max_tables=3))
+    assert [[f for _, f in u.settings_list] for u in small] == [[0.5, 1.0, 1.5, 2.0], [2.5, 3.0]]
     assert pickle.loads(pickle.dumps(units[0])) == units[0]  # a unit travels to any worker
     no_ball = dataclasses.replace(scene, ball=None)
     with pytest.raises(WaveSurfaceError, match="no ball"):
@@ -66,10 +67,11 @@ def test_a_grid_is_cut_into_units_that_share_surfaces(scene):
 
 
 def test_a_unit_runs_every_frequency_and_classifies_each(scene):
-    unit = SweepUnit(scene, (0, 1, 2), 15.0, (0.5, 3.0), SweepSettings(duration_s=1.0, period=QUICK))
+    unit = SweepUnit(scene, (0, 1, 2), ((15.0, 0.5), (15.0, 3.0), (10.0, 0.5)),
+                     SweepSettings(duration_s=1.0, period=QUICK))
     results = run_unit(unit)
-    assert [r.frequency_hz for r in results] == [0.5, 3.0]
-    assert [r.rate_limited for r in results] == [False, True]
+    assert [(r.amplitude_deg, r.frequency_hz) for r in results] == [(15.0, 0.5), (15.0, 3.0), (10.0, 0.5)]
+    assert [r.rate_limited for r in results] == [False, True, False]
     for r in results:
         assert r.regime in REGIMES
         assert all(math.isfinite(v) for v in r.mean_velocity + r.displacement + r.where)

@@ -84,7 +84,7 @@ def cmd_sweep(args) -> int:
         units = plan(scene, orders, frequencies, amplitudes, settings)
     except ValueError as error:  # an amplitude the servos cannot make, a frequency out of range
         raise UsageError(str(error)) from None
-    total = sum(len(u.frequencies_hz) for u in units)
+    total = sum(u.count for u in units)
     print(f"[sweep] {scene.name}: {len(orders)} orders x {len(frequencies)} frequencies x {len(amplitudes)} "
           f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on "
           f"{args.workers or 'all'} worker(s); {args.fidelity} surface, {args.phases} phases per period, "

@@ -1,10 +1,10 @@
 """The regime sweep: a ball under travelling waves over a grid of row orders, frequencies, amplitudes.
 
 The work unit is a pure, picklable function of (scene, setting group): ``run_unit(SweepUnit)``
-builds one period of surfaces per distinct servo motion (``wave_surface``: one for every
-frequency the servos follow exactly, one per frequency where their rate limit binds), stacks them,
-runs every frequency's ball in one batched fixed-step integration on its own table, and classifies
-each run (``regimes``).  ``plan`` cuts a grid into units, ``run_sweep`` runs them on local
+takes one row order's settings (amplitude, frequency), builds one period of surfaces per distinct
+servo motion (``wave_surface``: one per amplitude for every frequency the servos follow exactly,
+one per setting where their rate limit binds), stacks them, runs every setting's ball in one
+batched fixed-step integration on its own table, and classifies each run (``regimes``).  ``plan`` cuts a grid into units, ``run_sweep`` runs them on local
 processes (``concurrent.futures``); any other executor that maps ``run_unit`` over ``plan``'s units
 gives the same results.
 """
@@ -34,7 +34,8 @@ from .wave_surface import PeriodSettings, WaveSurfaceError, is_rate_limited, sur
 class SweepSettings:
     """One run per setting: ``duration_s`` of a ball started at rest at ``ball_start_m`` (default:
     the scene's), RK4 step ``dt_s``, samples every ``record_dt_s``; surfaces per ``period``; what the
-    frame's edge does; the regime thresholds; at most ``max_tables`` surface periods per unit."""
+    frame's edge does; the regime thresholds; at most ``max_tables`` surface periods per unit (each a
+    few MB: see ``CentreSurface.nbytes``)."""
 
     duration_s: float = 10.0
     ball_start_m: Optional[tuple[float, float]] = None
@@ -43,7 +44,7 @@ class SweepSettings:
     period: PeriodSettings = field(default_factory=PeriodSettings)
     edge: str = "leave"
     thresholds: Thresholds = field(default_factory=Thresholds)
-    max_tables: int = 16
+    max_tables: int = 128
 
     def __post_init__(self):
         for name in ("duration_s", "dt_s", "record_dt_s"):
@@ -56,13 +57,17 @@ class SweepSettings:
 
 @dataclass(frozen=True)
 class SweepUnit:
-    """Frequencies of one (order, amplitude) run together: they share surfaces where they can."""
+    """Settings (amplitude deg, frequency Hz) of one row order, run as one batch: they share
+    surfaces where the servo motion is the same."""
 
     scene: Scene
     order: tuple[int, ...]
-    amplitude_deg: float
-    frequencies_hz: tuple[float, ...]
+    settings_list: tuple[tuple[float, float], ...]
     settings: SweepSettings
+
+    @property
+    def count(self) -> int:
+        return len(self.settings_list)
 
 
 @dataclass(frozen=True)
@@ -110,65 +115,76 @@ def direction_of(scene: Scene, order: tuple[int, ...], centres_m: np.ndarray) ->
 
 
 def run_unit(unit: SweepUnit) -> list[SettingResult]:
-    """Every frequency of one unit: surfaces, one batched ball integration, regimes."""
+    """Every setting of one unit: surfaces, one batched ball integration, regimes (in the unit's order)."""
     scene, settings = unit.scene, unit.settings
     if scene.ball is None:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
-    frequencies = sorted(unit.frequencies_hz)
     surface_model = SurfaceModel(scene, settings.period.fidelity)  # warm from one period to the next
-    tables, table_of, periods = [], {}, []
-    shared = None
-    for f in frequencies:
-        sequence = wave_sequence(scene, unit.order, unit.amplitude_deg, f)
-        if not is_rate_limited(scene, sequence) and shared is not None:
-            table_of[f] = shared
+    tables, periods, table_of, shared = [], [], {}, {}
+    for amplitude, f in sorted(unit.settings_list):
+        sequence = wave_sequence(scene, unit.order, amplitude, f)
+        if not is_rate_limited(scene, sequence) and amplitude in shared:
+            table_of[amplitude, f] = shared[amplitude]
             continue
-        period = surface_period(scene, sequence, settings.period, surface_model,
-                                tables[0].grid if tables else None)
-        table_of[f] = len(tables)
+        period = surface_period(scene, sequence, settings.period, surface_model, tables[0].grid if tables else None)
+        table_of[amplitude, f] = len(tables)
         if not period.rate_limited:
-            shared = len(tables)
+            shared[amplitude] = len(tables)
         tables.append(period.surface)
         periods.append(period)
     surface = stack(tables)
+    del tables
     ball = BallParameters.from_scene(scene.ball, settings.edge)
     start = settings.ball_start_m or tuple(v * 1e-3 for v in scene.ball.initial_xy_mm)
-    count = len(frequencies)
-    wave = Wave(np.array(frequencies), np.zeros(count), np.array([table_of[f] for f in frequencies]))
+    count = unit.count
+    wave = Wave(np.array([f for _, f in unit.settings_list]), np.zeros(count),
+                np.array([table_of[key] for key in unit.settings_list]))
     state = start_at_rest(ball, surface, np.tile(start, (count, 1)), 0.0, wave)
     run = simulate_fixed(ball, surface, state, settings.duration_s, settings.dt_s, wave, settings.record_dt_s)
     direction = direction_of(scene, unit.order, periods[0].centres_m.mean(axis=0))
+    left, flights = {}, {}
+    for ball_index, t, _, to in run.events:
+        if to >= LEFT:
+            left.setdefault(ball_index, t)
+        flights[ball_index] = flights.get(ball_index, 0) + (to == FLIGHT)
     results = []
-    for i, f in enumerate(frequencies):
-        period = periods[table_of[f]]
-        left = [e[1] for e in run.events if e[0] == i and e[3] >= LEFT]
-        flights = sum(1 for e in run.events if e[0] == i and e[3] == FLIGHT)
-        motion = classify(run.t, run.xy[:, i], direction, left[0] if left else math.nan, settings.thresholds)
-        results.append(SettingResult(tuple(unit.order), unit.amplitude_deg, f, motion.regime, motion.mean_velocity,
+    for i, (amplitude, f) in enumerate(unit.settings_list):
+        period = periods[table_of[amplitude, f]]
+        motion = classify(run.t, run.xy[:, i], direction, left.get(i, math.nan), settings.thresholds)
+        results.append(SettingResult(tuple(unit.order), amplitude, f, motion.regime, motion.mean_velocity,
                                      motion.displacement, motion.along_wave, motion.amplitude, motion.where,
-                                     motion.left_at, period.rate_limited, period.infeasible_steps, flights,
-                                     period.net_periods))
+                                     motion.left_at, period.rate_limited, period.infeasible_steps,
+                                     flights.get(i, 0), period.net_periods))
     return results
 
 
 def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterable[float],
          amplitudes_deg: Iterable[float], settings: SweepSettings = SweepSettings()) -> list[SweepUnit]:
-    """Units of work for a grid: per (order, amplitude), the frequencies the servos follow exactly
-    (one shared period of surfaces) and the rate-limited ones in groups of ``max_tables``."""
+    """Units of work for a grid: one per row order (one batch of balls), cut where its periods of
+    surfaces (one per amplitude for the frequencies the servos follow, one per rate-limited
+    setting) would exceed ``max_tables``."""
     if scene.ball is None:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
     frequencies = sorted(set(float(f) for f in frequencies_hz))
+    amplitudes = sorted(set(float(a) for a in amplitudes_deg))
     units = []
     for order in orders:
-        for amplitude in amplitudes_deg:
-            free, limited = [], []
+        order = tuple(order)
+        chunk, tables, shared = [], 0, set()
+        for amplitude in amplitudes:
             for f in frequencies:
-                sequence = wave_sequence(scene, tuple(order), amplitude, f)
-                (limited if is_rate_limited(scene, sequence) else free).append(f)
-            groups = [free] if free else []
-            size = settings.max_tables
-            groups += [limited[k:k + size] for k in range(0, len(limited), size)]
-            units += [SweepUnit(scene, tuple(order), float(amplitude), tuple(g), settings) for g in groups]
+                limited = is_rate_limited(scene, wave_sequence(scene, order, amplitude, f))
+                needs = 1 if limited or amplitude not in shared else 0
+                if chunk and tables + needs > settings.max_tables:
+                    units.append(SweepUnit(scene, order, tuple(chunk), settings))
+                    chunk, tables, shared = [], 0, set()
+                    needs = 1
+                chunk.append((amplitude, f))
+                tables += needs
+                if not limited:
+                    shared.add(amplitude)
+        if chunk:
+            units.append(SweepUnit(scene, order, tuple(chunk), settings))
     return units
 
 
@@ -177,7 +193,7 @@ def run_sweep(units: list[SweepUnit], workers: int | None = None,
     """Run units on ``workers`` local processes (default: the cores); ``progress(done, total, elapsed_s)``
     after each unit.  Results in the order of the units."""
     workers = workers or os.cpu_count() or 1
-    total = sum(len(u.frequencies_hz) for u in units)
+    total = sum(u.count for u in units)
     started = time.monotonic()
     done, results = 0, [None] * len(units)
     previous = os.environ.get("OPENBLAS_NUM_THREADS")
@@ -188,7 +204,7 @@ def run_sweep(units: list[SweepUnit], workers: int | None = None,
             for future in as_completed(futures):
                 k = futures[future]
                 results[k] = future.result()
-                done += len(units[k].frequencies_hz)
+                done += units[k].count
                 if progress is not None:
                     progress(done, total, time.monotonic() - started)
     finally:
