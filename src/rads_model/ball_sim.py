@@ -63,6 +63,10 @@ class Wave:
                    np.broadcast_to(np.asarray(table, dtype=np.intp), shape).copy())
 
 
+    def pick(self, index) -> "Wave":
+        return Wave(self.rate[index], self.offset[index], self.table[index])
+
+
 @dataclass
 class Trajectory:
     """Samples of B balls: t (n,), y (n, 9, B), mode (n, B); mode changes (ball, t, from, to)."""
@@ -170,24 +174,36 @@ def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
 # -- batched fixed step ---------------------------------------------------------------------
 def simulate_fixed(p: BallParameters, surface: CentreSurface, start: BallState, duration: float, dt: float,
                    wave: Wave | None = None, record_dt: float | None = None) -> Trajectory:
-    """RK4 with step ``dt`` for every ball of ``start``; samples every ``record_dt`` (default dt)."""
+    """RK4 with step ``dt`` for every ball of ``start``; samples every ``record_dt`` (default dt).
+
+    Balls that are done (off the surface, or at rest on a static one) drop out of the batch.
+    """
     _check_times(duration, dt)
     wave = wave or Wave.of(start.count)
     every = max(1, int(round((record_dt or dt) / dt)))
     steps = int(math.ceil(duration / dt - 1e-9))
     t_end = start.t + duration
     static = surface.is_static
+    full_y, full_mode = start.y.copy(), start.mode.copy()
+    index = np.arange(start.count)  # which ball of ``start`` each working ball is
     state = start
-    times, ys, modes, events = [state.t], [state.y], [state.mode], []
+    times, ys, modes, events = [state.t], [full_y.copy()], [full_mode.copy()], []
     sp = _surface_at(surface, state.y, state.t, wave)
     rate, limits = dynamics(p, state.mode, state.y, sp, limits=True)
     done = 0
     for step in range(1, steps + 1):
-        resting = state.mode >= LEFT
+        finished = state.mode >= LEFT
         if static:
-            resting |= state.mode == STUCK
-        if resting.all():
+            finished |= state.mode == STUCK
+        if finished.all():
             break
+        if finished.sum() * 4 >= len(finished):  # a quarter of the batch is done: leave it behind
+            keep = ~finished
+            full_y[:, index], full_mode[index] = state.y, state.mode
+            index, wave = index[keep], wave.pick(keep)
+            state = BallState(state.t, state.y[:, keep], state.mode[keep])
+            rate = rate[:, keep]
+            limits = type(limits)(*(field[..., keep] for field in limits))
         h = min(dt, t_end - state.t)
         y1 = _rk4(p, surface, state, h, wave, rate)
         moved = BallState(state.t + h, y1, state.mode)
@@ -199,16 +215,18 @@ def simulate_fixed(p: BallParameters, surface: CentreSurface, start: BallState, 
         else:
             rate[2] = state.y[5]
         limits = new_limits
-        events.extend(changes)
+        events.extend((int(index[b]), t, before, after) for b, t, before, after in changes)
         done = step
         if step % every == 0 or step == steps:
-            times.append(state.t), ys.append(state.y), modes.append(state.mode)
+            full_y[:, index], full_mode[index] = state.y, state.mode
+            times.append(state.t), ys.append(full_y.copy()), modes.append(full_mode.copy())
+    full_y[:, index], full_mode[index] = state.y, state.mode
     if times[-1] < t_end - 1e-12:  # everything at rest for good (or off the surface) before the end
-        state = BallState(t_end, state.y, state.mode)
         record = np.arange(times[-1] + every * dt, t_end, every * dt)
         for ts in list(record) + [t_end]:
-            times.append(ts), ys.append(state.y), modes.append(state.mode)
-    return Trajectory(np.array(times), np.array(ys), np.array(modes), state, events, done)
+            times.append(ts), ys.append(full_y.copy()), modes.append(full_mode.copy())
+    final = BallState(t_end if times[-1] >= t_end - 1e-12 else state.t, full_y, full_mode)
+    return Trajectory(np.array(times), np.array(ys), np.array(modes), final, events, done)
 
 
 def _check_times(duration: float, dt: float) -> None:
