@@ -231,6 +231,9 @@ def test_launch_with_a_calibration_records_images_on_request(tmp_path):
     assert np.all(np.diff(stamps) > 0)
     metadata = (bag / "metadata.yaml").read_text()
     assert "/camera/image_raw" in metadata and "best_effort" in metadata
+    info = rads_process(["bag", "info", str(bag)], env)
+    assert info.finish() == 0
+    assert re.search(r"/camera/image_raw\s+sensor_msgs/msg/Image\s+\d+", info.output()), info.output()
 
 
 def test_launch_tracks_a_video_file_without_the_synthetic_camera(tmp_path):
@@ -276,6 +279,7 @@ def test_stack_plans_the_tracking_nodes(tmp_path):
     assert names(StackOptions(BALL, work_dir=tmp_path)) == ["rads_model", "rads_camera", "rads_tracker",
                                                            "rads_sequencer"]
     assert names(StackOptions(BALL, tracking=False)) == ["rads_model", "rads_sequencer"]
+    assert names(StackOptions(BALL, driver=True)) == ["rads_driver", "rads_model", "rads_sequencer"]
     save_calibration(calibrate_simulated(scene)[0], tmp_path / "CAL.yaml")
     plan = plan_stack(scene, StackOptions(BALL, camera="0", calibration=tmp_path / "CAL.yaml"))
     assert [s.name for s in plan.specs] == ["rads_model", "rads_tracker", "rads_sequencer"]

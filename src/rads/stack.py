@@ -1,8 +1,9 @@
 """Which nodes a run needs, with which parameters: ``--sim`` or ``--driver``, tracking, recording or not.
 
-Tracking: a scene with ``camera`` and ``ball`` sections gets the tracker node, fed by the synthetic
-camera node (``rads_tracking.camera_node``, rendering the model's ball truth and surface) or, with
-``camera=DEVICE|VIDEO``, reading that camera or video itself (no synthetic camera then).  The
+Tracking: a scene with ``camera`` and ``ball`` sections gets the tracker node, fed in simulation by
+the synthetic camera node (``rads_tracking.camera_node``, rendering the model's ball truth and
+surface) or, with ``camera=DEVICE|VIDEO``, reading that camera or video itself (no synthetic camera
+then; with ``driver``, tracking needs ``camera``).  The
 tracker's calibration is the given file; without one, the simulated camera is calibrated at start
 from a rendered frame of the scene's markers, exactly as ``rads calibrate`` does with a bench image
 (so a simulated run carries a real calibration's error), or, for a scene without markers, from the
@@ -98,6 +99,9 @@ def _tracking_specs(scene: Scene, options: StackOptions, scene_file: str) -> tup
         return [], [], {}
     if scene.ball is None:
         return [], [f"{scene.name} has a camera but no ball section: no tracker"], {}
+    if options.driver and options.camera is None:
+        return [], ["--driver without --camera: no tracker (the synthetic camera stands in for the camera in "
+                    "simulation only; give --camera DEVICE --calibration CAL.yaml)"], {}
     from rads_tracking.calibration import load_calibration, save_calibration
 
     notes = []

@@ -5,6 +5,7 @@ This module imports rclpy; the library cores never import it.
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 from typing import Callable, Sequence
@@ -151,8 +152,18 @@ class LatestWorker:
         self._thread.join(timeout_s)
 
 
+_interrupted = threading.Event()
+
+
+def _on_sigint(_signum, _frame) -> None:
+    _interrupted.set()
+    raise KeyboardInterrupt
+
+
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin until Ctrl-C/SIGTERM, shut down cleanly; return an exit code."""
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # Python's own behaviour, remembered
+        signal.signal(signal.SIGINT, _on_sigint)                        # (rclpy's handler chains to it)
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
@@ -166,9 +177,10 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         rclpy.logging.get_logger("rads").fatal(str(error))
         return 1
     except RuntimeError:
-        # rclpy can fail to take a message that raced the context's shutdown (SIGINT/SIGTERM):
+        # rclpy can fail to take a message that raced the context's shutdown (SIGINT/SIGTERM), or
+        # whose conversion to Python the SIGINT's KeyboardInterrupt broke off (a large image):
         # the node is stopping anyway; anything else while the context is up is a real error
-        if rclpy.ok():
+        if rclpy.ok() and not _interrupted.is_set():
             raise
     except ValueError as error:  # invalid parameter, scene or sequence: already a clear message
         rclpy.logging.get_logger("rads").fatal(str(error))
