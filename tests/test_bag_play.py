@@ -263,12 +263,12 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
         for topic, stamps in seen.items():
             peer.node.create_subscription(JointState, topic, lambda m, s=stamps: s.append(
                 m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), qos)
-        sim = {"t": 1000.0}
+        sim = {"ns": 1000 * 10**9}
 
         def tick():
-            sim["t"] += 0.01
+            sim["ns"] += 10_000_000
             message = Clock()
-            message.clock.sec, message.clock.nanosec = int(sim["t"]), int(round(sim["t"] % 1 * 1e9)) % 1_000_000_000
+            message.clock.sec, message.clock.nanosec = divmod(sim["ns"], 10**9)
             clock_pub.publish(message)
 
         peer.node.create_timer(0.01, tick)
@@ -279,8 +279,8 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
         assert process.finish(sig=signal.SIGINT, timeout=30) == 0, process.output()
     for topic, stamps in seen.items():
         later = [s for s in stamps if s > 0]  # before the first /clock a node's time is 0
-        assert later and 1000.0 < min(later) and max(later) <= sim["t"] + 1e-6, (topic, later[:3], later[-3:])
+        assert later and 1000.0 < min(later) and max(later) <= sim["ns"] / 1e9 + 1e-6, (topic, later[:3], later[-3:])
     recorded = read_bag(bag)
     receive_s = [t / 1e9 for ts in recorded.values() for t, _ in ts]
-    assert min(receive_s) > 1000.0 and max(receive_s) <= sim["t"] + 1e-6
+    assert min(receive_s) > 1000.0 and max(receive_s) <= sim["ns"] / 1e9 + 1e-6
     assert recorded["/rads/run_info"][0][0] == min(t for ts in recorded.values() for t, _ in ts)

@@ -8,6 +8,10 @@ publishers offered.  A bag is never overwritten.  The run's scene and
 parameters go into the bag twice: as a first message on ``/rads/run_info``
 (std_msgs/String, JSON; survives a killed recorder) and as custom metadata
 (``rads.scene``, ``rads.run``; written at close).
+
+Long recordings: ``split`` closes the file and starts the next one at a size or
+duration (``rads.bag_split``: ``<bag>_0.mcap``, ``<bag>_1.mcap``, ...), and
+``compression="zstd"`` compresses each MCAP chunk.
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ from pathlib import Path
 from typing import Sequence
 
 from rosbags.interfaces import Qos
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from .bag_split import SplitPolicy, SplitWriter
+
 RUN_INFO_TOPIC = "/rads/run_info"
+COMPRESSIONS = ("", "zstd")
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -29,16 +36,23 @@ class RecorderError(RuntimeError):
 
 
 class BagRecorder:
-    def __init__(self, path: str | Path, run_info: dict, scene_text: str = "", defer_run_info: bool = False):
+    def __init__(self, path: str | Path, run_info: dict, scene_text: str = "", defer_run_info: bool = False,
+                 split: SplitPolicy = SplitPolicy(), compression: str = ""):
         """``defer_run_info``: stamp the run info with the first message's time instead of
-        ``run_info["start_ns"]`` (a recorder on /clock time knows no bag time before that)."""
+        ``run_info["start_ns"]`` (a recorder on /clock time knows no bag time before that).
+        ``split``: numbered files at a size or duration; ``compression``: "" or "zstd" (MCAP chunks)."""
+        if compression not in COMPRESSIONS:
+            raise RecorderError(f"compression {compression!r}: must be one of {COMPRESSIONS}")
         self.path = Path(path)
         if self.path.exists():
             raise RecorderError(f"{self.path}: exists already; a bag is never overwritten")
         if not self.path.parent.is_dir():
             raise RecorderError(f"{self.path.parent}: no such directory for the bag")
         try:
-            self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            self._writer = SplitWriter(self.path, split) if split.active else \
+                Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            if compression:
+                self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             self._writer.set_custom_data("rads.run", json.dumps(run_info, sort_keys=True))
             if scene_text:
                 self._writer.set_custom_data("rads.scene", scene_text)
@@ -74,6 +88,13 @@ class BagRecorder:
             raise RecorderError(f"{self.path}: write failed after {sum(self.counts.values())} messages: "
                                 f"{error.strerror or error}") from None
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    @property
+    def files(self) -> list[str]:
+        """The bag's storage files so far (several when split)."""
+        if isinstance(self._writer, SplitWriter):
+            return [f.name for f in self._writer.files]
+        return [f"{self.path.name}.mcap"]
 
     def flush(self) -> None:
         """Write the pending MCAP chunk to disk now.

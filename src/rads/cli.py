@@ -19,6 +19,7 @@ from rads_model.scene import Lock, load_scene
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
 from .play_commands import add_play_parser
+from .record_options import add_record_options
 from .sweep_commands import register as register_sweep
 from .tracking_commands import add_tracking_commands
 from .topic_commands import add_topic_commands
@@ -160,7 +161,10 @@ def cmd_record(args) -> int:
     from .launcher import NodeSpec, run_launch
     from .stack import ros_environment
 
-    parameters = {"bag": str(Path(args.bag))}
+    from .record_options import bag_and_topics, record_parameters
+
+    bag_and_topics(args)
+    parameters = {"bag": str(Path(args.bag)), **record_parameters(args)}
     if args.topics:
         parameters["topics"] = args.topics
     if args.scene:
@@ -286,12 +290,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",
                                  description="Record topics raw to a new rosbag2 bag in MCAP storage.")
-    record.add_argument("bag", help="bag directory to create (must not exist)")
+    record.add_argument("bag", nargs="?", help="bag directory to create (must not exist; before or after --topics)")
     record.add_argument("--topics", nargs="+", help="topics to record (default: the stack's topics)")
     record.add_argument("--scene", help="scene file to store in the bag")
     record.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
     record.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
     record.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    add_record_options(record)
     record.set_defaults(handler=cmd_record)
 
     emulate = commands.add_parser(

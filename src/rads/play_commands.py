@@ -63,6 +63,8 @@ def cmd_bag_play(args) -> int:
     from .cli_common import UsageError
     from .topic_tools import ros_session
 
+    from .record_options import bag_and_topics
+
     bag_and_topics(args)
     try:
         options = PlayOptions(tuple(args.topics or ()), args.rate, args.start, args.loop,
@@ -117,16 +119,6 @@ def cmd_bag_play(args) -> int:
     finally:
         source.close()
     return 0
-
-
-def bag_and_topics(args) -> None:
-    """``BAG --topics A B`` or ``--topics A B BAG``: a missing positional bag is the last --topics value."""
-    from .cli_common import UsageError
-
-    if args.bag is None:
-        if not args.topics or len(args.topics) < 2:
-            raise UsageError("the bag directory is missing")
-        args.bag = args.topics.pop()
 
 
 def _wait_for_subscribers(publishers: dict, count: int) -> bool:

@@ -10,6 +10,8 @@ Timestamps are receive times (ns), as rosbag2; with ``use_sim_time:=true`` they 
 and the run info is stamped with the first message's.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
+Long recordings: ``max_bag_size`` (bytes) and ``max_bag_duration_s`` split the bag into numbered
+MCAP files (``<bag>_0.mcap``, ...; 0: no limit), ``compression`` ``zstd`` compresses its chunks.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, N
                                    uses_sim_time,
                                    positive)
 
-from .bagfile import BagRecorder, RecorderError
+from .bag_split import SplitPolicy
+from .bagfile import COMPRESSIONS, BagRecorder, RecorderError
 
 IMAGE_TOPIC = "/camera/image_raw"
 KNOWN_TYPES = {
@@ -82,8 +85,16 @@ class RecorderNode(Node):
         extra = json.loads(declare(self, "run_info", "{}", "JSON object stored in the bag"))
         scene_text = Path(scene_path).read_text() if scene_path else ""
         run_info = {"start_ns": time.time_ns(), "topics": self.topics, "scene_file": scene_path, **extra}
+        split = SplitPolicy(
+            declare(self, "max_bag_size", 0, "start a new file at this size [bytes] (0: never)",
+                    lambda v: isinstance(v, int) and v >= 0, "must be an integer >= 0"),
+            int(round(declare(self, "max_bag_duration_s", 0.0, "start a new file after this long [s] (0: never)",
+                              lambda v: isinstance(v, (int, float)) and 0 <= v < 1e9, "must be >= 0") * 1e9)))
+        compression = declare(self, "compression", "", "MCAP chunk compression: '' or zstd",
+                              lambda v: v in COMPRESSIONS, f"must be one of {COMPRESSIONS}")
         try:
-            self.bag = BagRecorder(bag, run_info, scene_text, defer_run_info=uses_sim_time(self))
+            self.bag = BagRecorder(bag, run_info, scene_text, defer_run_info=uses_sim_time(self), split=split,
+                                   compression=compression)
         except RecorderError as error:
             raise NodeFailure(str(error)) from None
         self._recording = {}
@@ -140,7 +151,9 @@ class RecorderNode(Node):
             self.bag.close()
         except RecorderError as error:
             logger.error(str(error))
-        logger.info(f"bag {self.bag.path}: {sum(self.bag.counts.values())} messages ({counts})")
+        files = self.bag.files
+        logger.info(f"bag {self.bag.path}: {sum(self.bag.counts.values())} messages ({counts})"
+                    f"{f' in {len(files)} files' if len(files) > 1 else ''}")
 
 
 def main(argv: list[str] | None = None) -> int:
