@@ -284,8 +284,10 @@ class NetSolver:
 
         n_hat = kappa / norm_safe[:, None]
         nn = n_hat[:, :, None] * n_hat[:, None, :]
+        # d_energy / |k| at a straight joint (k = 0) is its limit: 2 without a band (the bend is |k|^2), 0 in one
+        ratio = np.where(norm > 1e-12, d_energy / norm_safe, np.where(rest.band > 0, 0.0, 2.0))
         h_kappa = rest.bend_scale[:, None, None] * (dd_energy[:, None, None] * nn + 2 * p.band_stiffness * eye
-                                                    + (d_energy / norm_safe)[:, None, None] * (eye - nn))
+                                                    + ratio[:, None, None] * (eye - nn))
         w = np.array([1.0, -2.0, 1.0])
         bend_blocks = (np.outer(w, w).ravel()[None, :, None, None] * h_kappa[:, None]).ravel()
         diagonal = np.zeros((self.node_count, 3))
