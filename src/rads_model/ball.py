@@ -111,21 +111,24 @@ class Limits(NamedTuple):
     rest_push_vector: np.ndarray  # its direction and size (3, B): the ball is pushed the other way
 
 
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+_NEXT = np.array([1, 2, 0])
+_AFTER = np.array([2, 0, 1])
 
 
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of (3, B) stacks of vectors."""
+    return a[_NEXT] * b[_AFTER] - a[_AFTER] * b[_NEXT]
 
 
-def _unit(a, magnitude, fallback, floor):
-    """a / |a|, or the fallback direction where |a| <= floor (zero if the fallback is zero too)."""
-    fm = np.sqrt(_dot(fallback, fallback))
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=0)
+
+
+def _unit(a: np.ndarray, magnitude: np.ndarray, fallback: np.ndarray, floor: float) -> np.ndarray:
+    """a / |a|, or the fallback's direction where |a| <= floor (zero if the fallback is zero too)."""
+    size = np.sqrt(_dot(fallback, fallback))
     use = magnitude > floor
-    inv = 1.0 / np.where(use, magnitude, 1.0)
-    inv_f = 1.0 / np.where(fm > _TINY, fm, np.inf)
-    return tuple(np.where(use, a[i] * inv, fallback[i] * inv_f) for i in range(3))
+    return np.where(use, a / np.where(use, magnitude, 1.0), fallback / np.where(size > _TINY, size, np.inf))
 
 
 def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoint,
@@ -134,77 +137,65 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
 
     With ``limits`` also the ``Limits`` the mode changes test.  Balls at rest ride the skin
     (a = (0, 0, A)), balls in flight fall, finished balls (``LEFT``, ``AT_FRAME``) do not move.
+    Vectors are (3, B) stacks.
     """
     k, r, g = p.inertia_factor, p.radius, GRAVITY
     vx, vy = y[3], y[4]
-    w = (y[6], y[7], y[8])
+    w = y[6:9]
     hx, hy = sp.hx, sp.hy
     inv_s = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
-    n = (-hx * inv_s, -hy * inv_s, inv_s)
+    n = np.stack([-hx * inv_s, -hy * inv_s, inv_s])
     big_a = sp.htt + 2 * (sp.hxt * vx + sp.hyt * vy) + sp.hxx * vx * vx + 2 * sp.hxy * vx * vy + sp.hyy * vy * vy
     nm = (g + big_a) * inv_s
     nm_pos = np.maximum(nm, 0.0)
     gdx = sp.hxx * vx + sp.hxy * vy + sp.hxt
     gdy = sp.hxy * vx + sp.hyy * vy + sp.hyt
-    q = (hx * gdx + hy * gdy) * inv_s * inv_s
-    ndot = (-gdx * inv_s - n[0] * q, -gdy * inv_s - n[1] * q, -n[2] * q)
-    v_rel = (vx, vy, hx * vx + hy * vy)
-    ez_t = (-n[2] * n[0], -n[2] * n[1], 1.0 - n[2] * n[2])
+    ndot = np.stack([-gdx * inv_s, -gdy * inv_s, np.zeros_like(gdx)]) - n * ((hx * gdx + hy * gdy) * inv_s * inv_s)
+    v_rel = np.stack([vx, vy, hx * vx + hy * vy])
+    ez_t = n * -n[2]
+    ez_t[2] += 1.0
     udz = sp.htt + sp.hxt * vx + sp.hyt * vy
     w_n = _dot(w, n)
-    n_x_ndot = _cross(n, ndot)
-    gyro = k * r * w_n
-    push = k * udz - g
-    drive = tuple(gyro * n_x_ndot[i] + push * ez_t[i] for i in range(3))
+    drive = (k * r * w_n) * _cross(n, ndot) + (k * udz - g) * ez_t
     a_n = big_a * inv_s
-    rest_push = tuple((1 + k) * big_a * ez_t[i] - drive[i] for i in range(3))
+    rest_push = ((1 + k) * big_a) * ez_t - drive
     # rolling
     speed = np.sqrt(_dot(v_rel, v_rel))
-    e_v = _unit(v_rel, speed, tuple(-c for c in rest_push), REST_SPEED * 1e-3)
     resist = p.rolling_resistance * nm_pos
-    roll_at = tuple((drive[i] - resist * e_v[i]) / (1 + k) for i in range(3))
-    roll_acc = tuple(roll_at[i] + a_n * n[i] for i in range(3))
-    roll_friction = tuple(roll_at[i] + g * ez_t[i] for i in range(3))
-    dw_n = _dot(_cross(n, v_rel), ndot) / r
-    rel_acc = (roll_acc[0], roll_acc[1], roll_acc[2] - udz)
-    nd_x_v = _cross(ndot, v_rel)
-    n_x_a = _cross(n, rel_acc)
-    roll_dw = tuple(dw_n * n[i] + w_n * ndot[i] + (nd_x_v[i] + n_x_a[i]) / r for i in range(3))
+    roll_at = (drive - resist * _unit(v_rel, speed, -rest_push, REST_SPEED * 1e-3)) * (1.0 / (1 + k))
+    roll_acc = roll_at + a_n * n
+    roll_friction = roll_at + g * ez_t
+    rel_acc = roll_acc.copy()
+    rel_acc[2] -= udz
+    roll_dw = ((_dot(_cross(n, v_rel), ndot) / r) * n + w_n * ndot
+               + (_cross(ndot, v_rel) + _cross(n, rel_acc)) * (1.0 / r))
     # slipping (only where a ball slips, or its limits are wanted)
     slipping_ = mode == SLIPPING
     if limits or slipping_.any():
-        w_x_n = _cross(w, n)
-        slip = tuple(v_rel[i] - r * w_x_n[i] for i in range(3))
+        slip = v_rel - r * _cross(w, n)
         slip_speed = np.sqrt(_dot(slip, slip))
-        e_s = _unit(slip, slip_speed, tuple(-c for c in roll_friction), SLIP_SPEED * 1e-3)
-        kinetic = p.kinetic_friction * nm_pos
-        slide_f = tuple(-kinetic * e_s[i] for i in range(3))
-        slide_acc = tuple(slide_f[i] - g * ez_t[i] + a_n * n[i] for i in range(3))
-        w_t = tuple(w[i] - w_n * n[i] for i in range(3))
-        inv_wt = 1.0 / np.maximum(np.sqrt(_dot(w_t, w_t)), SPIN_SCALE)
-        n_x_f = _cross(n, slide_f)
-        slide_dw = tuple((-n_x_f[i] - resist * w_t[i] * inv_wt) / (k * r) for i in range(3))
+        slide_f = -(p.kinetic_friction * nm_pos) * _unit(slip, slip_speed, -roll_friction, SLIP_SPEED * 1e-3)
+        slide_acc = slide_f - g * ez_t + a_n * n
+        w_t = w - w_n * n
+        spin = resist / np.maximum(np.sqrt(_dot(w_t, w_t)), SPIN_SCALE)
+        slide_dw = (-_cross(n, slide_f) - spin * w_t) * (1.0 / (k * r))
     else:
-        slide_acc = slide_dw = (0.0, 0.0, 0.0)
+        slide_acc = slide_dw = np.zeros_like(n)
     # pick per mode
     rolling_ = mode == ROLLING
     stuck = mode == STUCK
-    flying = mode == FLIGHT
     out = np.empty_like(y)
     moving = mode < LEFT
-    out[0] = np.where(moving & ~stuck, vx, 0.0)
-    out[1] = np.where(moving & ~stuck, vy, 0.0)
+    out[0:2] = np.where(moving & ~stuck, y[3:5], 0.0)
     out[2] = np.where(moving, y[5], 0.0)
-    for i in range(3):
-        contact_acc = np.where(rolling_, roll_acc[i], np.where(slipping_, slide_acc[i], 0.0))
-        out[3 + i] = np.where(flying, -g if i == 2 else 0.0, contact_acc)
-        out[6 + i] = np.where(rolling_, roll_dw[i], np.where(slipping_, slide_dw[i], 0.0))
-    out[5] = np.where(stuck, big_a, out[5])
+    out[3:6] = np.where(rolling_, roll_acc, np.where(slipping_, slide_acc, 0.0))
+    out[5] = np.where(stuck, big_a, np.where(mode == FLIGHT, -g, out[5]))
+    out[6:9] = np.where(rolling_, roll_dw, np.where(slipping_, slide_dw, 0.0))
     if not limits:
         return out
     rest_friction = (big_a + g) * np.sqrt(_dot(ez_t, ez_t))
-    return out, Limits(nm, speed, slip_speed, np.array(slip), np.sqrt(_dot(roll_friction, roll_friction)), rest_friction,
-                       np.sqrt(_dot(rest_push, rest_push)), np.array(rest_push))
+    return out, Limits(nm, speed, slip_speed, slip, np.sqrt(_dot(roll_friction, roll_friction)), rest_friction,
+                       np.sqrt(_dot(rest_push, rest_push)), rest_push)
 
 
 def on_surface(y: np.ndarray, sp: SurfacePoint, index) -> None:
@@ -217,21 +208,17 @@ def roll_spin(p: BallParameters, y: np.ndarray, sp: SurfacePoint, index) -> None
     """Spin of balls ``index`` rolling at their velocity: w_t = n x v_rel / R, w_n kept (in place)."""
     hx, hy = sp.hx[index], sp.hy[index]
     inv_s = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
-    n = (-hx * inv_s, -hy * inv_s, inv_s)
+    n = np.stack([-hx * inv_s, -hy * inv_s, inv_s])
     vx, vy = y[3, index], y[4, index]
-    v_rel = (vx, vy, hx * vx + hy * vy)
-    w_n = _dot((y[6, index], y[7, index], y[8, index]), n)
-    n_x_v = _cross(n, v_rel)
-    for i in range(3):
-        y[6 + i, index] = w_n * n[i] + n_x_v[i] / p.radius
+    v_rel = np.stack([vx, vy, hx * vx + hy * vy])
+    y[6:9, index] = _dot(y[6:9, index], n) * n + _cross(n, v_rel) / p.radius
 
 
 def land(y: np.ndarray, sp: SurfacePoint, index) -> None:
     """Inelastic landing of balls ``index``: the velocity into the skin along the normal is removed."""
     hx, hy = sp.hx[index], sp.hy[index]
     inv_s = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
-    n = (-hx * inv_s, -hy * inv_s, inv_s)
-    rel = (y[3, index], y[4, index], y[5, index] - sp.ht[index])
-    into = np.minimum(_dot(rel, n), 0.0)
-    for i in range(3):
-        y[3 + i, index] = y[3 + i, index] - into * n[i]
+    n = np.stack([-hx * inv_s, -hy * inv_s, inv_s])
+    rel = y[3:6, index].copy()
+    rel[2] -= sp.ht[index]
+    y[3:6, index] = y[3:6, index] - np.minimum(_dot(rel, n), 0.0) * n
