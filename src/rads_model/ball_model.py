@@ -2,8 +2,9 @@
 
 ``ball_predictor(scene)`` is None for a scene without a ball (no ball model at all).  Each
 ``add_surface(t, centres)`` turns one solved surface (cell centres, as ``SurfaceModel.centres_m``
-returns them) into the ball's centre surface once (the envelope is the costly part) and keeps the
-last few; the centre surface over time is the cubic through them (linear through two).
+returns them) into the ball's centre surface once (the envelope is the costly part) and keeps those
+from just before the ball's time on (at least four); the centre surface over time is the cubic
+through them (linear through two).
 ``advance(t)`` integrates the ball up to t with the event-driven integrator (or the fixed step);
 it cannot run past the latest surface.  A surface that stops changing (a static scene, a wave that
 stopped) is static: a ball at rest on it is not stepped at all.
@@ -35,7 +36,7 @@ class BallPredictor:
             raise BallError(f"integrator must be events or fixed, got {integrator!r}")
         self.ball, self.spacing, self.integrator, self.dt, self.rtol = ball, spacing, integrator, dt, rtol
         self._start_xy = None if start_xy is None else tuple(float(v) for v in start_xy)
-        self._snapshots: deque = deque(maxlen=KEPT)
+        self._snapshots: deque = deque()
         self._grid: Grid | None = None
         self.state: BallState | None = None
         self.steps = 0
@@ -59,6 +60,9 @@ class BallPredictor:
         if self._snapshots and np.abs(data[0] - self._snapshots[-1][1][0]).max() < UNCHANGED_M:
             data = self._snapshots[-1][1]  # the same surface again
         self._snapshots.append((float(t), data))
+        if self.state is not None:  # keep what spans the ball's time, and at least KEPT surfaces
+            while len(self._snapshots) > KEPT and self._snapshots[1][0] <= self.state.t:
+                self._snapshots.popleft()
         if self.state is None:
             surface = self._surface()
             x_min, x_max, y_min, y_max = surface.grid.bounds

@@ -184,11 +184,12 @@ def simulate_fixed(p: BallParameters, surface: CentreSurface, start: BallState, 
     steps = int(math.ceil(duration / dt - 1e-9))
     t_end = start.t + duration
     static = surface.is_static
-    full_y, full_mode = start.y.copy(), start.mode.copy()
+    sp = _surface_at(surface, start.y, start.t, wave)
+    # the surface may have changed since the start state was made: what is due happens first
+    state, events, _ = settle(p, surface, start, wave, sp)
+    full_y, full_mode = state.y.copy(), state.mode.copy()
     index = np.arange(start.count)  # which ball of ``start`` each working ball is
-    state = start
-    times, ys, modes, events = [state.t], [full_y.copy()], [full_mode.copy()], []
-    sp = _surface_at(surface, state.y, state.t, wave)
+    times, ys, modes = [state.t], [full_y.copy()], [full_mode.copy()]
     rate, limits = dynamics(p, state.mode, state.y, sp, limits=True)
     done = 0
     for step in range(1, steps + 1):
@@ -276,8 +277,10 @@ def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState,
         max_step = span / rate / 4 if rate > 0 and not surface.is_static else np.inf
     t_end = start.t + duration
     samples = start.t + record_dt * np.arange(int(math.floor(duration / record_dt + 1e-9)) + 1)
-    times, ys, modes, events = [], [], [], []
-    state, segments, at_once = start, 0, 0
+    times, ys, modes = [], [], []
+    # the surface may have changed since the start state was made: what is due happens first
+    state, events, _ = settle(p, surface, start, wave, _surface_at(surface, start.y, start.t, wave))
+    segments, at_once = 0, 0
     while True:
         mode = int(state.mode[0])
         pending = samples[(samples >= state.t) & (samples <= t_end)]
