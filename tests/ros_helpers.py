@@ -257,9 +257,34 @@ def numbered_commands(env: dict[str, str], rate_hz: float, user: int | None = No
     return Process([sys.executable, "-c", code], env, user=user)
 
 
-def wait_until(condition, timeout: float, what: str, poll_s: float = 0.05) -> None:
-    """Poll ``condition`` until it holds; fail naming ``what`` after ``timeout`` seconds."""
+def wait_until(condition, timeout: float, what: str, poll_s: float = 0.05, detail=lambda: "") -> None:
+    """Poll ``condition`` until it holds; fail naming ``what`` (and ``detail()``) after ``timeout`` seconds."""
     end = time.monotonic() + timeout
     while not condition():
-        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
+        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}\n{detail()}"
         time.sleep(poll_s)
+
+
+def flushed_messages(bag: Path) -> dict[str, list[tuple[int, bytes, str]]]:
+    """topic -> [(log time ns, CDR bytes, message type)] readable from a bag still being written:
+    its MCAP file up to the recorder's last flush (a torn last record ends the readable part)."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    files = sorted(Path(bag).glob("*.mcap"))
+    schemas, channels, topics = {}, {}, {}
+    if not files:
+        return topics
+    with open(files[0], "rb") as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, schemas[record.schema_id])
+                elif isinstance(record, Message):
+                    topic, msgtype = channels[record.channel_id]
+                    topics.setdefault(topic, []).append((record.log_time, record.data, msgtype))
+        except Exception:  # noqa: BLE001 - the end of what was flushed so far
+            pass
+    return topics

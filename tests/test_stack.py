@@ -15,7 +15,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from conftest import SCENES
-from ros_helpers import fresh_domain_id, interrupt, pid_alive, rads_process, ros_env, started_pids, wait_until
+from ros_helpers import (flushed_messages, fresh_domain_id, interrupt, pid_alive, rads_process, ros_env,
+                         started_pids, wait_until)
 from rads.bagfile import TYPESTORE
 from rads.shm import stale_fast_dds_files
 from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
@@ -55,19 +56,44 @@ def plant(request, tmp_path):
         yield ["--driver", "--port", emulator.path]
 
 
+def run_until_recorded(run, bag: Path, enough, what: str, timeout: float = 150.0) -> None:
+    """Let a launch run until its bag (as flushed so far) satisfies ``enough``, then Ctrl-C it.
+
+    Fast DDS discovery takes 1-4 s on a quiet machine and much longer on a loaded one: a fixed
+    ``--duration`` would test the machine's load, not the stack.
+    """
+    wait_until(lambda: run.popen.poll() is not None or enough(flushed_messages(bag)), timeout, what,
+               poll_s=0.5, detail=run.output)
+    assert run.popen.poll() is None, "the launch ended by itself:\n" + run.output()
+    assert interrupt(run) == 0, run.output()
+
+
+def heights_m(cloud) -> np.ndarray:
+    return np.frombuffer(bytes(cloud.data), np.float32).reshape(cloud.width, -1)[:, 2]
+
+
+def skin_moved(flushed) -> bool:
+    """A surface off the plane among the flushed ones: the commands have reached the net."""
+    return any(np.abs(heights_m(TYPESTORE.deserialize_cdr(data, msgtype))).max() > 1e-3
+               for _, data, msgtype in flushed.get("/rads/model/surface", ()))
+
+
+#: Two seconds of each stream the bench test judges.
+ENOUGH = {"/rads/servo/command": 200, "/rads/servo/state": 200, "/rads/model/surface": 20}
+
+
 def test_bench_records_a_complete_bag(tmp_path, env, plant):
     bag = tmp_path / "bag"
     shm_before = shm_files()
-    run = rads_process(["launch", BALL, *plant, "--record", str(bag), "--duration", "8", "--fidelity", "net_coarse"],
-                       env)
-    assert run.finish(timeout=90) == 0, run.output()
+    run = rads_process(["launch", BALL, *plant, "--no-camera", "--record", str(bag), "--fidelity", "net_coarse"], env)
+    run_until_recorded(run, bag, lambda flushed: all(len(flushed.get(t, ())) >= n for t, n in ENOUGH.items())
+                       and skin_moved(flushed), "two seconds of commands, states and surfaces in the bag")
     assert "all nodes stopped cleanly" in run.output()
     topics = read_bag(bag)
     assert {"/rads/servo/command", "/rads/servo/state", "/rads/model/surface", "/rads/run_info"} <= set(topics)
     commands, states, surfaces = topics["/rads/servo/command"], topics["/rads/servo/state"], topics["/rads/model/surface"]
-    # spans, not counts: Fast DDS discovery takes 1-4 s of the 8 s before the sequencer starts
-    for messages, rate_hz in ((commands, 100.0), (states, 100.0), (surfaces, 10.0)):
-        assert len(messages) >= rate_hz, run.output()  # a second of each at least
+    for topic, count in ENOUGH.items():  # the closed bag keeps at least what was flushed while running
+        assert len(topics[topic]) >= count, run.output()
     summary = re.search(r"published (\d+) commands; send lateness .* max ([\d.]+) ms, overruns (\d+)", run.output())
     assert summary, run.output()
     published, max_late_s, overruns = int(summary.group(1)), float(summary.group(2)) / 1e3, int(summary.group(3))
@@ -97,10 +123,11 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
     last_state = states[-1][1]
     in_effect = [m for _, m in commands if header_ns(m) <= header_ns(last_state)][-1]
     assert np.max(np.abs(np.array(last_state.position) - np.array(in_effect.position))) < np.radians(5)
-    cloud = surfaces[-1][1]
-    assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
-    z = np.frombuffer(bytes(cloud.data), np.float32).reshape(165, -1)[:, 2]
-    assert np.isfinite(z).all() and np.abs(z).max() > 1e-3  # the solved net: the skin leaves the plane
+    for _, cloud in surfaces:
+        assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
+        assert np.isfinite(np.frombuffer(bytes(cloud.data), np.float32)).all()
+    # the solved net: the skin leaves the plane (the last surface may be caught as the rows pass the centre)
+    assert max(np.abs(heights_m(cloud)).max() for _, cloud in surfaces) > 1e-3
     run_info = topics["/rads/run_info"][0][1].data
     assert f'"mode": "{plant[0][2:]}"' in run_info and "lattice_11x15_ball" in run_info
     assert '"fidelity": "net_coarse"' in run_info
@@ -112,8 +139,10 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
 
 def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env):
     bag = tmp_path / "bag"
-    run = rads_process(["launch", BALL, "--record", str(bag), "--duration", "6"], env)
-    assert run.finish(timeout=60) == 0, run.output()
+    run = rads_process(["launch", BALL, "--no-camera", "--record", str(bag)], env)
+    plotted = ("/rads/servo/command", "/rads/servo/state", "/rads/model/surface")  # what `rads bag plot` draws
+    run_until_recorded(run, bag, lambda flushed: all(len(flushed.get(t, ())) >= 10 for t in plotted),
+                       "commands, states and surfaces in the bag")
     (mcap_file,) = bag.glob("*.mcap")
     with open(mcap_file, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
@@ -186,15 +215,14 @@ def test_crashed_node_is_restarted_when_the_scene_asks(tmp_path, env):
 
 
 def test_the_main_job_runs_the_simulated_bench(tmp_path, env):
-    """`rads bench` (what the README's main command runs), shortened: bag, plot, angle and height tables."""
+    """`rads bench` (what the README's main command runs), ended with Ctrl-C once the skin has moved:
+    bag, plot, angle and height tables."""
     out = tmp_path / "run"
-    run = rads_process(["bench", "--out", str(out), "--duration", "6"], env)
-    assert run.finish(timeout=90) == 0, run.output()
+    run = rads_process(["bench", "--out", str(out), "--duration", "300"], env)
+    run_until_recorded(run, out / "bag", skin_moved, "a surface off the plane in the bag")  # Ctrl-C: as users end it
     output = run.output()
     assert "all nodes stopped cleanly" in output and "unsolved surfaces 0" in output
     assert "Predicted cell angles [deg]" in output and "Predicted skin heights [mm] at the end of the run" in output
     assert (out / "bag" / "metadata.yaml").exists() and (out / "run.png").read_bytes()[:4] == b"\x89PNG"
-    topics = read_bag(out / "bag")
-    cloud = topics["/rads/model/surface"][-1][1]
-    z = np.frombuffer(bytes(cloud.data), np.float32).reshape(cloud.width, -1)[:, 2]
-    assert np.abs(z).max() > 1e-3  # the net_coarse surface, not the flat geometric one
+    surfaces = read_bag(out / "bag")["/rads/model/surface"]
+    assert max(np.abs(heights_m(cloud)).max() for _, cloud in surfaces) > 1e-3  # net_coarse, not the flat geometric
