@@ -230,10 +230,10 @@ def node_latency(seconds: float) -> None:
         synthetic, _ = setup(BENCH)
         calibration, _ = calibrate_simulated(BENCH)
         save_calibration(calibration, work / "CAL.yaml")
-        # a ball going round the lattice centre at 40 mm/s, 2 s of frames (then round again)
-        frames = [synthetic.render((0.284 + 0.1 * math.cos(2 * math.pi * k / 480),
-                                    0.208 + 0.1 * math.sin(2 * math.pi * k / 480)), Imaging(noise_sigma=2, seed=k))
-                  for k in range(60)]
+        # a ball going round the lattice centre once in 3 s (210 mm/s), round and round
+        frames = [synthetic.render((0.284 + 0.1 * math.cos(2 * math.pi * k / 90),
+                                    0.208 + 0.1 * math.sin(2 * math.pi * k / 90)), Imaging(noise_sigma=2, seed=k))
+                  for k in range(90)]
         rows = [_node_run(seconds, profile, work / "CAL.yaml", frames, work, 200 + i)
                 for i, profile in enumerate((True, False))]
     finally:

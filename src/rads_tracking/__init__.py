@@ -10,5 +10,7 @@
 - ``tracker``: all of the above per frame;
 - ``renderer``: the synthetic camera (ground truth for the tests and benchmarks);
 - ``sources``, ``image_codec``: frames from files, videos, cameras and ROS image messages;
-- ``node``: the rclpy tracker node.
+- ``live``: around the core in a running stack: ball truth for the synthetic camera, live capture,
+  the simulated camera's calibration, sensor noise for a stream, the debug view;
+- ``node``: the rclpy tracker node; ``camera_node``: the rclpy synthetic camera node.
 """
