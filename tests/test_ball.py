@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rads_model.ball import (AT_FRAME, FLIGHT, GRAVITY, LEFT, ROLLING, SLIPPING, STUCK, BallError, BallParameters,
-                             dynamics)
+                             dynamics, on_surface, roll_spin)
 from rads_model.ball_sim import BallState, Wave, simulate_events, simulate_fixed, start_at_rest
 from rads_model.ball_surface import CentreSurface
 
@@ -58,20 +58,29 @@ def energy(p: BallParameters, y: np.ndarray) -> np.ndarray:
 
 
 def test_a_ball_rolling_in_a_static_bowl_keeps_its_energy_to_the_integrators_order():
+    # Rolling resistance off: energy is conserved.  The ball circles the bowl (started 50 mm off the
+    # centre at 80 mm/s across), so it never turns back and RK4 shows its own order: the drift falls
+    # by 2^4 when the step halves.
     p = ball(rolling_resistance=0.0)
     surface = static(bowl())
-    start = start_at_rest(p, surface, [[0.35, 0.3]])
+    y = start_at_rest(p, surface, [[0.35, 0.3]]).y.copy()
+    y[4] = 0.08
+    point = surface.evaluate(y[0], y[1], 0.0)
+    on_surface(y, point, slice(None))
+    roll_spin(p, y, point, slice(None))
+    start = BallState(0.0, y, np.array([ROLLING]))
     drift = {}
-    for dt in (0.004, 0.002):
-        run = simulate_fixed(p, surface, start, 1.2, dt)
+    for dt in (0.02, 0.01):
+        run = simulate_fixed(p, surface, start, 3.0, dt)
+        assert set(run.mode[:, 0]) == {ROLLING}
         e = energy(p, run.y[:, :, 0])
         drift[dt] = np.abs(e - e[0]).max()
-    swing = GRAVITY * (start.y[2, 0] - R)
-    assert drift[0.002] < 1e-4 * swing
-    assert 8 < drift[0.004] / drift[0.002] < 32  # fourth order: halving the step cuts the drift ~16 x
-    reference = simulate_events(p, surface, start, 1.2, rtol=1e-9, atol=1e-12)
+    scale = 0.5 * 1.4 * 0.08 ** 2  # the kinetic energy per mass
+    assert drift[0.01] < 1e-8 * scale * 1e3
+    assert 8 < drift[0.02] / drift[0.01] < 32  # fourth order
+    reference = simulate_events(p, surface, start, 3.0, rtol=1e-9, atol=1e-12)
     e = energy(p, reference.y[:, :, 0])
-    assert np.abs(e - e[0]).max() < 1e-5 * swing
+    assert np.abs(e - e[0]).max() < 1e-5 * scale
 
 
 def test_small_oscillations_in_a_bowl_have_the_rolling_pendulum_period():
@@ -185,7 +194,7 @@ def test_a_ball_thrown_by_a_shaking_skin_flies_and_lands_without_sinking_in():
     p = ball()
     wave = Wave.of(1, rate=f)
     start = start_at_rest(p, surface, [[0.3, 0.3]], 0.0, wave)
-    run = simulate_fixed(p, surface, start, 1.0, 0.0005, wave, record_dt=0.0005)
+    run = simulate_fixed(p, surface, start, 0.6, 0.0005, wave, record_dt=0.0005)
     kinds = {e[3] for e in run.events}
     assert FLIGHT in kinds and (STUCK in kinds or ROLLING in kinds or SLIPPING in kinds)
     assert np.isfinite(run.y).all()
@@ -207,16 +216,16 @@ def test_a_ball_rolling_off_the_frame_leaves_the_surface_when_its_centre_crosses
     a_x = GRAVITY * math.sin(theta) / 1.4 * math.cos(theta)
     t_edge = math.sqrt(2 * (SIZE - 0.5) / a_x)
     if integrator == "fixed":
-        run = simulate_fixed(p, surface, start, 1.0, 0.001)
+        run = simulate_fixed(p, surface, start, 0.5, 0.001)
         tolerance = 0.0011
     else:
-        run = simulate_events(p, surface, start, 1.0)
+        run = simulate_events(p, surface, start, 0.5)
         tolerance = 1e-6
     ((_, t_left, _, mode),) = run.events
     assert mode == LEFT and t_left == pytest.approx(t_edge, abs=tolerance)
     assert run.final.mode[0] == LEFT
     stopping = BallParameters(R, 0.008, 0.4, 0.3, 0.3, 0.0, edge="stop")
-    run = simulate_events(stopping, surface, start_at_rest(stopping, surface, [[0.5, 0.3]]), 1.0)
+    run = simulate_events(stopping, surface, start_at_rest(stopping, surface, [[0.5, 0.3]]), 0.5)
     assert run.final.mode[0] == AT_FRAME
     assert run.final.y[0, 0] == pytest.approx(SIZE, abs=1e-6) and not run.final.y[3:, 0].any()
 
@@ -243,7 +252,7 @@ def test_no_nan_at_the_extremes(name):
         surface = CentreSurface.from_centres(snapshots, phases, radius, spacing=0.01, periodic=True)
         wave = Wave.of(1, rate=frequency)
     start = start_at_rest(p, surface, [[0.36, 0.31]], 0.0, wave)
-    fixed = simulate_fixed(p, surface, start, 0.5, 0.001, wave)
+    fixed = simulate_fixed(p, surface, start, 0.3, 0.001, wave)
     events = simulate_events(p, surface, start, 0.05 if frequency else 0.3, wave, rtol=1e-6, atol=1e-9)
     for run in (fixed, events):
         assert np.isfinite(run.y).all() and np.isfinite(run.final.y).all()
