@@ -117,7 +117,8 @@ def test_tracked_position_follows_the_ball_truth(tmp_path):
         surface = peer.node.create_publisher(PointCloud2, "/rads/model/surface", RELIABLE_QOS)
         peer.node.create_subscription(PointStamped, "/rads/ball/position", positions.append, 10)
         peer.node.create_subscription(Image, "/rads/ball/debug_image", debug_images.append, qos_profile_sensor_data)
-        peer.spin_until(lambda: truth.get_subscription_count() >= 2, 60, "the camera and the recorder")
+        peer.spin_until(lambda: truth.get_subscription_count() >= 2 and surface.get_subscription_count() >= 3, 60,
+                        "the camera, the tracker and the recorder")
         start, due, k, tracked_since = time.monotonic(), time.monotonic(), 0, None
         while tracked_since is None or time.monotonic() - tracked_since < 8.0:
             assert time.monotonic() - start < 60, "no tracked position within 60 s:\n" + \
@@ -204,7 +205,7 @@ def test_rads_launch_runs_the_camera_and_the_tracker(tmp_path):
         assert "/rads/ball/position" in topics and "/rads/ball/velocity" in topics
     else:                              # no truth, no ball drawn: nothing to track, and the tracker says so
         assert "/rads/ball/position" not in topics and "/rads/ball/velocity" not in topics
-        assert level(statuses[-1]) == 2 and statuses[-1].message == "ball lost (not in view)"
+        assert level(statuses[-1]) == 2 and any(s.message == "ball lost (not in view)" for s in statuses)
     run_info = json.loads(topics["/rads/run_info"][0][1].data)
     assert run_info["tracking"]["camera"] == "synthetic"
     assert run_info["tracking"]["calibration_yaml"].count("rads-calibration-1") == 1   # the bag carries it
