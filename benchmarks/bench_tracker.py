@@ -150,7 +150,8 @@ def _node_run(seconds: float, profile: bool, calibration_path: Path, frames: lis
     code = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); import bench_tracker; "
             f"bench_tracker.feed({seconds!r}, {str(work / 'frames.npy')!r})")
     np.save(work / "frames.npy", np.stack(frames))
-    feeder = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=seconds + 120)
+    feeder = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                            timeout=seconds + 120)
     node.send_signal(signal.SIGINT)
     output = node.communicate(timeout=30)[0]
     if feeder.returncode != 0:

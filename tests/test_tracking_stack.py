@@ -296,7 +296,7 @@ def test_stack_plans_the_tracking_nodes(tmp_path):
         plan_stack(small, StackOptions(BALL, calibration=tmp_path / "CAL.yaml"))
     plan = plan_stack(scene, StackOptions(BALL, record_dir=tmp_path / "bag", record_images=True, work_dir=tmp_path))
     recorder = next(s for s in plan.specs if s.name == "rads_recorder")
-    assert "/camera/image_raw" in recorder.parameters["topics"] and "/rads/ball/velocity" in recorder.parameters["topics"]
+    assert {"/camera/image_raw", "/rads/ball/velocity"} <= set(recorder.parameters["topics"])
 
 
 def test_launch_refuses_a_camera_without_a_calibration(tmp_path):
