@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -106,8 +108,8 @@ def test_a_stall_makes_messages_late_but_the_schedule_does_not_slip_and_the_cloc
     report = play(source, ["/a", "/b"], PlayOptions(), lambda topic, raw: sent.append(clock.now()), None,
                   clock.sleep_until, clock.now)
     source.close()
-    assert report.lateness_s == pytest.approx([0.0, 0.3, 0.288, 0.0, 0.0, 0.0, 0.0, 0.0], abs=1e-9)
-    assert np.array(sent) - np.array(due) == pytest.approx(report.lateness_s, abs=1e-9)
+    assert list(report.lateness_s) == pytest.approx([0.0, 0.3, 0.288, 0.0, 0.0, 0.0, 0.0, 0.0], abs=1e-9)
+    assert np.array(sent) - np.array(due) == pytest.approx(list(report.lateness_s), abs=1e-9)
 
 
 def test_play_options_and_topics_are_checked(small_bag):
@@ -284,3 +286,12 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
     receive_s = [t / 1e9 for ts in recorded.values() for t, _ in ts]
     assert min(receive_s) > 1000.0 and max(receive_s) <= sim["ns"] / 1e9 + 1e-6
     assert recorded["/rads/run_info"][0][0] == min(t for ts in recorded.values() for t, _ in ts)
+
+
+def test_sigterm_ends_a_looping_play_with_its_summary(tmp_path, small_bag):
+    bag, _ = small_bag
+    player = rads_process(["bag", "play", str(bag), "--loop", "--rate", "4"], ros_env(tmp_path, fresh_domain_id()))
+    player.wait_for(r"\[play\] playing 8 messages on 2 topics .* looping", timeout=60)
+    time.sleep(1.0)  # into a later pass
+    assert player.finish(sig=signal.SIGTERM, timeout=30) == 0, player.output()
+    assert re.search(r"played \d+ messages in [\d.]+ s \(interrupted\)", player.output()), player.output()

@@ -13,6 +13,7 @@ or more behind are skipped.
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,6 +26,10 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import ReaderError
 
 from .bagfile import RUN_INFO_TOPIC, TYPESTORE
+
+
+#: An hour of a 100 Hz topic.
+LATENESS_HISTORY = 360_000
 
 
 class PlayError(ValueError):
@@ -59,7 +64,8 @@ class PlayedTopic:
 @dataclass
 class PlayReport:
     published: dict[str, int] = field(default_factory=dict)
-    lateness_s: list[float] = field(default_factory=list)
+    #: publish time minus due time of the last LATENESS_HISTORY messages (bounded for --loop)
+    lateness_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=LATENESS_HISTORY))
     clock_ticks: int = 0
     passes: int = 0
     wall_s: float = 0.0

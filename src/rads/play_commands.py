@@ -61,7 +61,7 @@ def _policy_name(value) -> str:
 def cmd_bag_play(args) -> int:
     from .bag_play import BagSource, PlayError, PlayOptions, play
     from .cli_common import UsageError
-    from .topic_tools import ros_session
+    from .topic_tools import ros_session, stop_on_signals
 
     from .record_options import bag_and_topics
 
@@ -76,6 +76,7 @@ def cmd_bag_play(args) -> int:
         topics = source.select(options.topics)
         if not topics:
             raise PlayError(f"{args.bag}: no topics to play")
+        stop_on_signals()
         with ros_session(args.domain_id, args.network, "rads_player") as session:
             from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -101,11 +102,12 @@ def cmd_bag_play(args) -> int:
                     clock_message.clock.sec, clock_message.clock.nanosec = divmod(bag_ns, 1_000_000_000)
                     clock_pub.publish(clock_message)
 
-            if not _wait_for_subscribers(publishers, args.wait_for_subscribers):
+            try:
+                _wait_for_subscribers(publishers, args.wait_for_subscribers)
+                time.sleep(args.delay)
+            except KeyboardInterrupt:
                 print("[play] interrupted before playing", flush=True)
                 return 0
-            if args.delay:
-                time.sleep(args.delay)
             span = (source.end_ns - source.start_ns) * 1e-9 - options.start_s
             print(f"[play] playing {sum(t.count for t in topics)} messages on {len(topics)} topics from "
                   f"{args.bag}: {span:.2f} s of bag at rate {options.rate:g}"
@@ -121,19 +123,13 @@ def cmd_bag_play(args) -> int:
     return 0
 
 
-def _wait_for_subscribers(publishers: dict, count: int) -> bool:
-    """Block until every played topic has ``count`` matched subscriptions; False on Ctrl-C."""
-    if count <= 0:
-        return True
+def _wait_for_subscribers(publishers: dict, count: int) -> None:
+    """Block until every played topic has ``count`` matched subscriptions."""
     waiting = [t for t, p in publishers.items() if p.get_subscription_count() < count]
     if waiting:
         print(f"[play] waiting for {count} subscriber(s) on {', '.join(waiting)}", flush=True)
-    try:
-        while any(p.get_subscription_count() < count for p in publishers.values()):
-            time.sleep(0.02)
-    except KeyboardInterrupt:
-        return False
-    return True
+    while any(p.get_subscription_count() < count for p in publishers.values()):
+        time.sleep(0.02)
 
 
 def _non_negative(text: str) -> float:

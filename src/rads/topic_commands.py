@@ -19,14 +19,27 @@ def _graph_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _session(args, name: str | None = None):
-    from .topic_tools import ros_session
+    from .topic_tools import ros_session, stop_on_signals
 
+    stop_on_signals()
     return ros_session(args.domain_id, args.network, name)
 
 
 def _fail(message: str) -> int:
     print(f"rads: error: {message}", file=sys.stderr)
     return 1
+
+
+#: Say that nothing publishes the topic yet after this long (the command goes on waiting).
+NOTICE_S = 3.0
+
+
+def _topic_type(session, topic: str, timeout_s: float | None) -> str:
+    """The topic's type once discovered; a note on stderr if that takes a while (as ros2 topic does)."""
+    from .topic_tools import wait_for_topic
+
+    return wait_for_topic(session, topic, timeout_s, notice_after_s=NOTICE_S, notice=lambda: print(
+        f"waiting for a publisher of {topic} ...", file=sys.stderr, flush=True))
 
 
 def cmd_topic_list(args) -> int:
@@ -52,11 +65,11 @@ def _print_message(message, args) -> None:
 
 
 def cmd_topic_echo(args) -> int:
-    from .topic_tools import ToolError, message_class, subscriber_qos, wait_for_topic
+    from .topic_tools import ToolError, message_class, subscriber_qos
 
     with _session(args) as session:
         try:
-            msgtype = args.type or wait_for_topic(session, args.topic, args.timeout)
+            msgtype = args.type or _topic_type(session, args.topic, args.timeout)
             cls = message_class(msgtype)
         except (ToolError, ValueError, ImportError, AttributeError) as error:
             return _fail(f"{args.topic}: {error}")
@@ -79,11 +92,11 @@ def cmd_topic_echo(args) -> int:
 
 
 def cmd_topic_hz(args) -> int:
-    from .topic_tools import RateWindow, ToolError, message_class, subscriber_qos, wait_for_topic
+    from .topic_tools import RateWindow, ToolError, message_class, subscriber_qos
 
     with _session(args) as session:
         try:
-            msgtype = wait_for_topic(session, args.topic, args.timeout)
+            msgtype = _topic_type(session, args.topic, args.timeout)
         except ToolError as error:
             return _fail(str(error))
         window = RateWindow(args.window)

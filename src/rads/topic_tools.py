@@ -106,6 +106,18 @@ def ros_session(domain_id: int | None = None, network: bool = False, name: str |
         rclpy.try_shutdown(context=context)
 
 
+def stop_on_signals() -> None:
+    """SIGINT and SIGTERM end a command as Ctrl-C does (KeyboardInterrupt), also when the shell that
+    started it in the background made it ignore SIGINT."""
+    import signal
+
+    def stop(_signum, _frame):
+        raise KeyboardInterrupt
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, stop)
+
+
 def message_class(msgtype: str):
     """``pkg/msg/Name`` -> the rclpy message class."""
     import importlib
@@ -140,11 +152,18 @@ def topic_types(session: Session, spin_s: float) -> dict[str, list[str]]:
     return settled(session, spin_s, lambda: dict(session.node.get_topic_names_and_types()))
 
 
-def wait_for_topic(session: Session, topic: str, timeout_s: float | None) -> str:
-    """The type of ``topic`` once a publisher of it is discovered; ``ToolError`` after the timeout."""
+def wait_for_topic(session: Session, topic: str, timeout_s: float | None, notice_after_s: float | None = None,
+                   notice: Callable[[], None] | None = None) -> str:
+    """The type of ``topic`` once a publisher of it is discovered; ``ToolError`` after the timeout.
+    ``notice()`` is called once if nothing is found within ``notice_after_s``."""
     found: dict[str, str] = {}
+    start = time.monotonic()
 
     def discovered() -> bool:
+        if notice is not None and "noticed" not in found and notice_after_s is not None \
+                and time.monotonic() - start >= notice_after_s:
+            found["noticed"] = ""
+            notice()
         for name, types in session.node.get_topic_names_and_types():
             if name == topic and types and session.node.count_publishers(topic):
                 found["type"] = types[0]
