@@ -76,7 +76,8 @@ class Run:
         return {name: int(pid) for name, pid in re.findall(r"started (\w+) \(pid (\d+)\)", "\n".join(self.lines))}
 
 
-def soak(scene: Path, minutes: float, sample_s: float, extra: list[str], work: Path, domain_id: int) -> tuple[Run, Path]:
+def soak(scene: Path, minutes: float, sample_s: float, extra: list[str], work: Path,
+         domain_id: int) -> tuple[Run, Path]:
     bag = work / "bag"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_LOG_DIR=str(work / "log"), PYTHONUNBUFFERED="1")
     command = [sys.executable, "-m", "rads.cli", "launch", str(scene), "--sim", "--record", str(bag),

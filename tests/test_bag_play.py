@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from conftest import SCENES
-from ros_helpers import Peer, fresh_domain_id, node_process, rads_process, ros_env, wait_until
+from ros_helpers import Peer, fresh_domain_id, node_process, rads_process, ros_env
 from rads.bag_play import BagSource, PlayError, PlayOptions, play
 from rads.bagfile import TYPESTORE, BagRecorder
 from rads.bag_tools import surface_series
@@ -77,7 +77,8 @@ def test_messages_are_published_at_their_scaled_receive_times_with_a_clock_grid(
     source.close()
     first_ns = 2_050_000_000  # bag start (the run info at 1 s) + 1.05 s
     expected = [(t, topic, i) for t, topic, i in merged if t * 1e9 >= first_ns]
-    assert [(topic, raw) for _, topic, raw in sent] == [(topic, string_bytes(f"{topic} {i}")) for _, topic, i in expected]
+    assert [(topic, raw) for _, topic, raw in sent] == \
+        [(topic, string_bytes(f"{topic} {i}")) for _, topic, i in expected]
     t0 = 50.0
     assert [s for s, _, _ in sent] == pytest.approx([t0 + (t - 2.05) / 2.0 for t, _, _ in expected], abs=1e-9)
     assert max(report.lateness_s) == pytest.approx(0.0, abs=1e-9)
@@ -201,7 +202,6 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
                              r"/clock published (\d+) times")
     assert int(report.group(1)) == len(recorded[STATE])
     assert player.wait_for(r"/rads/servo/state \(sensor_msgs/msg/JointState, \d+ messages\): reliable, volatile")
-    wait_until(lambda: sum(1 for line in recorder.lines if "recording" in line) >= 1, 5, "recorder up")
     predictor.finish(sig=signal.SIGINT, timeout=30)
     assert recorder.finish(sig=signal.SIGINT, timeout=30) == 0, recorder.output()
     replayed = read_bag(rerun)
@@ -220,23 +220,25 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
     assert np.abs(offsets).max() <= 250.0, summary  # a player that slept one interval per message would drift
 
     # /clock: published through the run on the bag's time
-    start_ns, end_ns = min(t for ts in recorded.values() for t, _ in ts), max(t for ts in recorded.values() for t, _ in ts)
+    all_ns = [t for ts in recorded.values() for t, _ in ts]
+    start_ns, end_ns = min(all_ns), max(all_ns)
     clock = [TYPESTORE.deserialize_cdr(raw, "rosgraph_msgs/msg/Clock").clock for _, raw in replayed["/clock"]]
     clock_ns = np.array([c.sec * 1_000_000_000 + c.nanosec for c in clock])
     assert len(clock_ns) == int(report.group(5)) and len(clock_ns) >= 50 * (end_ns - start_ns) / 1e9
-    assert np.all(np.diff(clock_ns) > 0) and start_ns <= clock_ns[0] and clock_ns[-1] <= end_ns + 20_000_000
+    assert np.all(np.diff(clock_ns) > 0) and start_ns <= clock_ns[0] and clock_ns[-1] <= end_ns
 
     # the predictor ran on /clock: its surfaces carry the bag's time (the wall clock is past the run by now)
     t_original, original_clouds = surface_series(original)
     t_rerun, rerun_clouds = surface_series(rerun)
     assert len(t_rerun) >= 10
-    assert start_ns / 1e9 <= t_rerun.min() and t_rerun.max() <= end_ns / 1e9 + 0.02
+    assert start_ns / 1e9 <= t_rerun.min() and t_rerun.max() <= end_ns / 1e9
     # and its lattice follows the original run's: cell angles within ANGLE_TOLERANCE_DEG
     errors = []
     for t, cloud in zip(t_rerun, rerun_clouds):
         if t_original[0] + SHIFT_S <= t <= t_original[-1] - SHIFT_S:
-            errors.append(min(np.degrees(np.abs(cloud[:, 3] - interpolated(t_original, original_clouds, t + shift)[:, 3]))
-                              .max() for shift in np.linspace(-SHIFT_S, SHIFT_S, 25)))
+            errors.append(min(
+                np.degrees(np.abs(cloud[:, 3] - interpolated(t_original, original_clouds, t + shift)[:, 3])).max()
+                for shift in np.linspace(-SHIFT_S, SHIFT_S, 25)))
     swing = np.degrees(np.ptp(original_clouds[:, :, 3], axis=0)).max()
     print(f"re-run vs original: {len(errors)} surfaces, cell angle error max {max(errors):.3f} deg, "
           f"median {np.median(errors):.3f} deg; original swing {swing:.1f} deg")

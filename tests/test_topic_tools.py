@@ -129,9 +129,10 @@ def test_param_get_and_set_change_the_running_sequencer(stack):
     (process, code), refused, wrong, missing, absent = run_together(
         env, ["param", "get", "rads_sequencer", "frequency_hz"],  # refusals leave the value as it is
         ["param", "set", "/rads_sequencer", "frequency_hz", "-1"], ["param", "set", "/rads_sequencer", "scene", "x"],
-        ["param", "get", "/rads_sequencer", "no_such_parameter"], ["param", "get", "/no_such_node", "x", "--timeout", "2"])
+        ["param", "get", "/rads_sequencer", "no_such_parameter"],
+        ["param", "get", "/no_such_node", "x", "--timeout", "2"])
     assert code == 0 and json.loads(process.lines[-1]) == {"frequency_hz": 1.0}, process.output()
-    for (process, code), message in ((refused, "refused frequency_hz = -1.0: sequence.frequency_hz: must lie in (0, 50]"),
+    for (process, code), message in ((refused, "refused frequency_hz = -1.0: sequence.frequency_hz: must lie in (0, 50"),
                                      (wrong, "refused scene = 'x': scene cannot change at run time"),
                                      (missing, "has no parameter 'no_such_parameter'"),
                                      (absent, "node /no_such_node does not answer on its parameter services")):

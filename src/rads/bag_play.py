@@ -67,6 +67,7 @@ class PlayReport:
     #: publish time minus due time of the last LATENESS_HISTORY messages (bounded for --loop)
     lateness_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=LATENESS_HISTORY))
     clock_ticks: int = 0
+    last_clock_ns: int = -1
     passes: int = 0
     wall_s: float = 0.0
     interrupted: bool = False
@@ -179,6 +180,7 @@ def play(source: BagSource, topics: Sequence[str], options: PlayOptions,
             report.passes += 1
             timeline = Timeline(first_ns, now(), options.rate)
             tick = 0  # index of the next clock tick, at t0 + tick period
+            last_ns = first_ns
             for topic, recv_ns, raw in source.messages(topics, first_ns):
                 due = timeline.due(recv_ns)
                 if clock_period is not None:
@@ -187,8 +189,10 @@ def play(source: BagSource, topics: Sequence[str], options: PlayOptions,
                 publish(topic, raw)
                 report.lateness_s.append(now() - due)
                 report.published[topic] = report.published.get(topic, 0) + 1
-            if clock_period is not None:  # the clock ends where the messages do
-                publish_clock(timeline.bag_ns(now()))
+                last_ns = recv_ns
+            if clock_period is not None and last_ns > report.last_clock_ns:  # the clock ends where the messages do
+                publish_clock(last_ns)
+                report.last_clock_ns = last_ns
                 report.clock_ticks += 1
             if not options.loop:
                 break
@@ -205,7 +209,8 @@ def _clock_ticks(timeline: Timeline, tick: int, until: float, period: float,
     while timeline.t0 + tick * period <= until:
         at = timeline.t0 + tick * period
         sleep_until(at)
-        publish_clock(timeline.bag_ns(at))
+        report.last_clock_ns = timeline.bag_ns(at)
+        publish_clock(report.last_clock_ns)
         report.clock_ticks += 1
         tick += 1
         behind = now() - (timeline.t0 + tick * period)

@@ -7,7 +7,8 @@ killed recorder can lose at most).  Topics of the stack have
 known types and are subscribed at once; other topics are subscribed as soon as
 discovery reports their type.  Images are subscribed best effort (as cameras publish them).
 Timestamps are receive times (ns), as rosbag2; with ``use_sim_time:=true`` they are /clock times
-and the run info is stamped with the first message's.
+(messages before the first /clock are counted, not recorded) and the run info is stamped with the
+first message's.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
 Long recordings: ``max_bag_size`` (bytes) and ``max_bag_duration_s`` split the bag into numbered
@@ -105,6 +106,7 @@ class RecorderNode(Node):
         # flushes on the steady clock, so they go on whether /clock is published or not
         node_clock = self.get_clock()
         self._receive_ns = (lambda: node_clock.now().nanoseconds) if uses_sim_time(self) else time.time_ns
+        self.before_clock = 0  # messages that arrived on sim time before the first /clock: not recorded
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
         self.create_timer(0.5, self._discover, clock=steady)
@@ -129,8 +131,12 @@ class RecorderNode(Node):
                 return
             qos = [offered_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)] \
                 if topic not in self.bag.counts else ()
+            received_ns = self._receive_ns()
+            if received_ns == 0:  # use_sim_time and no /clock yet: no time to file it under
+                self.before_clock += 1
+                return
             try:
-                self.bag.write(topic, msgtype, self._receive_ns(), data, qos)
+                self.bag.write(topic, msgtype, received_ns, data, qos)
             except RecorderError as error:
                 self.failure = error
                 raise NodeFailure(str(error)) from None
@@ -152,8 +158,9 @@ class RecorderNode(Node):
         except RecorderError as error:
             logger.error(str(error))
         files = self.bag.files
+        early = f"; {self.before_clock} received before the first /clock, not recorded" if self.before_clock else ""
         logger.info(f"bag {self.bag.path}: {sum(self.bag.counts.values())} messages ({counts})"
-                    f"{f' in {len(files)} files' if len(files) > 1 else ''}")
+                    f"{f' in {len(files)} files' if len(files) > 1 else ''}{early}")
 
 
 def main(argv: list[str] | None = None) -> int:
