@@ -85,7 +85,12 @@ def cmd_bag_play(args) -> int:
             publishers = {}
             for topic in topics:
                 qos, note = playback_qos(topic.qos, args.qos_depth)
-                publishers[topic.topic] = session.node.create_publisher(message_class(topic.msgtype), topic.topic, qos)
+                try:
+                    cls = message_class(topic.msgtype)
+                except (ImportError, AttributeError, ValueError):
+                    raise PlayError(f"{topic.topic}: type {topic.msgtype} is not installed here (leave the topic "
+                                    f"out with --topics)") from None
+                publishers[topic.topic] = session.node.create_publisher(cls, topic.topic, qos)
                 print(f"[play] {topic.topic} ({topic.msgtype}, {topic.count} messages): "
                       f"{_policy_name(qos.reliability)}, {_policy_name(qos.durability)}"
                       f"{f' ({note})' if note else ''}", flush=True)
