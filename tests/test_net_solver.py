@@ -197,41 +197,66 @@ def _energy_bound(before: float) -> float:
     return before + 1e-12 * abs(before) + 4 * math.ulp(abs(before))
 
 
-@pytest.mark.parametrize("start", ["cold-dimpled", "cold-flat", "warm"])
-@pytest.mark.parametrize("case", list(HARD_CASES))
-def test_no_accepted_step_raises_the_energy_beyond_round_off(case, start):
-    """Every step the line search accepts, re-evaluated through the public ``energy()``, keeps
-    the energy within round-off of the energy before it; the steps chain without jumps."""
+class SteppedSolve:
+    """A solve with its line search instrumented: every call's state, energy and free-coordinate
+    gradient, and what it accepted.  Energies are re-evaluated from scratch through the solver's
+    energy function, never taken from its bookkeeping."""
+
+    def __init__(self, net: NetSolver):
+        self.net, self.calls, self.rest = net, [], None
+        line_search = net._line_search
+
+        def recorded(state, step, g, energy, rest, halvings=30):
+            accepted = line_search(state, step, g, energy, rest, halvings)
+            self.rest = rest
+            self.calls.append((state.copy(), np.array(g), energy,
+                               None if accepted is None else (accepted[0].copy(), accepted[1], accepted[2])))
+            return accepted
+        net._line_search = recorded
+
+    def energy(self, state) -> float:
+        return self.net._terms(state, self.rest, False)[0]
+
+    def free_gradient(self, state) -> np.ndarray:
+        return np.ravel(self.net._terms(state, self.rest, False)[1])[self.net._free_index]
+
+    @property
+    def accepted(self):
+        return [(state, energy, result) for state, _, energy, result in self.calls if result is not None]
+
+
+def _hard_solve(case: str, start: str):
     net = NetSolver(7, 9, PINNED, 37.0, HARD_CASES[case])
-    pitch = _bump(7, 9, grow_mm=3.0)
     kwargs = {"max_iterations": 400}
     if start == "cold-dimpled":
         kwargs["start_heights_mm"] = -np.ones((7, 9))
     elif start == "warm":  # from the equilibrium of a smaller bump: a streaming update
         kwargs["previous"] = net.solve(_bump(7, 9, grow_mm=1.0), start_heights_mm=-np.ones((7, 9)), max_iterations=400)
-    line_search, steps = net._line_search, []
+    stepped = SteppedSolve(net)
+    shape = net.solve(_bump(7, 9, grow_mm=3.0), **kwargs)
+    return net, stepped, shape
 
-    def recorded(X, step, g, energy, rest, halvings=30):
-        accepted = line_search(X, step, g, energy, rest, halvings)
-        if accepted is not None:
-            steps.append((X.copy(), energy, accepted[0].copy(), accepted[1]))
-        return accepted
-    net._line_search = recorded
-    shape = net.solve(pitch, **kwargs)
-    assert shape.max_force <= 1e-8 and len(steps) == shape.iterations > 0
 
-    def public_energy(X):
-        return net.energy(pitch, X[: 7 * 9].reshape(7, 9, 3))
-    for i, (before_X, before_energy, after_X, after_energy) in enumerate(steps):
-        before, after = public_energy(before_X), public_energy(after_X)
-        # the solver's own bookkeeping is the real energy of the positions it holds
-        assert before_energy == pytest.approx(before, rel=1e-12, abs=1e-12)
+@pytest.mark.parametrize("start", ["cold-dimpled", "cold-flat", "warm"])
+@pytest.mark.parametrize("case", list(HARD_CASES))
+def test_no_accepted_step_raises_the_energy_beyond_round_off(case, start):
+    """Every step the line search accepts, re-evaluated from scratch, keeps the energy within
+    round-off of the energy before it; the steps chain without jumps."""
+    net, stepped, shape = _hard_solve(case, start)
+    accepted = stepped.accepted
+    assert shape.max_force <= 1e-8 and len(accepted) == shape.iterations > 0
+    for i, (state, given_energy, (after_state, after_energy, _)) in enumerate(accepted):
+        before, after = stepped.energy(state), stepped.energy(after_state)
+        # the solver's own bookkeeping is the real energy of the states it holds
+        assert given_energy == pytest.approx(before, rel=1e-12, abs=1e-12)
         assert after_energy == pytest.approx(after, rel=1e-12, abs=1e-12)
         assert after <= _energy_bound(before), f"step {i}: energy {before!r} -> {after!r}"
         if i:
-            assert np.array_equal(before_X, steps[i - 1][2])  # each step starts where the last one ended
-    assert np.array_equal(shape.positions_mm, steps[-1][2][: 7 * 9].reshape(7, 9, 3))
-    assert public_energy(steps[-1][2]) < public_energy(steps[0][0])
+            assert np.array_equal(state, accepted[i - 1][2][0])  # each step starts where the last one ended
+    last = stepped.energy(accepted[-1][2][0])
+    assert shape.energy == pytest.approx(last, rel=1e-12, abs=1e-12) and last < stepped.energy(accepted[0][0])
+    np.testing.assert_allclose(shape.energies, [stepped.energy(accepted[0][0])] + [a[2][1] for a in accepted],
+                               rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("near", ["converged", "perturbed", "cold-start"])
@@ -243,25 +268,22 @@ def test_line_search_refuses_a_step_that_raises_the_energy_by_more_than_round_of
     At a converged equilibrium the forces are so small that the sufficient-decrease term is
     negligible: only the round-off allowance decides there, so a looser one would let the rise in.
     """
-    net = NetSolver(7, 9, PINNED, 37.0, HARD_CASES[case])
-    pitch = _bump(7, 9, grow_mm=3.0)
-    rest, free = net._rest(pitch), net._free_index
-    X = net.frame_mm.copy()
-    if near != "cold-start":
-        shape = net.solve(pitch, start_heights_mm=-np.ones((7, 9)), max_iterations=400)
-        X[: 7 * 9] = shape.positions_mm.reshape(-1, 3)
-    if near == "perturbed":
-        X.ravel()[free] += 1e-3 * np.random.default_rng(2).standard_normal(len(free))
-    if near == "cold-start":
-        X.ravel()[free[free % 3 == 2]] -= 1.0  # where a cold solve starts: free nodes 1 mm down
-    energy = net.energy(pitch, X[: 7 * 9].reshape(7, 9, 3))
-    gradient = net._terms(X, rest, False)[1].ravel()[free]
+    net, stepped, shape = _hard_solve(case, "cold-dimpled")
+    free = net._free_index
+    if near == "cold-start":  # where the cold solve started
+        state, gradient = stepped.calls[0][0], stepped.calls[0][1]
+    else:  # the equilibrium the solve ended at
+        state = stepped.accepted[-1][2][0].copy()
+        if near == "perturbed":
+            state.ravel()[free] += 1e-3 * np.random.default_rng(2).standard_normal(len(free))
+        gradient = stepped.free_gradient(state)
+    energy = stepped.energy(state)
     direction = -gradient
 
     def rise(t):
-        trial = X.copy()
+        trial = state.copy()
         trial.ravel()[free] += t * direction
-        return net.energy(pitch, trial[: 7 * 9].reshape(7, 9, 3)) - energy
+        return stepped.energy(trial) - energy
     target = 1e-11 * abs(energy)
     short, long = 0.0, 1e-12
     while rise(long) <= target:  # double past the minimum along the line until the energy is up
@@ -271,10 +293,12 @@ def test_line_search_refuses_a_step_that_raises_the_energy_by_more_than_round_of
         short, long = (middle, long) if rise(middle) <= target else (short, middle)
     assert target < rise(long) < 2 * target
     assert long * np.abs(direction).max() <= net._max_step_mm  # inside the trust region: the step as given
-    accepted = net._line_search(X, long * direction, gradient, energy, rest)
+    accepted = net._line_search(state, long * direction, gradient, energy, stepped.rest)
     assert accepted is not None  # a shorter step along a descent direction does lower the energy
-    after = net.energy(pitch, accepted[0][: 7 * 9].reshape(7, 9, 3))
+    after = stepped.energy(accepted[0])
     assert after == accepted[1] and after <= _energy_bound(energy)
     if near != "converged":  # at the equilibrium what is left to gain is round-off itself
         assert after < energy
-    assert not np.array_equal(accepted[0].ravel()[free], X.ravel()[free] + long * direction)
+    full = state.copy()
+    full.ravel()[free] += long * direction
+    assert not np.array_equal(accepted[0], full)  # the step was shortened
