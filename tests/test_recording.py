@@ -158,8 +158,7 @@ def test_killed_recorder_loses_at_most_its_flush_period(user):
         killed_ns = time.time_ns()
         os.kill(recorder.popen.pid, signal.SIGKILL)
         assert recorder.finish(timeout=10) == -signal.SIGKILL
-        time.sleep(0.05)  # the publisher's lines up to the kill
-        publisher.finish(sig=signal.SIGINT, timeout=30)
+        publisher.finish(sig=signal.SIGINT, timeout=30)  # its output is complete once it has ended
         assert not (bag / "metadata.yaml").exists()  # written at close, which never came
         recovered = recovered_messages(mcap_file)
     sent = {int(k): int(stamp) for k, stamp in re.findall(r"^sent (\d+) (\d+)$", publisher.output(), re.M)}
@@ -172,7 +171,7 @@ def test_killed_recorder_loses_at_most_its_flush_period(user):
     latency_ms = max((t - header_ns(m)) / 1e6 for topic, t, m in recovered if topic == COMMAND_TOPIC)
     cutoff_ns = killed_ns - int((FLUSH_S + MARGIN_S) * 1e9)
     must_have = [k for k in sorted(sent) if k >= ks[0] and sent[k] < cutoff_ns]
-    assert len(must_have) >= RATE_HZ * FLUSH_S  # more than a period of live traffic was at stake
+    assert sent[must_have[-1]] - sent[must_have[0]] >= FLUSH_S * 1e9  # more than a period of traffic at stake
     lost_s = (killed_ns - sent[ks[-1]]) / 1e9
     assert ks[-1] >= must_have[-1], (f"messages up to {(killed_ns - sent[must_have[-1]]) / 1e9:.3f} s before "
                                      f"the kill must survive it; the bag ends {lost_s:.3f} s before it "
