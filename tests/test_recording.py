@@ -153,7 +153,7 @@ def test_killed_recorder_loses_at_most_its_flush_period(user):
                     if ours:  # discovery is over: from here on what is sent reaches the recorder at once
                         live_k = int(ours[0].position[0])
                 elif kill_at is None:  # a flush of live traffic; the next ones follow every FLUSH_S
-                    kill_at = now + 2 * FLUSH_S - KILL_LEAD_S
+                    kill_at = now + 3 * FLUSH_S - KILL_LEAD_S  # two more flushes: over a period at stake
             time.sleep(0.005)
         killed_ns = time.time_ns()
         os.kill(recorder.popen.pid, signal.SIGKILL)

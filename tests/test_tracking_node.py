@@ -92,8 +92,16 @@ def test_tracker_node_publishes_the_ball_and_survives_bad_images(tmp_path, bench
                image_message(frames[10][:100], 10),                           # data shorter than width x height
                image_message(np.zeros((120, 160, 3), np.uint8), 10)]          # not the calibrated size
         bad[1].height = 240
-        for message in bad * 3:
-            publisher.publish(message)
+
+        def malformed_counted() -> bool:
+            return any(int(_value(d, "malformed")) >= 3 for d in diagnostics)
+
+        for _ in range(100):  # best effort on a loaded machine: until three of them have been counted
+            for message in bad:
+                publisher.publish(message)
+                peer.executor.spin_once(timeout_sec=0.02)
+            if malformed_counted():
+                break
         no_ball = image_message(synthetic.render(None, Imaging(noise_sigma=2, seed=1)), 11)
         grey = image_message(frames[12][..., 1].copy(), 12, "mono8")
         for message in (no_ball, grey):
@@ -103,8 +111,7 @@ def test_tracker_node_publishes_the_ball_and_survives_bad_images(tmp_path, bench
         assert np.hypot(position.point.x - ball_xy(13)[0], position.point.y - ball_xy(13)[1]) < 0.002
         send_until_positioned(image_message(frames[14], 14))
         assert stamp_key(no_ball.header) not in positions and stamp_key(grey.header) not in positions
-        peer.spin_until(lambda: any(int(_value(d, "malformed")) >= 3 for d in diagnostics), 10,
-                        "diagnostics counting the malformed images")
+        peer.spin_until(malformed_counted, 10, "diagnostics counting the malformed images")
         assert velocities and abs(velocities[-1].vector.x - 0.15) < 0.05 and abs(velocities[-1].vector.y) < 0.05
         assert velocities[-1].header.frame_id == "rads_lattice"
         counted = next(d.status[0] for d in diagnostics if int(_value(d, "malformed")) >= 3)

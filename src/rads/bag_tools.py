@@ -82,8 +82,10 @@ def joint_series(path: Path, topic: str) -> tuple[list[str], np.ndarray, np.ndar
     """(names, stamps s, positions (n, joints)) of a JointState topic, by header stamp."""
     reader = _open(path)
     names, stamps, rows = None, [], []
+    connections = [c for c in reader.connections if c.topic == topic]
     try:
-        for connection, _t, raw in reader.messages([c for c in reader.connections if c.topic == topic]):
+        # an empty list would mean every topic to rosbags
+        for connection, _t, raw in reader.messages(connections) if connections else ():
             message = reader.deserialize(raw, connection.msgtype)
             if names is None:
                 names = list(message.name)
