@@ -37,11 +37,13 @@ def test_expanded_centre_buckles_and_converges_with_energy_decreasing(pinned_net
     assert shape.heights_mm.min() < -10.0  # the 2 mm of extra pitch per centre cell goes out of plane, down
     # the free coordinates really are in equilibrium: a small random move raises the energy
     rng = np.random.default_rng(1)
-    base = pinned_net.energy(_bump(), shape.positions_mm)
+    base = pinned_net.energy(_bump(), shape.positions_mm, shape.joint_offsets_mm)
     assert base == pytest.approx(shape.energy, rel=1e-12)
     for _ in range(5):
         moved = shape.positions_mm + 1e-3 * rng.standard_normal(shape.positions_mm.shape)
-        assert pinned_net.energy(_bump(), moved) > base  # held nodes stay on the frame
+        bent = shape.joint_offsets_mm + 1e-3 * rng.standard_normal(shape.joint_offsets_mm.shape)
+        assert pinned_net.energy(_bump(), moved, shape.joint_offsets_mm) > base  # held nodes stay on the frame
+        assert pinned_net.energy(_bump(), shape.positions_mm, bent) > base
 
 
 def test_symmetric_scene_gives_a_symmetric_shape():
@@ -84,19 +86,26 @@ def test_clamp_holds_a_cantilever_that_a_pin_lets_hang():
     assert pinned.heights_mm[0, -1] < -140.0  # free to rotate at the pin: it hangs down (4 bars of 37 mm)
 
 
-def test_a_strip_matches_the_row_chain_solver():
-    """A 1 x 11 net between clamps reproduces the independent angle-coordinate chain (SLSQP)."""
+def test_a_strip_matches_the_chain_of_its_cells():
+    """A 1 x 11 net between clamps reproduces the independent angle-coordinate chain (SLSQP) whose
+    segments are its cells: the net's cells are straight and bend at their joints, so its joints
+    are the chain's nodes (the clamped end cells' outer halves fixed at the clamp angles)."""
     pitch = np.full(11, 37.0)
     pitch[1:10] += 4.5
-    lengths = row_lengths_mm(pitch)
     gravity, clamp = 2.6e-5, math.radians(28.0)
-    chain = solve_chain(lengths, 384.0, clamp, 0.0, 0.0, gravity)
     net = NetSolver(1, 11, {"x_min": "clamped", "x_max": "clamped"}, 37.0,
-                    NetParameters(gravity=gravity * lengths.mean(), floor_mm=0.0,
+                    NetParameters(gravity=gravity * row_lengths_mm(pitch).mean(), floor_mm=0.0,
                                   clamp_angles_rad={"x_min": clamp}), end_to_end_mm=384.0)
     shape = net.solve(pitch[None], start_heights_mm=60 * np.sin(np.linspace(0, np.pi, 11))[None])
-    assert np.abs(shape.heights_mm[0] - chain.y_mm).max() < 0.5
-    assert np.abs(shape.positions_mm[0, :, 0] - chain.x_mm).max() < 0.5
+    x0, z0 = pitch[0] / 2 * math.cos(clamp), pitch[0] / 2 * math.sin(clamp)  # the first joint
+    chain = solve_chain(pitch[1:10], 384.0 - pitch[10] / 2 - x0, clamp, 0.0, 0.0, gravity, end_height_mm=-z0)
+    joints = shape.row_joints_mm[0]
+    assert shape.heights_mm.max() > 50.0  # a high arch, far from the flat layout
+    assert np.abs(joints[:, 0] - (chain.x_mm + x0)).max() < 0.1
+    assert np.abs(joints[:, 2] - (chain.y_mm + z0)).max() < 0.1
+    middles = (chain.y_mm[:-1] + chain.y_mm[1:]) / 2 + z0  # a straight cell's centre is its middle
+    assert np.abs(shape.heights_mm[0, 1:-1] - middles).max() < 0.1
+    assert np.all(np.abs(shape.positions_mm[0, :, 1]) < 1e-9)  # nothing pushes the strip sideways
 
 
 def test_failure_to_converge_raises_a_clear_error(pinned_net):
@@ -190,6 +199,12 @@ HARD_CASES = {
     "heavy": NetParameters(gravity=1.0, dead_band_rad=0.0),
     "stiff-heavy-on-a-table": NetParameters(stretch=1e7, gravity=1.0, floor_mm=-5.0, floor_stiffness=1e3),
 }
+
+
+def _public_energy(net, pitch):
+    """The public ``energy()`` of a solver's vector of unknowns (cell centres, then joint offsets)."""
+    n, joints = net.rows * net.cols, net._joint_base + np.arange(net._joint_count)
+    return lambda U: net.energy(pitch, U[: 3 * n].reshape(net.rows, net.cols, 3), U[joints])
 
 
 def _energy_bound(before: float) -> float:

@@ -27,8 +27,11 @@ def test_a_reachable_height_map_is_recovered():
     goal = net_for_scene(scene).solve(pitch_mm(scene, model.cell_angles_rad)).heights_mm
     design = design_servos(scene, lambda _x, _y: goal)
     assert design.rms_mm < 0.5
-    for name, angle in wanted.items():
-        assert design.servo_deg[name] == pytest.approx(angle, abs=1.0)
+    # row1_centre (40 deg) and row1_right (20 deg) leave the cell centres within a mm of where other
+    # angles do (a row takes that much extra length, or lack of it, by rocking its cells at their
+    # joints): only the servos that shape the map are recovered
+    for name in ("row1_left", "row0_centre"):
+        assert design.servo_deg[name] == pytest.approx(wanted[name], abs=1.0)
     lower, upper = scene.expanding_limits_deg(scene.actuator("row1_left"))
     assert all(lower <= angle <= upper for angle in design.servo_deg.values())
 

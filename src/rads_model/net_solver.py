@@ -1,36 +1,51 @@
-"""Quasi-static 3D shape of a lattice as a net of cell-centre nodes (ROS-free, numpy/scipy).
+"""Quasi-static 3D shape of a lattice as a net of rigid cells bending at their joints (ROS-free, numpy/scipy).
 
-Nodes sit at the cell centres of a ``rows x cols`` lattice.  The energy (dimensionless,
-lengths in mm) of node positions X is
+Nodes sit at the cell centres of a ``rows x cols`` lattice; two neighbouring cells meet at a
+joint between their centres.  The unknowns are the node positions and, for every joint, its
+out-of-plane bend, stored as the joint's offset from the chord between the two centres
+(``q = beta * frame pitch / 4``, mm: for two equal half-cells the joint's height above the
+chord for small bends).  The two half-cells of a joint are straight arms of lengths
+``l_u, l_v`` (half of each cell's pitch) meeting at the bend ``beta``, so the chord between
+the centres is ``L(beta) = sqrt(l_u^2 + l_v^2 + 2 l_u l_v cos(beta))``: a joint that bends
+shortens its chord, as a real lattice takes extra length out of the plane by rocking its
+cells at their joints.  The energy (dimensionless, lengths in mm) is
 
-    E = stretch * sum_bars ((|x_b - x_a| - l) / l)^2            bars along rows/columns
-      + shear * stretch * sum_diagonals (same form)            keeps the plane from shearing
-      + sum_bends max(0, |k| - c)^2 / l^2 + band_stiffness * |k|^2 / l^2   (cubic onset just past c)
+    E = stretch * sum_joints ((|x_v - x_u| - L(beta)) / (l_u + l_v))^2       rows and columns
+      + shear * stretch * sum_diagonals ((|x_b - x_a| - l) / l)^2          keeps the plane from shearing
+      + sum_joints f(|beta|) + band_stiffness * beta^2                      the dead band, at the joints
+      + cell_stiffness * sum_cells r^2                                      the cells are rigid
+      + sum_in-plane bends (f(|k|) + band_stiffness * k^2) / l^2           in-plane bends, at the nodes
       + gravity * sum_nodes z
-      + floor_stiffness * sum_nodes min(0, z - floor)^2        only with a floor
+      + floor_stiffness * sum_(nodes, joints) min(0, z - floor)^2           only with a floor
 
-with ``k = x_a - 2 x_m + x_b`` the discrete curvature of three consecutive nodes along a
-row or column and ``c = 2 l sin(dead_band / 2)``: a joint bends freely up to the dead band
-(the paper's phi = arctan(b/t)) and stiffly beyond; ``|k| / l`` is the bend angle for small
-bends, so the bend term is the chain model's f(beta)^2.  ``band_stiffness`` is a small stiffness
-(the skin's) inside the dead band that makes the equilibrium unique.
+with ``f(x) = max(0, x - c)^2`` (a cubic onset over the first ``SMOOTHING * c`` beyond the
+band ``c``): a joint bends freely up to the dead band (the paper's phi = arctan(b/t)) and
+stiffly beyond.  ``r`` is the kink of a cell at its centre along a row (column): the slope of
+its arm on one side minus the slope on the other, each arm's slope being the chord's slope
+in the row's vertical plane plus the arm's angle to the chord in the joint's triangle.  A
+large ``cell_stiffness`` makes the cells straight, so the net bends only at its joints: a
+compressed row can no longer zig-zag node by node for free (its centres stay smooth), it
+rocks its cells at the joints instead.  ``k`` is the in-plane (lateral) component of
+``x_a - 2 x_m + x_b`` over three consecutive nodes, with the band ``2 l sin(dead_band / 2)``.
 
 Boundary conditions per side (x_min: column 0, x_max: last column, y_min: row 0, y_max:
 last row): ``free``; ``pinned`` and ``suspended`` hold the side's nodes at the frame, free to
-rotate; ``clamped`` also holds the tangent across the side at a clamp angle, through fixed
-ghost nodes one bar beyond the side.  The frame is the layout at the reference pitch, with
-the x span set to ``end_to_end_mm`` when the scene gives one.
+rotate; ``clamped`` also holds the side cells' tangent across the side at a clamp angle,
+through fixed ghost nodes one bar beyond the side (a rigid cell term against a fixed arm).
+The frame is the layout at the reference pitch, with the x span set to ``end_to_end_mm``
+when the scene gives one.
 
 The equilibrium is found by Newton's method.  The sparse Hessian fills a pattern built
 once; ``banded.BandedCholesky`` (reverse Cuthill-McKee ordering, LAPACK banded Cholesky)
 factors it and tells whether it is positive definite.  Where it is not (a compressed net
-before it buckles), the step uses its convex part (compressed bars' negative geometric
-stiffness left out) with an adaptive Levenberg shift.  A trust region caps each step, a
-backtracking (Armijo) line search makes every accepted step lower the energy, and a
-factorization is reused while it keeps cutting the force fast.  The solve has converged
-when the largest force on a free coordinate is below ``tolerance``; otherwise
-``NetSolverError`` is raised.  A solve starts from ``previous`` (warm, for streaming) or
-from the flat frame layout lifted by ``start_heights_mm``.
+before it buckles), the step uses its convex part (the negative geometric stiffness of
+compressed bars and the curvature of the nonlinear measures left out) with an adaptive
+Levenberg shift.  A trust region caps each step, a backtracking (Armijo) line search makes
+every accepted step lower the energy, and a factorization is reused while it keeps cutting
+the force fast.  The solve has converged when the largest force on a free coordinate is
+below ``tolerance``; otherwise ``NetSolverError`` is raised.  A solve starts from
+``previous`` (warm, for streaming) or from the flat frame layout lifted by
+``start_heights_mm`` (optionally with ``start_joint_offsets_mm``).
 """
 
 from __future__ import annotations
@@ -55,6 +70,10 @@ REUSE_BELOW = 0.25
 #: After a convex step, retry exact Newton once the largest force has fallen by this factor.
 EXACT_BELOW = 0.5
 HELD = ("pinned", "suspended", "clamped")
+#: After a full Newton step lowers the energy, these multiples of it are tried while they lower it
+#: further (inside the trust region): a net sliding along one of its mechanisms (a row's cells
+#: rocking at their joints) gets there in fewer factorizations.
+EXPAND = (2.0, 4.0)
 
 
 class NetSolverError(RuntimeError):
@@ -73,14 +92,16 @@ class NetParameters:
     floor_mm: Optional[float] = None  # a table under the net, or None
     floor_stiffness: float = 10.0
     clamp_angles_rad: Mapping[str, float] = field(default_factory=dict)  # per clamped side, default 0
+    cell_stiffness: float = 100.0  # a cell's kink at its centre, relative to a joint bent beyond its band
 
     def __post_init__(self):
-        for name in ("dead_band_rad", "stretch", "shear", "band_stiffness", "gravity", "floor_stiffness"):
+        for name in ("dead_band_rad", "stretch", "shear", "band_stiffness", "gravity", "floor_stiffness",
+                     "cell_stiffness"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"NetParameters.{name} must be a finite number >= 0, got {value!r}")
-        if self.stretch <= 0 or self.band_stiffness <= 0:
-            raise ValueError("NetParameters.stretch and .band_stiffness must be > 0")
+        if self.stretch <= 0 or self.band_stiffness <= 0 or self.cell_stiffness <= 0:
+            raise ValueError("NetParameters.stretch, .band_stiffness and .cell_stiffness must be > 0")
         if self.floor_mm is not None and not math.isfinite(self.floor_mm):
             raise ValueError(f"NetParameters.floor_mm must be finite or None, got {self.floor_mm!r}")
         for side, angle in self.clamp_angles_rad.items():
@@ -90,11 +111,14 @@ class NetParameters:
 
 @dataclass(frozen=True)
 class NetShape:
-    positions_mm: np.ndarray  # (rows, cols, 3): x along columns, y along rows, z up
+    positions_mm: np.ndarray  # (rows, cols, 3) cell centres: x along columns, y along rows, z up
     energy: float
     iterations: int
     max_force: float  # largest force left on a free coordinate
     energies: tuple[float, ...]  # energy after each accepted step (non-increasing)
+    joint_offsets_mm: np.ndarray  # per joint (row joints row-major, then column joints): bend x frame pitch / 4
+    row_joints_mm: np.ndarray  # (rows, cols - 1, 3): the joint between cells (r, c) and (r, c + 1)
+    col_joints_mm: np.ndarray  # (rows - 1, cols, 3): the joint between cells (r, c) and (r + 1, c)
 
     @property
     def heights_mm(self) -> np.ndarray:
@@ -102,16 +126,40 @@ class NetShape:
 
 
 class _Rest(NamedTuple):
-    bar_rest: np.ndarray  # mm
-    bar_weight: np.ndarray  # stiffness / rest^2 per bar
-    bend_scale: np.ndarray  # 1 / rest^2 per bend
-    band: np.ndarray  # |k| at the dead band's edge, mm
-    width: np.ndarray  # the cubic onset's width, mm
-    safe_width: np.ndarray  # width, never 0 (no division by zero without a band)
+    arm_u: np.ndarray  # per bar (joints, then ghost bars): the first cell's half pitch, mm
+    arm_v: np.ndarray  # the second cell's
+    chord_weight: np.ndarray  # stretch / (l_u + l_v)^2 per joint
+    diagonal_rest: np.ndarray  # mm
+    diagonal_weight: np.ndarray  # stretch * shear / rest^2
+    lateral_scale: np.ndarray  # 1 / rest^2 per in-plane bend
+    lateral_band: np.ndarray  # |k| at the dead band's edge, mm
+    floor_arm: np.ndarray  # per joint: l_u (the joint seen from the first cell)
 
 
 def _pairs(*groups: np.ndarray) -> np.ndarray:
     return np.stack(groups, axis=1)
+
+
+def _dead_zone(x: np.ndarray, band, width, safe_width):
+    """The band law and its first two derivatives at ``x >= 0``: free up to ``band``, then
+    ``(x - band)^2`` with a cubic onset over ``width`` (C2, so Newton converges at the band edge)."""
+    over = x - band
+    onset = (over > 0) & (over < width)
+    beyond = over >= width
+    value = np.where(beyond, over ** 2 - width * over + width ** 2 / 3, np.where(onset, over ** 3 / (3 * safe_width), 0.0))
+    first = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
+    second = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
+    return value, first, second
+
+
+def _block(dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of every entry of every element's dense block."""
+    k = dofs.shape[1]
+    return np.repeat(dofs, k, axis=1).ravel(), np.tile(dofs, (1, k)).ravel()
+
+
+def _outer(v: np.ndarray) -> np.ndarray:
+    return v[:, :, None] * v[:, None, :]
 
 
 class NetSolver:
@@ -130,6 +178,8 @@ class NetSolver:
                 raise ValueError(f"boundary {side}: {kind!r} is not one of free, pinned, suspended, clamped")
         self.rows, self.cols, self.parameters = rows, cols, parameters
         self._max_step_mm = MAX_STEP_PITCHES * frame_pitch_mm
+        #: bend angle per mm of joint offset
+        self._bend_per_mm = 4.0 / frame_pitch_mm
         self.boundary = {side: boundary.get(side, "free") for side in SIDES}
         n = rows * cols
         index = np.arange(n).reshape(rows, cols)
@@ -140,20 +190,30 @@ class NetSolver:
         frame[:, 0] = np.tile(x, rows)
         frame[:, 1] = np.repeat(y, cols)
 
-        # bars: along rows (x), along columns (y); diagonals for shear
+        # joints along rows (x) and columns (y); diagonals for shear; in-plane bends
         self._row_bars = _pairs(index[:, :-1].ravel(), index[:, 1:].ravel())
         self._col_bars = _pairs(index[:-1, :].ravel(), index[1:, :].ravel())
+        row_joint = np.arange(len(self._row_bars)).reshape(rows, cols - 1)
+        col_joint = len(self._row_bars) + np.arange(len(self._col_bars)).reshape(rows - 1, cols)
         self._diagonals = np.concatenate([_pairs(index[:-1, :-1].ravel(), index[1:, 1:].ravel()),
                                           _pairs(index[:-1, 1:].ravel(), index[1:, :-1].ravel())])
-        bends = [_pairs(index[:, :-2].ravel(), index[:, 1:-1].ravel(), index[:, 2:].ravel()),
-                 _pairs(index[:-2, :].ravel(), index[1:-1, :].ravel(), index[2:, :].ravel())]
+        lateral = [_pairs(index[:, :-2].ravel(), index[:, 1:-1].ravel(), index[:, 2:].ravel()),
+                   _pairs(index[:-2, :].ravel(), index[1:-1, :].ravel(), index[2:, :].ravel())]
+        lateral_axis = [np.full(len(lateral[0]), 1), np.full(len(lateral[1]), 0)]  # rows bend in y, columns in x
+        # a cell's kink along a row: (joint on its low side, joint on its high side)
+        kinks = [_pairs(row_joint[:, :-1].ravel(), row_joint[:, 1:].ravel()),
+                 _pairs(col_joint[:-1, :].ravel(), col_joint[1:, :].ravel())]
+        self._joint_count = len(self._row_bars) + len(self._col_bars)
 
-        # held sides, and for clamped sides fixed ghost nodes one bar beyond the side
+        # held sides, and for clamped sides fixed ghost nodes one bar beyond the side, each with a
+        # fixed straight ghost joint to its side node: the arm the side cell is clamped to
         fixed = np.zeros((n, 3), dtype=bool)
         side_nodes = {"x_min": index[:, 0], "x_max": index[:, -1], "y_min": index[0, :], "y_max": index[-1, :]}
         inner = {"x_min": index[:, 1] if cols > 1 else None, "x_max": index[:, -2] if cols > 1 else None,
                  "y_min": index[1, :] if rows > 1 else None, "y_max": index[-2, :] if rows > 1 else None}
-        ghost_positions, ghost_parents = [], []
+        first_joint = {"x_min": row_joint[:, 0] if cols > 1 else None, "x_max": row_joint[:, -1] if cols > 1 else None,
+                       "y_min": col_joint[0, :] if rows > 1 else None, "y_max": col_joint[-1, :] if rows > 1 else None}
+        ghost_positions, ghost_parents, ghost_bars, ghost_axes = [], [], [], []
         for side, kind in self.boundary.items():
             if kind == "free":
                 continue
@@ -161,43 +221,72 @@ class NetSolver:
             if kind == "clamped" and inner[side] is not None:
                 angle = parameters.clamp_angles_rad.get(side, 0.0)
                 outward = -1.0 if side.endswith("min") else 1.0
+                axis = 0 if side.startswith("x") else 1
                 offset = np.zeros(3)
-                offset[0 if side.startswith("x") else 1] = outward * frame_pitch_mm * math.cos(angle)
+                offset[axis] = outward * frame_pitch_mm * math.cos(angle)
                 offset[2] = outward * frame_pitch_mm * math.sin(angle)  # tangent elevation along +x / +y
                 ids = n + len(ghost_positions) + np.arange(len(side_nodes[side]))
                 ghost_positions.extend(frame[side_nodes[side]] + offset)
                 ghost_parents.extend(side_nodes[side])
-                bends.append(_pairs(ids, side_nodes[side], inner[side]))
+                bars = self._joint_count + len(ghost_bars) + np.arange(len(ids))
+                ghost_bars.extend(_pairs(ids, side_nodes[side]) if outward < 0 else _pairs(side_nodes[side], ids))
+                ghost_axes.extend([axis] * len(ids))
+                lateral.append(_pairs(ids, side_nodes[side], inner[side]))
+                lateral_axis.append(np.full(len(ids), 1 - axis))
+                kinks.append(_pairs(bars, first_joint[side]) if outward < 0 else _pairs(first_joint[side], bars))
         self._held = np.array([index[tuple(cell)] for cell in held_cells], dtype=int)
         fixed[self._held, 2] = True
         self._ghost_parents = np.array(ghost_parents, dtype=int)
         self.node_count = n + len(ghost_parents)
         self.frame_mm = np.vstack([frame, np.reshape(ghost_positions, (-1, 3))])
         fixed = np.vstack([fixed, np.ones((len(ghost_parents), 3), dtype=bool)])
-        self._bends = np.concatenate(bends)
-        self._bars = np.concatenate([self._row_bars, self._col_bars, self._diagonals])
-        self.free = ~fixed.ravel()
-        if not self.free.any():
+
+        # every bar with a joint: the real joints, then the clamps' ghost bars (their joints held straight)
+        self._bars = np.concatenate([self._row_bars, self._col_bars, np.reshape(ghost_bars, (-1, 2))]).astype(int)
+        self._bar_axis = np.concatenate([np.zeros(len(self._row_bars), int), np.ones(len(self._col_bars), int),
+                                         np.array(ghost_axes, dtype=int)])
+        self._lateral = np.concatenate(lateral)
+        self._lateral_axis = np.concatenate(lateral_axis)
+        self._kinks = np.concatenate(kinks).astype(int)
+        self._joint_base = 3 * self.node_count
+        self.size_all = self._joint_base + len(self._bars)
+        # a joint between two held cells (along a held side) stays straight: the frame holds it
+        held_ends = fixed.all(axis=1)[self._bars].all(axis=1)
+        free = np.concatenate([~fixed.ravel(), (np.arange(len(self._bars)) < self._joint_count) & ~held_ends])
+        if not free[: 3 * self.node_count].any():
             raise ValueError("every node is held: nothing to solve")
-        self._free_index = np.flatnonzero(self.free)
+        self.free = free
+        self._free_index = np.flatnonzero(free)
+        self._frame_state = np.concatenate([self.frame_mm.ravel(), np.zeros(len(self._bars))])
         self._build_pattern()
 
     # -- sparse pattern, built once ------------------------------------------------------
     def _build_pattern(self) -> None:
-        """Map every 3x3 block entry of every element to its slot in the free-free CSC data."""
-        rows_list, cols_list = [], []
-        for elements in (self._bars, self._bends):
-            k = elements.shape[1]
-            a = np.repeat(elements, k, axis=1)  # (m, k*k) node of the block row
-            b = np.tile(elements, (1, k))  # (m, k*k) node of the block column
-            r = (3 * a[..., None, None] + np.arange(3)[:, None]).repeat(3, axis=-1)
-            c = (3 * b[..., None, None] + np.arange(3)[None, :]).repeat(3, axis=-2)
-            rows_list.append(r.ravel())
-            cols_list.append(c.ravel())
-        diag = np.arange(3 * self.node_count)
-        rows_all = np.concatenate(rows_list + [diag])
-        cols_all = np.concatenate(cols_list + [diag])
-        reduced = np.full(3 * self.node_count, -1)
+        """Degrees of freedom of every element, and each element block entry's slot in the free-free CSC data."""
+        nodes3 = lambda ids: (3 * ids[:, :, None] + np.arange(3)).reshape(len(ids), 3 * ids.shape[1])  # noqa: E731
+        joints = self._joint_base + np.arange(self._joint_count)
+        u, v = self._bars[: self._joint_count].T
+        self._chord_dofs = np.concatenate([nodes3(self._bars[: self._joint_count]), joints[:, None]], axis=1)
+        self._diagonal_dofs = nodes3(self._diagonals)
+        # in the bar's vertical plane: (horizontal axis, z) of both ends
+        h = self._bar_axis
+        self._plane_dofs = np.stack([3 * self._bars[:, 0] + h, 3 * self._bars[:, 0] + 2,
+                                     3 * self._bars[:, 1] + h, 3 * self._bars[:, 1] + 2], axis=1)
+        low, high = self._kinks.T
+        # a kink: the low bar's (u, v) and the high bar's (u, v) plane coordinates share the cell (v = u)
+        self._kink_dofs = np.concatenate([self._plane_dofs[low], self._plane_dofs[high][:, 2:],
+                                          (self._joint_base + low)[:, None], (self._joint_base + high)[:, None]], axis=1)
+        self._lateral_dofs = 3 * self._lateral + self._lateral_axis[:, None]
+        self._floor_dofs = np.concatenate([self._plane_dofs[: self._joint_count], joints[:, None]], axis=1)
+        with_floor = self.parameters.floor_mm is not None
+        self._blocks = [self._chord_dofs, self._diagonal_dofs, self._kink_dofs, self._lateral_dofs]
+        if with_floor:
+            self._blocks.append(self._floor_dofs)
+        rows_list, cols_list = zip(*(_block(dofs) for dofs in self._blocks))
+        diag = np.arange(self.size_all)
+        rows_all = np.concatenate(list(rows_list) + [diag])
+        cols_all = np.concatenate(list(cols_list) + [diag])
+        reduced = np.full(self.size_all, -1)
         reduced[self._free_index] = np.arange(len(self._free_index))
         keep = (reduced[rows_all] >= 0) & (reduced[cols_all] >= 0)
         self._keep = keep
@@ -208,121 +297,244 @@ class NetSolver:
         self._indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
         self._size = size
         self._banded = BandedCholesky(self._indices, self._indptr, size)
-
-        # gradient scatter: bar ends (a, b), then bend nodes (a, m, b), each with 3 coordinates
-        self._gradient_ids = np.concatenate([(3 * self._bars.T[:, :, None] + np.arange(3)).ravel(),
-                                             (3 * self._bends.T[:, :, None] + np.arange(3)).ravel()])
-        p = self.parameters
-        self._bar_weights = np.concatenate([np.full(len(self._row_bars) + len(self._col_bars), p.stretch),
-                                            np.full(len(self._diagonals), p.stretch * p.shear)])
+        self._gradient_ids = np.concatenate([dofs.ravel() for dofs in self._blocks])
 
     # -- energy, gradient, Hessian -------------------------------------------------------
     def _rest(self, pitch_mm: np.ndarray) -> _Rest:
-        """Per-solve constants from the pitch: rest lengths and the bend band."""
-        bar_rest, bend_rest = self.rest_lengths(pitch_mm)
-        band = 2 * bend_rest * math.sin(self.parameters.dead_band_rad / 2)
-        return _Rest(bar_rest, self._bar_weights / bar_rest ** 2, 1.0 / bend_rest ** 2, band, SMOOTHING * band,
-                     np.maximum(SMOOTHING * band, 1e-300))
-
-    def energy(self, pitch_mm: np.ndarray, positions_mm: np.ndarray) -> float:
-        """The net's energy for a pitch and (rows, cols, 3) node positions (held nodes at the frame)."""
-        X = self.frame_mm.copy()
-        X[: self.rows * self.cols] = np.where(self.free[: 3 * self.rows * self.cols].reshape(-1, 3),
-                                              np.asarray(positions_mm, dtype=float).reshape(-1, 3),
-                                              X[: self.rows * self.cols])
-        return self._terms(X, self._rest(pitch_mm), False)[0]
-
-    def _terms(self, X: np.ndarray, rest: _Rest, hessian: bool):
-        """Energy, gradient and (if ``hessian``) the free-free Hessian's CSC values: the exact
-        Hessian and a function giving its convex part, which leaves out the negative geometric
-        stiffness of compressed bars.
-        """
-        p = self.parameters
-        d = X[self._bars[:, 1]] - X[self._bars[:, 0]]
-        length = np.sqrt(np.einsum("ij,ij->i", d, d))
-        length_safe = np.maximum(length, 1e-12)
-        u = d / length_safe[:, None]
-        stretch = length - rest.bar_rest
-        energy = float(rest.bar_weight @ stretch ** 2)
-        force = (2 * rest.bar_weight * stretch)[:, None] * u  # dE/dx_b
-
-        a, m, b = self._bends.T
-        kappa = X[a] - 2 * X[m] + X[b]
-        norm = np.sqrt(np.einsum("ij,ij->i", kappa, kappa))
-        norm_safe = np.maximum(norm, 1e-12)
-        # (|k| - c)_+^2 with a cubic onset over the first SMOOTHING * c beyond the band: C2, so
-        # Newton converges fast where bends sit at the band edge; flat (no cone) at k = 0
-        over = norm - rest.band
-        width, safe_width = rest.width, rest.safe_width
-        onset = (over > 0) & (over < width)
-        beyond = over >= width
-        bend_energy = np.where(beyond, over ** 2 - width * over + width ** 2 / 3,
-                               np.where(onset, over ** 3 / (3 * safe_width), 0.0))
-        d_energy = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
-        energy += float(rest.bend_scale @ (bend_energy + p.band_stiffness * norm ** 2))
-        g_kappa = (rest.bend_scale * (d_energy / norm_safe + 2 * p.band_stiffness))[:, None] * kappa
-        per_node = np.concatenate([-force, force, g_kappa, -2 * g_kappa, g_kappa]).ravel()
-        gradient = np.bincount(self._gradient_ids, weights=per_node, minlength=3 * self.node_count).reshape(-1, 3)
-
-        z = X[:, 2]
-        energy += p.gravity * float(np.sum(z[: self.rows * self.cols]))
-        gradient[: self.rows * self.cols, 2] += p.gravity
-        below = np.zeros(len(z))
-        if p.floor_mm is not None:
-            below = np.minimum(0.0, z - p.floor_mm)
-            below[self.rows * self.cols:] = 0.0
-            energy += p.floor_stiffness * float(np.sum(below ** 2))
-            gradient[:, 2] += 2 * p.floor_stiffness * below
-        if not hessian:
-            return energy, gradient, None
-
-        eye = np.eye(3)
-        uu = u[:, :, None] * u[:, None, :]
-        tension = 1.0 - rest.bar_rest / length_safe  # < 0 in compression: may make the Hessian indefinite
-        stiffness = 2 * rest.bar_weight[:, None, None]
-        dd_energy = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
-
-        n_hat = kappa / norm_safe[:, None]
-        nn = n_hat[:, :, None] * n_hat[:, None, :]
-        # d_energy / |k| at a straight joint (k = 0) is its limit: 2 without a band (the bend is |k|^2), 0 in one
-        ratio = np.where(norm > 1e-12, d_energy / norm_safe, np.where(rest.band > 0, 0.0, 2.0))
-        h_kappa = rest.bend_scale[:, None, None] * (dd_energy[:, None, None] * nn + 2 * p.band_stiffness * eye
-                                                    + ratio[:, None, None] * (eye - nn))
-        w = np.array([1.0, -2.0, 1.0])
-        bend_blocks = (np.outer(w, w).ravel()[None, :, None, None] * h_kappa[:, None]).ravel()
-        diagonal = np.zeros((self.node_count, 3))
-        diagonal[:, 2] = 2 * p.floor_stiffness * (below < 0)
-
-        def values(t: np.ndarray) -> np.ndarray:
-            k_bar = stiffness * (uu + t[:, None, None] * (eye - uu))
-            bar_blocks = np.stack([k_bar, -k_bar, -k_bar, k_bar], axis=1)  # (aa, ab, ba, bb)
-            entries = np.concatenate([bar_blocks.ravel(), bend_blocks, diagonal.ravel()])[self._keep]
-            return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
-        return energy, gradient, (values(tension), lambda: values(np.maximum(0.0, tension)))
-
-    # -- public --------------------------------------------------------------------------
-    def rest_lengths(self, pitch_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bar and bend rest lengths (mm) from a (rows, cols) per-cell pitch."""
+        """Per-solve constants from the pitch: arm and rest lengths, the in-plane bend band."""
         pitch = np.asarray(pitch_mm, dtype=float)
         if pitch.shape != (self.rows, self.cols) or not np.isfinite(pitch).all() or (pitch <= 0).any():
             raise ValueError(f"pitch_mm must be a finite positive ({self.rows}, {self.cols}) array")
         flat = np.concatenate([pitch.ravel(), pitch.ravel()[self._ghost_parents]])  # a ghost has its edge's pitch
-        pairs = np.concatenate([self._row_bars, self._col_bars])
-        along = (flat[pairs[:, 0]] + flat[pairs[:, 1]]) / 2
+        arm_u, arm_v = flat[self._bars[:, 0]] / 2, flat[self._bars[:, 1]] / 2
+        chord = (arm_u + arm_v)[: self._joint_count]
         nr = len(self._row_bars)
-        row_rest = along[:nr].reshape(self.rows, self.cols - 1)
-        col_rest = along[nr:].reshape(self.rows - 1, self.cols)
+        row_rest = chord[:nr].reshape(self.rows, self.cols - 1)
+        col_rest = chord[nr:].reshape(self.rows - 1, self.cols)
         # both diagonals of a quad: the hypotenuse of its mean side lengths (mirror-symmetric)
         quad = np.hypot((row_rest[:-1] + row_rest[1:]) / 2, (col_rest[:, :-1] + col_rest[:, 1:]) / 2).ravel()
         diagonal = np.concatenate([quad, quad])
-        bar_rest = np.concatenate([along, diagonal])
-        a, m, b = self._bends.T
-        bend_rest = (flat[a] + 2 * flat[m] + flat[b]) / 4
-        return bar_rest, bend_rest
+        p = self.parameters
+        a, m, b = self._lateral.T
+        lateral_rest = (flat[a] + 2 * flat[m] + flat[b]) / 4
+        return _Rest(arm_u, arm_v, p.stretch / chord ** 2, diagonal, p.stretch * p.shear / diagonal ** 2,
+                     1.0 / lateral_rest ** 2, 2 * lateral_rest * math.sin(p.dead_band_rad / 2),
+                     arm_u[: self._joint_count])
 
+    def rest_lengths(self, pitch_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Chord rest lengths of the joints (straight, mm) and of the diagonals, from a (rows, cols) pitch."""
+        rest = self._rest(pitch_mm)
+        return (rest.arm_u + rest.arm_v)[: self._joint_count], rest.diagonal_rest
+
+    def _state(self, positions_mm: np.ndarray, joint_offsets_mm: Optional[np.ndarray] = None) -> np.ndarray:
+        """The unknowns' vector for cell centres (free coordinates; held ones stay on the frame) and joint offsets."""
+        U = self._frame_state.copy()
+        n3 = 3 * self.rows * self.cols
+        U[:n3] = np.where(self.free[:n3], np.asarray(positions_mm, dtype=float).reshape(-1), U[:n3])
+        if joint_offsets_mm is not None:
+            offsets = np.asarray(joint_offsets_mm, dtype=float).reshape(-1)
+            if offsets.shape != (self._joint_count,) or not np.isfinite(offsets).all():
+                raise ValueError(f"joint_offsets_mm must be {self._joint_count} finite offsets")
+            U[self._joint_base: self._joint_base + self._joint_count] = offsets
+        return U
+
+    def energy(self, pitch_mm: np.ndarray, positions_mm: np.ndarray,
+               joint_offsets_mm: Optional[np.ndarray] = None) -> float:
+        """The net's energy for a pitch, (rows, cols, 3) node positions (held nodes at the frame)
+        and the joint offsets (default: every joint straight)."""
+        return self._terms(self._state(positions_mm, joint_offsets_mm), self._rest(pitch_mm), False)[0]
+
+    def _angles(self, U: np.ndarray, rest: _Rest):
+        """Per bar: the chord's slope in its vertical plane with its gradient and Hessian over the
+        plane coordinates (u_h, u_z, v_h, v_z), the bend, and each arm's angle to the chord with
+        its first two derivatives in the bend."""
+        P = U[self._plane_dofs]
+        dh, dz = P[:, 2] - P[:, 0], P[:, 3] - P[:, 1]
+        rho2 = np.maximum(dh * dh + dz * dz, 1e-24)
+        slope = np.arctan2(dz, dh)
+        g = np.stack([-dz, dh], axis=1) / rho2[:, None]  # d slope / d (dh, dz)
+        hxx, hxz = 2 * dh * dz / rho2 ** 2, (dz * dz - dh * dh) / rho2 ** 2
+        hs = np.stack([np.stack([hxx, hxz], 1), np.stack([hxz, -hxx], 1)], 1)  # (bars, 2, 2)
+        beta = self._bend_per_mm * U[self._joint_base:]
+        lu, lv = rest.arm_u, rest.arm_v
+        cos, sin = np.cos(beta), np.sin(beta)
+        chord2 = lu * lu + lv * lv + 2 * lu * lv * cos
+        gamma_u = np.arctan2(lv * sin, lu + lv * cos)  # the first cell's arm, above the chord for beta > 0
+        gamma_v = beta - gamma_u
+        du = (lu * lv * cos + lv * lv) / chord2
+        ddu = lu * lv * sin * (lv * lv - lu * lu) / chord2 ** 2
+        return slope, g, hs, beta, chord2, (gamma_u, du, ddu), (gamma_v, 1.0 - du, -ddu)
+
+    def _terms(self, U: np.ndarray, rest: _Rest, hessian: bool):
+        """Energy, gradient over every unknown and (if ``hessian``) the free-free Hessian's CSC
+        values: the exact Hessian and a function giving its convex part."""
+        p = self.parameters
+        c = self._bend_per_mm
+        J = self._joint_count
+        X = U[: self._joint_base].reshape(-1, 3)
+        slope, g, hs, beta, chord2, (gamma_u, du, ddu), (gamma_v, dv, ddv) = self._angles(U, rest)
+        eye = np.eye(3)
+
+        # joints' chords: w (|d| - L(beta))^2
+        ends = self._bars[:J]
+        d = X[ends[:, 1]] - X[ends[:, 0]]
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        length_safe = np.maximum(length, 1e-12)
+        unit = d / length_safe[:, None]
+        lu, lv = rest.arm_u[:J], rest.arm_v[:J]
+        chord = np.sqrt(chord2[:J])
+        s_b, c_b = np.sin(beta[:J]), np.cos(beta[:J])
+        dL = -lu * lv * s_b / chord
+        ddL = -lu * lv * (c_b * chord2[:J] + lu * lv * s_b ** 2) / chord ** 3
+        e = length - chord
+        w = rest.chord_weight
+        energy = float(w @ e ** 2)
+        grad_e = np.concatenate([-unit, unit, (-c * dL)[:, None]], axis=1)  # (J, 7)
+        grads = [(2 * w * e)[:, None] * grad_e]
+
+        # diagonals
+        dd = X[self._diagonals[:, 1]] - X[self._diagonals[:, 0]]
+        dlen = np.sqrt(np.einsum("ij,ij->i", dd, dd))
+        dlen_safe = np.maximum(dlen, 1e-12)
+        dunit = dd / dlen_safe[:, None]
+        de = dlen - rest.diagonal_rest
+        energy += float(rest.diagonal_weight @ de ** 2)
+        grads.append((2 * rest.diagonal_weight * de)[:, None] * np.concatenate([-dunit, dunit], axis=1))
+
+        # joints' bends, in the dead band
+        band = p.dead_band_rad
+        width = SMOOTHING * band
+        value, first, second = _dead_zone(np.abs(beta[:J]), band, width, max(width, 1e-300))
+        energy += float(np.sum(value) + p.band_stiffness * beta[:J] @ beta[:J])
+        joint_grad = c * (first * np.sign(beta[:J]) + 2 * p.band_stiffness * beta[:J])
+        joint_curv = c * c * (second + 2 * p.band_stiffness)
+
+        # cells' kinks: r = slope_high - slope_low + gamma_v(low) + gamma_u(high)
+        low, high = self._kinks.T
+        K = p.cell_stiffness
+        r = slope[high] - slope[low] + gamma_v[low] + gamma_u[high]
+        energy += float(K * r @ r)
+        g_low, g_high = g[low], g[high]
+        grad_r = np.concatenate([g_low, -g_low - g_high, g_high, (c * dv[low])[:, None], (c * du[high])[:, None]],
+                                axis=1)  # (kinks, 8): low u, shared cell, high v, the two joints
+        grads.append((2 * K * r)[:, None] * grad_r)
+
+        # in-plane bends at the nodes
+        a, m, b = self._lateral.T
+        axis = self._lateral_axis
+        k = X[a, axis] - 2 * X[m, axis] + X[b, axis]
+        lband = rest.lateral_band
+        lwidth = SMOOTHING * lband
+        lvalue, lfirst, lsecond = _dead_zone(np.abs(k), lband, lwidth, np.maximum(lwidth, 1e-300))
+        energy += float(rest.lateral_scale @ (lvalue + p.band_stiffness * k * k))
+        weights = np.array([1.0, -2.0, 1.0])
+        lateral_slope = rest.lateral_scale * (lfirst * np.sign(k) + 2 * p.band_stiffness * k)
+        grads.append(lateral_slope[:, None] * weights)
+
+        # the floor, under the nodes and the joints (a joint's height: z_u + l_u sin(slope + gamma_u))
+        z = X[:, 2]
+        energy += p.gravity * float(np.sum(z[: self.rows * self.cols]))
+        node_grad = np.zeros(self.size_all)
+        node_grad[2: 3 * self.rows * self.cols: 3] = p.gravity
+        node_curv = np.zeros(self.size_all)
+        if p.floor_mm is not None:
+            below = np.minimum(0.0, z - p.floor_mm)
+            below[self.rows * self.cols:] = 0.0
+            energy += p.floor_stiffness * float(below @ below)
+            node_grad[2::3][: self.node_count] += 2 * p.floor_stiffness * below
+            node_curv[2::3][: self.node_count] = 2 * p.floor_stiffness * (below < 0)
+            phi = slope[:J] + gamma_u[:J]
+            arm = rest.floor_arm
+            joint_z = X[ends[:, 0], 2] + arm * np.sin(phi)
+            joint_below = np.minimum(0.0, joint_z - p.floor_mm)
+            energy += p.floor_stiffness * float(joint_below @ joint_below)
+            grad_phi = np.concatenate([-g[:J], g[:J], (c * du[:J])[:, None]], axis=1)  # (J, 5)
+            grad_z = (arm * np.cos(phi))[:, None] * grad_phi
+            grad_z[:, 1] += 1.0
+            grads.append((2 * p.floor_stiffness * joint_below)[:, None] * grad_z)
+        node_grad[self._joint_base: self._joint_base + J] += joint_grad
+        gradient = np.bincount(self._gradient_ids, weights=np.concatenate([gr.ravel() for gr in grads]),
+                               minlength=self.size_all) + node_grad
+        if not hessian:
+            return energy, gradient, None
+
+        # exact blocks, each split into a convex part and the rest
+        uu = _outer(unit)
+        tension = (e / length_safe)[:, None, None] * (eye - uu)  # e * (I - uu) / |d|: < 0 in compression
+        chord_gn = _outer(grad_e)
+        chord_geo = np.zeros((J, 7, 7))
+        chord_geo[:, :3, :3] = chord_geo[:, 3:6, 3:6] = tension
+        chord_geo[:, :3, 3:6] = chord_geo[:, 3:6, :3] = -tension
+        joint_geo = -e * ddL * c * c  # the chord's curvature in the bend: < 0 in compression
+        chord_w = (2 * w)[:, None, None]
+
+        duu = _outer(dunit)
+        dtension = (de / dlen_safe)[:, None, None] * (eye - duu)
+        diag_gn = np.zeros((len(de), 6, 6))
+        diag_gn[:, :3, :3] = diag_gn[:, 3:, 3:] = duu
+        diag_gn[:, :3, 3:] = diag_gn[:, 3:, :3] = -duu
+        diag_geo = np.zeros_like(diag_gn)
+        diag_geo[:, :3, :3] = diag_geo[:, 3:, 3:] = dtension
+        diag_geo[:, :3, 3:] = diag_geo[:, 3:, :3] = -dtension
+        diag_w = (2 * rest.diagonal_weight)[:, None, None]
+
+        kink_gn = 2 * K * _outer(grad_r)
+        hr = np.zeros((len(r), 8, 8))
+        hl, hh = hs[low], hs[high]
+        hr[:, 0:2, 0:2] -= hl  # - slope_low over (low u, cell)
+        hr[:, 0:2, 2:4] += hl
+        hr[:, 2:4, 0:2] += hl
+        hr[:, 2:4, 2:4] -= hl
+        hr[:, 2:4, 2:4] += hh  # + slope_high over (cell, high v)
+        hr[:, 2:4, 4:6] -= hh
+        hr[:, 4:6, 2:4] -= hh
+        hr[:, 4:6, 4:6] += hh
+        hr[:, 6, 6] = c * c * ddv[low]
+        hr[:, 7, 7] = c * c * ddu[high]
+        kink_rest = (2 * K * r)[:, None, None] * hr
+
+        lateral_blocks = (rest.lateral_scale * (lsecond + 2 * p.band_stiffness))[:, None, None] * np.outer(weights, weights)
+        diagonal = node_curv.copy()
+        diagonal[self._joint_base: self._joint_base + J] += joint_curv
+
+        floor_gn = floor_rest = None
+        if p.floor_mm is not None:
+            touching = (2 * p.floor_stiffness * (joint_below < 0))[:, None, None]
+            floor_gn = touching * _outer(grad_z)
+            hphi = np.zeros((J, 5, 5))
+            hj = hs[:J]
+            hphi[:, 0:2, 0:2] = hj
+            hphi[:, 2:4, 2:4] = hj
+            hphi[:, 0:2, 2:4] = -hj
+            hphi[:, 2:4, 0:2] = -hj
+            hphi[:, 4, 4] = c * c * ddu[:J]
+            floor_rest = (2 * p.floor_stiffness * joint_below * arm)[:, None, None] * (
+                np.cos(phi)[:, None, None] * hphi - np.sin(phi)[:, None, None] * _outer(grad_phi))
+
+        def values(convex: bool) -> np.ndarray:
+            if convex:  # the compressed bars' geometric stiffness and the measures' curvature left out
+                chord_block = chord_gn + chord_geo * (e > 0)[:, None, None]
+                chord_block[:, 6, 6] += np.maximum(joint_geo, 0.0)
+                diag_block = diag_gn + diag_geo * (de > 0)[:, None, None]
+                blocks = [chord_w * chord_block, diag_w * diag_block, kink_gn, lateral_blocks]
+                if floor_gn is not None:
+                    blocks.append(floor_gn)
+            else:
+                chord_block = chord_gn + chord_geo
+                chord_block[:, 6, 6] += joint_geo
+                blocks = [chord_w * chord_block, diag_w * (diag_gn + diag_geo), kink_gn + kink_rest,
+                          lateral_blocks]
+                if floor_gn is not None:
+                    blocks.append(floor_gn + floor_rest)
+            entries = np.concatenate([blk.ravel() for blk in blocks] + [diagonal])[self._keep]
+            return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
+        return energy, gradient, (values(False), lambda: values(True))
+
+    # -- public --------------------------------------------------------------------------
     def solve(self, pitch_mm: np.ndarray, previous: Optional[NetShape] = None,
               start_heights_mm: Optional[np.ndarray] = None, held_heights_mm: Optional[np.ndarray] = None,
-              tolerance: float = 1e-8, max_iterations: int = 200) -> NetShape:
+              tolerance: float = 1e-8, max_iterations: int = 200,
+              start_joint_offsets_mm: Optional[np.ndarray] = None) -> NetShape:
         """Equilibrium for a per-cell pitch (rows, cols) in mm; see the module docstring.
 
         ``held_heights_mm``: one height per held cell (default 0).
@@ -330,47 +542,48 @@ class NetSolver:
         if not (math.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
         rest = self._rest(pitch_mm)
-        X = self.frame_mm.copy()
+        n = self.rows * self.cols
         if previous is not None:
             if previous.positions_mm.shape != (self.rows, self.cols, 3):
                 raise ValueError("previous shape belongs to another net")
-            X[: self.rows * self.cols] = np.where(self.free[: 3 * self.rows * self.cols].reshape(-1, 3),
-                                                  previous.positions_mm.reshape(-1, 3), X[: self.rows * self.cols])
-        elif start_heights_mm is not None:
-            lift = np.asarray(start_heights_mm, dtype=float).reshape(-1)
-            if lift.shape != (self.rows * self.cols,) or not np.isfinite(lift).all():
-                raise ValueError(f"start_heights_mm must be a finite ({self.rows}, {self.cols}) array")
-            X[: self.rows * self.cols, 2] += np.where(self.free.reshape(-1, 3)[: self.rows * self.cols, 2], lift, 0.0)
+            U = self._state(previous.positions_mm, previous.joint_offsets_mm)
+        else:
+            U = self._state(self.frame_mm[:n], start_joint_offsets_mm)
+            if start_heights_mm is not None:
+                lift = np.asarray(start_heights_mm, dtype=float).reshape(-1)
+                if lift.shape != (n,) or not np.isfinite(lift).all():
+                    raise ValueError(f"start_heights_mm must be a finite ({self.rows}, {self.cols}) array")
+                U[2: 3 * n: 3] += np.where(self.free[2: 3 * n: 3], lift, 0.0)
         if held_heights_mm is not None:
             held = np.asarray(held_heights_mm, dtype=float).reshape(-1)
             if held.shape != self._held.shape or not np.isfinite(held).all():
                 raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
-            X[self._held, 2] = held
+            U[3 * self._held + 2] = held
         free = self._free_index
-        energy, gradient, _ = self._terms(X, rest, False)
+        energy, gradient, _ = self._terms(U, rest, False)
         energies = [energy]
         try_exact, previous_force = True, math.inf
         reuse = None  # the last positive definite factorization, kept while it keeps converging fast
         shift = 1e-9
         for iteration in range(max_iterations + 1):
-            g = gradient.ravel()[free]
+            g = gradient[free]
             max_force = float(np.abs(g).max())
             if not math.isfinite(max_force):
                 raise NetSolverError(f"non-finite forces after {iteration} iterations")
             if max_force <= tolerance:
-                return self._shape(X, energy, iteration, max_force, energies)
+                return self._shape(U, rest, energy, iteration, max_force, energies)
             if iteration == max_iterations:
                 break
             if reuse is not None and max_force > REUSE_BELOW * previous_force:
                 reuse = None  # the old factorization no longer converges fast enough
-            accepted = self._line_search(X, reuse(-g), g, energy, rest, halvings=2) if reuse else None
+            accepted = self._line_search(U, reuse(-g), g, energy, rest, halvings=2) if reuse else None
             if accepted is None:
                 reuse = None
-                hessian, convex_part = self._terms(X, rest, True)[2]
+                hessian, convex_part = self._terms(U, rest, True)[2]
                 if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
                     solve = self._banded.factor(hessian)
                     if solve is not None:
-                        accepted = self._line_search(X, solve(-g), g, energy, rest)
+                        accepted = self._line_search(U, solve(-g), g, energy, rest)
                         reuse = solve if accepted is not None else None
                 if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
                     convex = convex_part()
@@ -381,37 +594,70 @@ class NetSolver:
                                                  f"(largest force {max_force:.3g})")
                         solve = self._banded.factor(convex, shift * scale)
                         if solve is not None:
-                            accepted = self._line_search(X, solve(-g), g, energy, rest)
+                            accepted = self._line_search(U, solve(-g), g, energy, rest)
                         shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
                     try_exact = max_force < EXACT_BELOW * previous_force
                 else:
                     try_exact = True
             previous_force = max_force
-            X, energy, gradient = accepted
+            U, energy, gradient = accepted
             energies.append(energy)
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
 
-    def _line_search(self, X, step, g, energy, rest: _Rest, halvings: int = 30):
-        """(positions, energy, gradient) after a step along ``step`` that lowers the energy, or None."""
+    def _line_search(self, U, step, g, energy, rest: _Rest, halvings: int = 30):
+        """(unknowns, energy, gradient) after a step along ``step`` that lowers the energy, or None."""
         longest = float(np.abs(step).max()) if np.isfinite(step).all() else math.inf
-        if longest > self._max_step_mm:  # trust region: no node moves more than a fraction of a cell per step
+        if longest > self._max_step_mm:  # trust region: nothing moves more than a fraction of a cell per step
             step = step * (self._max_step_mm / longest)
         slope = float(step @ g)
         if not (np.isfinite(step).all() and slope < 0):
             return None
         t = 1.0
         for _ in range(halvings + 1):
-            trial = X.copy()
-            trial.ravel()[self._free_index] += t * step
+            trial = U.copy()
+            trial[self._free_index] += t * step
             trial_energy, trial_gradient, _ = self._terms(trial, rest, False)
             # Armijo sufficient decrease, with room for round-off once the forces are tiny
             if math.isfinite(trial_energy) and trial_energy <= energy + 1e-4 * t * slope + ROUNDOFF * abs(energy):
+                if t == 1.0 and halvings > 2:  # a fresh Newton step: see whether a longer one lowers E further
+                    best = (trial, trial_energy, trial_gradient)
+                    for grow in EXPAND:
+                        if grow * float(np.abs(step).max()) > self._max_step_mm:
+                            break
+                        far = U.copy()
+                        far[self._free_index] += grow * step
+                        far_energy, far_gradient, _ = self._terms(far, rest, False)
+                        if not (math.isfinite(far_energy) and far_energy < best[1]):
+                            break
+                        best = (far, far_energy, far_gradient)
+                    return best
                 return trial, trial_energy, trial_gradient
             t *= 0.5
         return None
 
-    def _shape(self, X, energy, iterations, max_force, energies) -> NetShape:
-        positions = X[: self.rows * self.cols].reshape(self.rows, self.cols, 3).copy()
-        return NetShape(positions, float(energy), iterations, max_force, tuple(energies))
+    def joints_mm(self, U: np.ndarray, rest: _Rest) -> np.ndarray:
+        """(joints, 3) joint positions: the first cell's arm from its centre, in the bar's vertical plane."""
+        J = self._joint_count
+        X = U[: self._joint_base].reshape(-1, 3)
+        slope, _g, _hs, _beta, _chord2, (gamma_u, _du, _ddu), _v = self._angles(U, rest)
+        phi = (slope + gamma_u)[:J]
+        u, v = self._bars[:J].T
+        axis = self._bar_axis[:J]
+        arm = rest.arm_u[:J]
+        joints = X[u] + (arm / (rest.arm_u + rest.arm_v)[:J])[:, None] * (X[v] - X[u])  # the lateral coordinate
+        rows_ = np.arange(J)
+        joints[rows_, axis] = X[u, axis] + arm * np.cos(phi)
+        joints[:, 2] = X[u, 2] + arm * np.sin(phi)
+        return joints
+
+    def _shape(self, U, rest, energy, iterations, max_force, energies) -> NetShape:
+        n = self.rows * self.cols
+        positions = U[: 3 * n].reshape(self.rows, self.cols, 3).copy()
+        offsets = U[self._joint_base: self._joint_base + self._joint_count].copy()
+        joints = self.joints_mm(U, rest)
+        nr = len(self._row_bars)
+        return NetShape(positions, float(energy), iterations, max_force, tuple(energies), offsets,
+                        joints[:nr].reshape(self.rows, self.cols - 1, 3),
+                        joints[nr:].reshape(self.rows - 1, self.cols, 3))
 
