@@ -128,9 +128,8 @@ class NetShape:
 class _Rest(NamedTuple):
     arm_u: np.ndarray  # per bar (joints, then ghost bars): the first cell's half pitch, mm
     arm_v: np.ndarray  # the second cell's
-    chord_weight: np.ndarray  # stretch / (l_u + l_v)^2 per joint
     diagonal_rest: np.ndarray  # mm
-    diagonal_weight: np.ndarray  # stretch * shear / rest^2
+    bar_weight: np.ndarray  # per joint's chord stretch / (l_u + l_v)^2, then per diagonal stretch * shear / rest^2
     lateral_scale: np.ndarray  # 1 / rest^2 per in-plane bend
     lateral_band: np.ndarray  # |k| at the dead band's edge, mm
     floor_arm: np.ndarray  # per joint: l_u (the joint seen from the first cell)
@@ -140,26 +139,32 @@ def _pairs(*groups: np.ndarray) -> np.ndarray:
     return np.stack(groups, axis=1)
 
 
-def _dead_zone(x: np.ndarray, band, width, safe_width):
+def _dead_zone(x: np.ndarray, band, width):
     """The band law and its first two derivatives at ``x >= 0``: free up to ``band``, then
-    ``(x - band)^2`` with a cubic onset over ``width`` (C2, so Newton converges at the band edge)."""
-    over = x - band
-    onset = (over > 0) & (over < width)
-    beyond = over >= width
-    value = np.where(beyond, over ** 2 - width * over + width ** 2 / 3, np.where(onset, over ** 3 / (3 * safe_width), 0.0))
-    first = np.where(beyond, 2 * over - width, np.where(onset, over ** 2 / safe_width, 0.0))
-    second = np.where(beyond, 2.0, np.where(onset, 2 * over / safe_width, 0.0))
+    ``(x - band)^2`` with a cubic onset over ``width`` (C2, so Newton converges at the band edge);
+    without a band, ``x^2``."""
+    over = np.maximum(x - band, 0.0)
+    smooth = np.asarray(width) > 0
+    safe = np.where(smooth, width, 1.0)
+    m = np.where(smooth, np.minimum(over, width), 0.0)
+    value = m ** 3 / (3 * safe) + (over - m) * over
+    first = m * m / safe + 2 * (over - m)
+    second = np.where(smooth, 2 * m / safe, 2.0)
     return value, first, second
 
 
-def _block(dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column indices of every entry of every element's dense block."""
-    k = dofs.shape[1]
-    return np.repeat(dofs, k, axis=1).ravel(), np.tile(dofs, (1, k)).ravel()
+_EYE = np.eye(3)
+_PAIR = np.array([[1.0, -1.0], [-1.0, 1.0]])  # a bar's two ends
+_KINK_LOW = np.array([[1.0, -1.0, 0.0], [-1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])  # (low u, cell, high v)
+_KINK_HIGH = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, -1.0], [0.0, -1.0, 1.0]])
+_LATERAL = np.array([1.0, -2.0, 1.0])
+_LATERAL_OUTER = np.outer(_LATERAL, _LATERAL).ravel()
 
 
-def _outer(v: np.ndarray) -> np.ndarray:
-    return v[:, :, None] * v[:, None, :]
+def _block(rows: np.ndarray, cols: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of every entry of every element's dense block (row-major)."""
+    cols = rows if cols is None else cols
+    return np.repeat(rows, cols.shape[1], axis=1).ravel(), np.tile(cols, (1, rows.shape[1])).ravel()
 
 
 class NetSolver:
@@ -263,29 +268,34 @@ class NetSolver:
     # -- sparse pattern, built once ------------------------------------------------------
     def _build_pattern(self) -> None:
         """Degrees of freedom of every element, and each element block entry's slot in the free-free CSC data."""
-        nodes3 = lambda ids: (3 * ids[:, :, None] + np.arange(3)).reshape(len(ids), 3 * ids.shape[1])  # noqa: E731
-        joints = self._joint_base + np.arange(self._joint_count)
-        u, v = self._bars[: self._joint_count].T
-        self._chord_dofs = np.concatenate([nodes3(self._bars[: self._joint_count]), joints[:, None]], axis=1)
-        self._diagonal_dofs = nodes3(self._diagonals)
+        def nodes3(ids):
+            return (3 * ids[:, :, None] + np.arange(3)).reshape(len(ids), 3 * ids.shape[1])
+        J = self._joint_count
+        joints = (self._joint_base + np.arange(J))[:, None]
+        self._bar_ends = np.concatenate([self._bars[:J], self._diagonals]).astype(int)
+        bar_dofs = nodes3(self._bar_ends)
         # in the bar's vertical plane: (horizontal axis, z) of both ends
         h = self._bar_axis
         self._plane_dofs = np.stack([3 * self._bars[:, 0] + h, 3 * self._bars[:, 0] + 2,
                                      3 * self._bars[:, 1] + h, 3 * self._bars[:, 1] + 2], axis=1)
         low, high = self._kinks.T
-        # a kink: the low bar's (u, v) and the high bar's (u, v) plane coordinates share the cell (v = u)
-        self._kink_dofs = np.concatenate([self._plane_dofs[low], self._plane_dofs[high][:, 2:],
-                                          (self._joint_base + low)[:, None], (self._joint_base + high)[:, None]], axis=1)
+        # a kink: the low bar's (u, v) and the high bar's v plane coordinates (the cell is low's v and high's u)
+        kink_dofs = np.concatenate([self._plane_dofs[low], self._plane_dofs[high][:, 2:],
+                                    (self._joint_base + low)[:, None], (self._joint_base + high)[:, None]], axis=1)
         self._lateral_dofs = 3 * self._lateral + self._lateral_axis[:, None]
-        self._floor_dofs = np.concatenate([self._plane_dofs[: self._joint_count], joints[:, None]], axis=1)
-        with_floor = self.parameters.floor_mm is not None
-        self._blocks = [self._chord_dofs, self._diagonal_dofs, self._kink_dofs, self._lateral_dofs]
-        if with_floor:
-            self._blocks.append(self._floor_dofs)
-        rows_list, cols_list = zip(*(_block(dofs) for dofs in self._blocks))
+        floor_dofs = np.concatenate([self._plane_dofs[:J], joints], axis=1)
+        chord_dofs = bar_dofs[:J]
+        # blocks in the order _terms fills them: bars, chord-joint couplings (both ways), kinks,
+        # in-plane bends, the floor under the joints; then the diagonal
+        blocks = [_block(bar_dofs), _block(chord_dofs, joints), _block(joints, chord_dofs), _block(kink_dofs),
+                  _block(self._lateral_dofs)]
+        gradient_blocks = [bar_dofs, kink_dofs, self._lateral_dofs]
+        if self.parameters.floor_mm is not None:
+            blocks.append(_block(floor_dofs))
+            gradient_blocks.append(floor_dofs)
         diag = np.arange(self.size_all)
-        rows_all = np.concatenate(list(rows_list) + [diag])
-        cols_all = np.concatenate(list(cols_list) + [diag])
+        rows_all = np.concatenate([r for r, _ in blocks] + [diag])
+        cols_all = np.concatenate([c for _, c in blocks] + [diag])
         reduced = np.full(self.size_all, -1)
         reduced[self._free_index] = np.arange(len(self._free_index))
         keep = (reduced[rows_all] >= 0) & (reduced[cols_all] >= 0)
@@ -297,7 +307,7 @@ class NetSolver:
         self._indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
         self._size = size
         self._banded = BandedCholesky(self._indices, self._indptr, size)
-        self._gradient_ids = np.concatenate([dofs.ravel() for dofs in self._blocks])
+        self._gradient_ids = np.concatenate([dofs.ravel() for dofs in gradient_blocks])
 
     # -- energy, gradient, Hessian -------------------------------------------------------
     def _rest(self, pitch_mm: np.ndarray) -> _Rest:
@@ -317,7 +327,7 @@ class NetSolver:
         p = self.parameters
         a, m, b = self._lateral.T
         lateral_rest = (flat[a] + 2 * flat[m] + flat[b]) / 4
-        return _Rest(arm_u, arm_v, p.stretch / chord ** 2, diagonal, p.stretch * p.shear / diagonal ** 2,
+        return _Rest(arm_u, arm_v, diagonal, np.concatenate([p.stretch / chord ** 2, p.stretch * p.shear / diagonal ** 2]),
                      1.0 / lateral_rest ** 2, 2 * lateral_rest * math.sin(p.dead_band_rad / 2),
                      arm_u[: self._joint_count])
 
@@ -345,190 +355,152 @@ class NetSolver:
         return self._terms(self._state(positions_mm, joint_offsets_mm), self._rest(pitch_mm), False)[0]
 
     def _angles(self, U: np.ndarray, rest: _Rest):
-        """Per bar: the chord's slope in its vertical plane with its gradient and Hessian over the
-        plane coordinates (u_h, u_z, v_h, v_z), the bend, and each arm's angle to the chord with
-        its first two derivatives in the bend."""
+        """Per bar: the chord's slope in its vertical plane with its gradient over the plane
+        coordinates (u_h, u_z, v_h, v_z) (and the pieces of its Hessian), the bend, and each arm's
+        angle to the chord with its first two derivatives in the bend."""
         P = U[self._plane_dofs]
         dh, dz = P[:, 2] - P[:, 0], P[:, 3] - P[:, 1]
         rho2 = np.maximum(dh * dh + dz * dz, 1e-24)
         slope = np.arctan2(dz, dh)
         g = np.stack([-dz, dh], axis=1) / rho2[:, None]  # d slope / d (dh, dz)
-        hxx, hxz = 2 * dh * dz / rho2 ** 2, (dz * dz - dh * dh) / rho2 ** 2
-        hs = np.stack([np.stack([hxx, hxz], 1), np.stack([hxz, -hxx], 1)], 1)  # (bars, 2, 2)
         beta = self._bend_per_mm * U[self._joint_base:]
         lu, lv = rest.arm_u, rest.arm_v
         cos, sin = np.cos(beta), np.sin(beta)
         chord2 = lu * lu + lv * lv + 2 * lu * lv * cos
         gamma_u = np.arctan2(lv * sin, lu + lv * cos)  # the first cell's arm, above the chord for beta > 0
-        gamma_v = beta - gamma_u
         du = (lu * lv * cos + lv * lv) / chord2
         ddu = lu * lv * sin * (lv * lv - lu * lu) / chord2 ** 2
-        return slope, g, hs, beta, chord2, (gamma_u, du, ddu), (gamma_v, 1.0 - du, -ddu)
+        return slope, g, (dh, dz, rho2), beta, (cos, sin, chord2), gamma_u, du, ddu
 
     def _terms(self, U: np.ndarray, rest: _Rest, hessian: bool):
-        """Energy, gradient over every unknown and (if ``hessian``) the free-free Hessian's CSC
-        values: the exact Hessian and a function giving its convex part."""
+        """Energy, gradient over every unknown, and the free-free Hessian's CSC values: with
+        ``hessian`` the pair (exact Hessian, function giving its convex part), else a function
+        giving that pair later (from this evaluation's intermediate results)."""
         p = self.parameters
         c = self._bend_per_mm
-        J = self._joint_count
-        X = U[: self._joint_base].reshape(-1, 3)
-        slope, g, hs, beta, chord2, (gamma_u, du, ddu), (gamma_v, dv, ddv) = self._angles(U, rest)
-        eye = np.eye(3)
+        J, jb = self._joint_count, self._joint_base
+        X = U[:jb].reshape(-1, 3)
+        slope, g, plane, beta, (cos, sin, chord2), gamma_u, du, ddu = self._angles(U, rest)
+        gradient = np.zeros(self.size_all)
+        joint_grad = gradient[jb: jb + J]  # a view: the joints' own terms add into it
 
-        # joints' chords: w (|d| - L(beta))^2
-        ends = self._bars[:J]
+        # bars: the joints' chords w (|d| - L(beta))^2, then the diagonals w (|d| - l)^2
+        ends = self._bar_ends
         d = X[ends[:, 1]] - X[ends[:, 0]]
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         length_safe = np.maximum(length, 1e-12)
         unit = d / length_safe[:, None]
         lu, lv = rest.arm_u[:J], rest.arm_v[:J]
         chord = np.sqrt(chord2[:J])
-        s_b, c_b = np.sin(beta[:J]), np.cos(beta[:J])
-        dL = -lu * lv * s_b / chord
-        ddL = -lu * lv * (c_b * chord2[:J] + lu * lv * s_b ** 2) / chord ** 3
-        e = length - chord
-        w = rest.chord_weight
-        energy = float(w @ e ** 2)
-        grad_e = np.concatenate([-unit, unit, (-c * dL)[:, None]], axis=1)  # (J, 7)
-        grads = [(2 * w * e)[:, None] * grad_e]
-
-        # diagonals
-        dd = X[self._diagonals[:, 1]] - X[self._diagonals[:, 0]]
-        dlen = np.sqrt(np.einsum("ij,ij->i", dd, dd))
-        dlen_safe = np.maximum(dlen, 1e-12)
-        dunit = dd / dlen_safe[:, None]
-        de = dlen - rest.diagonal_rest
-        energy += float(rest.diagonal_weight @ de ** 2)
-        grads.append((2 * rest.diagonal_weight * de)[:, None] * np.concatenate([-dunit, dunit], axis=1))
+        luv = lu * lv
+        dL = -luv * sin[:J] / chord
+        ddL = -luv * (cos[:J] * chord2[:J] + luv * sin[:J] ** 2) / chord ** 3
+        e = length - np.concatenate([chord, rest.diagonal_rest])
+        w = rest.bar_weight
+        energy = float(w @ (e * e))
+        force = 2 * w * e
+        grads = [(force[:, None] * np.concatenate([-unit, unit], axis=1)).ravel()]
+        joint_grad -= force[:J] * c * dL
 
         # joints' bends, in the dead band
+        bj = beta[:J]
         band = p.dead_band_rad
-        width = SMOOTHING * band
-        value, first, second = _dead_zone(np.abs(beta[:J]), band, width, max(width, 1e-300))
-        energy += float(np.sum(value) + p.band_stiffness * beta[:J] @ beta[:J])
-        joint_grad = c * (first * np.sign(beta[:J]) + 2 * p.band_stiffness * beta[:J])
-        joint_curv = c * c * (second + 2 * p.band_stiffness)
+        value, first, second = _dead_zone(np.abs(bj), band, SMOOTHING * band)
+        energy += float(np.sum(value) + p.band_stiffness * (bj @ bj))
+        joint_grad += c * (first * np.sign(bj) + 2 * p.band_stiffness * bj)
 
-        # cells' kinks: r = slope_high - slope_low + gamma_v(low) + gamma_u(high)
+        # cells' kinks: r = slope_high - slope_low + gamma_v(low) + gamma_u(high), gamma_v = beta - gamma_u
         low, high = self._kinks.T
         K = p.cell_stiffness
-        r = slope[high] - slope[low] + gamma_v[low] + gamma_u[high]
-        energy += float(K * r @ r)
+        r = slope[high] - slope[low] + beta[low] - gamma_u[low] + gamma_u[high]
+        energy += float(K * (r @ r))
         g_low, g_high = g[low], g[high]
-        grad_r = np.concatenate([g_low, -g_low - g_high, g_high, (c * dv[low])[:, None], (c * du[high])[:, None]],
-                                axis=1)  # (kinks, 8): low u, shared cell, high v, the two joints
-        grads.append((2 * K * r)[:, None] * grad_r)
+        grad_r = np.concatenate([g_low, -g_low - g_high, g_high, (c * (1.0 - du[low]))[:, None],
+                                 (c * du[high])[:, None]], axis=1)  # (kinks, 8): low u, shared cell, high v, joints
+        grads.append(((2 * K) * r[:, None] * grad_r).ravel())
 
         # in-plane bends at the nodes
-        a, m, b = self._lateral.T
-        axis = self._lateral_axis
-        k = X[a, axis] - 2 * X[m, axis] + X[b, axis]
+        k = U[self._lateral_dofs] @ _LATERAL
         lband = rest.lateral_band
-        lwidth = SMOOTHING * lband
-        lvalue, lfirst, lsecond = _dead_zone(np.abs(k), lband, lwidth, np.maximum(lwidth, 1e-300))
+        lvalue, lfirst, lsecond = _dead_zone(np.abs(k), lband, SMOOTHING * lband)
         energy += float(rest.lateral_scale @ (lvalue + p.band_stiffness * k * k))
-        weights = np.array([1.0, -2.0, 1.0])
-        lateral_slope = rest.lateral_scale * (lfirst * np.sign(k) + 2 * p.band_stiffness * k)
-        grads.append(lateral_slope[:, None] * weights)
+        grads.append((np.outer(rest.lateral_scale * (lfirst * np.sign(k) + 2 * p.band_stiffness * k), _LATERAL)).ravel())
 
-        # the floor, under the nodes and the joints (a joint's height: z_u + l_u sin(slope + gamma_u))
-        z = X[:, 2]
-        energy += p.gravity * float(np.sum(z[: self.rows * self.cols]))
-        node_grad = np.zeros(self.size_all)
-        node_grad[2: 3 * self.rows * self.cols: 3] = p.gravity
-        node_curv = np.zeros(self.size_all)
+        # gravity; the floor, under the nodes and the joints (a joint's height: z_u + l_u sin(slope + gamma_u))
+        n = self.rows * self.cols
+        z = U[2: 3 * self.node_count: 3]
+        energy += p.gravity * float(np.sum(z[:n]))
+        gradient[2: 3 * n: 3] += p.gravity
         if p.floor_mm is not None:
             below = np.minimum(0.0, z - p.floor_mm)
-            below[self.rows * self.cols:] = 0.0
+            below[n:] = 0.0
             energy += p.floor_stiffness * float(below @ below)
-            node_grad[2::3][: self.node_count] += 2 * p.floor_stiffness * below
-            node_curv[2::3][: self.node_count] = 2 * p.floor_stiffness * (below < 0)
+            gradient[2: 3 * self.node_count: 3] += 2 * p.floor_stiffness * below
             phi = slope[:J] + gamma_u[:J]
             arm = rest.floor_arm
-            joint_z = X[ends[:, 0], 2] + arm * np.sin(phi)
-            joint_below = np.minimum(0.0, joint_z - p.floor_mm)
+            joint_below = np.minimum(0.0, X[ends[:J, 0], 2] + arm * np.sin(phi) - p.floor_mm)
             energy += p.floor_stiffness * float(joint_below @ joint_below)
             grad_phi = np.concatenate([-g[:J], g[:J], (c * du[:J])[:, None]], axis=1)  # (J, 5)
             grad_z = (arm * np.cos(phi))[:, None] * grad_phi
             grad_z[:, 1] += 1.0
-            grads.append((2 * p.floor_stiffness * joint_below)[:, None] * grad_z)
-        node_grad[self._joint_base: self._joint_base + J] += joint_grad
-        gradient = np.bincount(self._gradient_ids, weights=np.concatenate([gr.ravel() for gr in grads]),
-                               minlength=self.size_all) + node_grad
-        if not hessian:
-            return energy, gradient, None
+            grads.append(((2 * p.floor_stiffness * joint_below)[:, None] * grad_z).ravel())
+        gradient += np.bincount(self._gradient_ids, weights=np.concatenate(grads), minlength=self.size_all)
 
-        # exact blocks, each split into a convex part and the rest
-        uu = _outer(unit)
-        tension = (e / length_safe)[:, None, None] * (eye - uu)  # e * (I - uu) / |d|: < 0 in compression
-        chord_gn = _outer(grad_e)
-        chord_geo = np.zeros((J, 7, 7))
-        chord_geo[:, :3, :3] = chord_geo[:, 3:6, 3:6] = tension
-        chord_geo[:, :3, 3:6] = chord_geo[:, 3:6, :3] = -tension
-        joint_geo = -e * ddL * c * c  # the chord's curvature in the bend: < 0 in compression
-        chord_w = (2 * w)[:, None, None]
+        def later():
+            """The Hessian: exact blocks, each with its convex part (negative geometric stiffness of
+            compressed bars and the nonlinear measures' curvature left out)."""
+            uu = unit[:, :, None] * unit[:, None, :]
+            geometric = (e / length_safe)[:, None, None] * (_EYE - uu)  # e (I - uu) / |d|: < 0 in compression
+            compressed = e < 0
 
-        duu = _outer(dunit)
-        dtension = (de / dlen_safe)[:, None, None] * (eye - duu)
-        diag_gn = np.zeros((len(de), 6, 6))
-        diag_gn[:, :3, :3] = diag_gn[:, 3:, 3:] = duu
-        diag_gn[:, :3, 3:] = diag_gn[:, 3:, :3] = -duu
-        diag_geo = np.zeros_like(diag_gn)
-        diag_geo[:, :3, :3] = diag_geo[:, 3:, 3:] = dtension
-        diag_geo[:, :3, 3:] = diag_geo[:, 3:, :3] = -dtension
-        diag_w = (2 * rest.diagonal_weight)[:, None, None]
+            def bar_blocks(convex: bool) -> np.ndarray:
+                m = uu + (np.where(compressed[:, None, None], 0.0, geometric) if convex else geometric)
+                return ((2 * w)[:, None, None, None, None] * _PAIR[None, :, None, :, None]
+                        * m[:, None, :, None, :]).reshape(-1)
+            # a chord's coupling of its ends to its joint, and the joint's own curvature in it
+            cross = ((2 * w[:J] * -c * dL)[:, None] * np.concatenate([-unit[:J], unit[:J]], axis=1)).ravel()
+            joint_gn = 2 * w[:J] * (c * dL) ** 2
+            joint_geo = -2 * w[:J] * e[:J] * ddL * c * c  # < 0 in compression
+            joint_curv = c * c * (second + 2 * p.band_stiffness)
 
-        kink_gn = 2 * K * _outer(grad_r)
-        hr = np.zeros((len(r), 8, 8))
-        hl, hh = hs[low], hs[high]
-        hr[:, 0:2, 0:2] -= hl  # - slope_low over (low u, cell)
-        hr[:, 0:2, 2:4] += hl
-        hr[:, 2:4, 0:2] += hl
-        hr[:, 2:4, 2:4] -= hl
-        hr[:, 2:4, 2:4] += hh  # + slope_high over (cell, high v)
-        hr[:, 2:4, 4:6] -= hh
-        hr[:, 4:6, 2:4] -= hh
-        hr[:, 4:6, 4:6] += hh
-        hr[:, 6, 6] = c * c * ddv[low]
-        hr[:, 7, 7] = c * c * ddu[high]
-        kink_rest = (2 * K * r)[:, None, None] * hr
+            kink = (2 * K) * grad_r[:, :, None] * grad_r[:, None, :]
+            dh, dz, rho2 = plane
+            hxx, hxz = 2 * dh * dz / rho2 ** 2, (dz * dz - dh * dh) / rho2 ** 2
+            hs = np.stack([hxx, hxz, hxz, -hxx], axis=1).reshape(-1, 2, 2)  # slope over (dh, dz)
+            nodes = (hs[high][:, None, :, None, :] * _KINK_HIGH[None, :, None, :, None]
+                     - hs[low][:, None, :, None, :] * _KINK_LOW[None, :, None, :, None]).reshape(-1, 6, 6)
+            kink_rest = np.zeros_like(kink)
+            kink_rest[:, :6, :6] = nodes
+            kink_rest[:, 6, 6] = -c * c * ddu[low]
+            kink_rest[:, 7, 7] = c * c * ddu[high]
+            kink_rest *= ((2 * K) * r)[:, None, None]
+            lateral = (rest.lateral_scale * (lsecond + 2 * p.band_stiffness))[:, None] * _LATERAL_OUTER
 
-        lateral_blocks = (rest.lateral_scale * (lsecond + 2 * p.band_stiffness))[:, None, None] * np.outer(weights, weights)
-        diagonal = node_curv.copy()
-        diagonal[self._joint_base: self._joint_base + J] += joint_curv
+            floor_gn = floor_rest = None
+            diagonal = np.zeros(self.size_all)
+            if p.floor_mm is not None:
+                diagonal[2: 3 * self.node_count: 3] = 2 * p.floor_stiffness * (below < 0)
+                touching = (2 * p.floor_stiffness * (joint_below < 0))[:, None, None]
+                floor_gn = touching * grad_z[:, :, None] * grad_z[:, None, :]
+                hj = hs[:J]
+                hphi = np.zeros((J, 5, 5))
+                hphi[:, :4, :4] = (hj[:, None, :, None, :] * _PAIR[None, :, None, :, None]).reshape(-1, 4, 4)
+                hphi[:, 4, 4] = c * c * ddu[:J]
+                floor_rest = (2 * p.floor_stiffness * joint_below * arm)[:, None, None] * (
+                    np.cos(phi)[:, None, None] * hphi - np.sin(phi)[:, None, None] * grad_phi[:, :, None]
+                    * grad_phi[:, None, :])
 
-        floor_gn = floor_rest = None
-        if p.floor_mm is not None:
-            touching = (2 * p.floor_stiffness * (joint_below < 0))[:, None, None]
-            floor_gn = touching * _outer(grad_z)
-            hphi = np.zeros((J, 5, 5))
-            hj = hs[:J]
-            hphi[:, 0:2, 0:2] = hj
-            hphi[:, 2:4, 2:4] = hj
-            hphi[:, 0:2, 2:4] = -hj
-            hphi[:, 2:4, 0:2] = -hj
-            hphi[:, 4, 4] = c * c * ddu[:J]
-            floor_rest = (2 * p.floor_stiffness * joint_below * arm)[:, None, None] * (
-                np.cos(phi)[:, None, None] * hphi - np.sin(phi)[:, None, None] * _outer(grad_phi))
-
-        def values(convex: bool) -> np.ndarray:
-            if convex:  # the compressed bars' geometric stiffness and the measures' curvature left out
-                chord_block = chord_gn + chord_geo * (e > 0)[:, None, None]
-                chord_block[:, 6, 6] += np.maximum(joint_geo, 0.0)
-                diag_block = diag_gn + diag_geo * (de > 0)[:, None, None]
-                blocks = [chord_w * chord_block, diag_w * diag_block, kink_gn, lateral_blocks]
+            def values(convex: bool) -> np.ndarray:
+                joints = joint_gn + joint_curv + (np.maximum(joint_geo, 0.0) if convex else joint_geo)
+                diagonal[jb: jb + J] = joints
+                blocks = [bar_blocks(convex), cross, cross, (kink if convex else kink + kink_rest).ravel(),
+                          lateral.ravel()]
                 if floor_gn is not None:
-                    blocks.append(floor_gn)
-            else:
-                chord_block = chord_gn + chord_geo
-                chord_block[:, 6, 6] += joint_geo
-                blocks = [chord_w * chord_block, diag_w * (diag_gn + diag_geo), kink_gn + kink_rest,
-                          lateral_blocks]
-                if floor_gn is not None:
-                    blocks.append(floor_gn + floor_rest)
-            entries = np.concatenate([blk.ravel() for blk in blocks] + [diagonal])[self._keep]
-            return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
-        return energy, gradient, (values(False), lambda: values(True))
+                    blocks.append((floor_gn if convex else floor_gn + floor_rest).ravel())
+                entries = np.concatenate(blocks + [diagonal])[self._keep]
+                return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
+            return values(False), lambda: values(True)
+        return energy, gradient, later() if hessian else later
 
     # -- public --------------------------------------------------------------------------
     def solve(self, pitch_mm: np.ndarray, previous: Optional[NetShape] = None,
@@ -560,7 +532,7 @@ class NetSolver:
                 raise ValueError(f"held_heights_mm must be {len(self._held)} finite heights")
             U[3 * self._held + 2] = held
         free = self._free_index
-        energy, gradient, _ = self._terms(U, rest, False)
+        energy, gradient, later = self._terms(U, rest, False)
         energies = [energy]
         try_exact, previous_force = True, math.inf
         reuse = None  # the last positive definite factorization, kept while it keeps converging fast
@@ -579,7 +551,7 @@ class NetSolver:
             accepted = self._line_search(U, reuse(-g), g, energy, rest, halvings=2) if reuse else None
             if accepted is None:
                 reuse = None
-                hessian, convex_part = self._terms(U, rest, True)[2]
+                hessian, convex_part = later()
                 if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
                     solve = self._banded.factor(hessian)
                     if solve is not None:
@@ -600,13 +572,14 @@ class NetSolver:
                 else:
                     try_exact = True
             previous_force = max_force
-            U, energy, gradient = accepted
+            U, energy, gradient, later = accepted
             energies.append(energy)
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
 
     def _line_search(self, U, step, g, energy, rest: _Rest, halvings: int = 30):
-        """(unknowns, energy, gradient) after a step along ``step`` that lowers the energy, or None."""
+        """(unknowns, energy, gradient, Hessian to come) after a step along ``step`` that lowers the
+        energy, or None."""
         longest = float(np.abs(step).max()) if np.isfinite(step).all() else math.inf
         if longest > self._max_step_mm:  # trust region: nothing moves more than a fraction of a cell per step
             step = step * (self._max_step_mm / longest)
@@ -617,22 +590,22 @@ class NetSolver:
         for _ in range(halvings + 1):
             trial = U.copy()
             trial[self._free_index] += t * step
-            trial_energy, trial_gradient, _ = self._terms(trial, rest, False)
+            trial_energy, trial_gradient, trial_later = self._terms(trial, rest, False)
             # Armijo sufficient decrease, with room for round-off once the forces are tiny
             if math.isfinite(trial_energy) and trial_energy <= energy + 1e-4 * t * slope + ROUNDOFF * abs(energy):
                 if t == 1.0 and halvings > 2:  # a fresh Newton step: see whether a longer one lowers E further
-                    best = (trial, trial_energy, trial_gradient)
+                    best = (trial, trial_energy, trial_gradient, trial_later)
                     for grow in EXPAND:
                         if grow * float(np.abs(step).max()) > self._max_step_mm:
                             break
                         far = U.copy()
                         far[self._free_index] += grow * step
-                        far_energy, far_gradient, _ = self._terms(far, rest, False)
+                        far_energy, far_gradient, far_later = self._terms(far, rest, False)
                         if not (math.isfinite(far_energy) and far_energy < best[1]):
                             break
-                        best = (far, far_energy, far_gradient)
+                        best = (far, far_energy, far_gradient, far_later)
                     return best
-                return trial, trial_energy, trial_gradient
+                return trial, trial_energy, trial_gradient, trial_later
             t *= 0.5
         return None
 
@@ -640,7 +613,7 @@ class NetSolver:
         """(joints, 3) joint positions: the first cell's arm from its centre, in the bar's vertical plane."""
         J = self._joint_count
         X = U[: self._joint_base].reshape(-1, 3)
-        slope, _g, _hs, _beta, _chord2, (gamma_u, _du, _ddu), _v = self._angles(U, rest)
+        slope, _g, _plane, _beta, _trig, gamma_u, _du, _ddu = self._angles(U, rest)
         phi = (slope + gamma_u)[:J]
         u, v = self._bars[:J].T
         axis = self._bar_axis[:J]
