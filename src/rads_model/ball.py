@@ -46,6 +46,11 @@ EDGE_ACTIONS = ("leave", "stop")
 #: then set exactly (at rest, or rolling) and the stiction and friction limits decide what follows.
 REST_SPEED = 1e-4
 SLIP_SPEED = 1e-4
+#: Below this speed (m/s) of rolling (slip) the resistance (friction) acts against the push on the
+#: ball rather than against its motion: at zero speed the direction of the motion is not defined,
+#: and a ball whose push falls below the resistance then turns back at once (and stops) instead of
+#: hovering at a speed of nothing.
+DIRECTION_SPEED = 1e-5
 #: A slipping ball's rolling-resistance torque grows linearly up to its full value c_rr R N over
 #: this spin (rad/s), so it can hold a spin at zero instead of flipping its sign every step.
 SPIN_SCALE = 1.0
@@ -109,6 +114,7 @@ class Limits(NamedTuple):
     rest_friction: np.ndarray  # friction a ball at rest needs
     rest_push: np.ndarray  # resistance a ball at rest needs
     rest_push_vector: np.ndarray  # its direction and size (3, B): the ball is pushed the other way
+    rolling_friction_vector: np.ndarray  # (3, B): a slip starts against it
 
 
 _NEXT = np.array([1, 2, 0])
@@ -162,7 +168,7 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
     # rolling
     speed = np.sqrt(_dot(v_rel, v_rel))
     resist = p.rolling_resistance * nm_pos
-    roll_at = (drive - resist * _unit(v_rel, speed, -rest_push, REST_SPEED * 1e-3)) * (1.0 / (1 + k))
+    roll_at = (drive - resist * _unit(v_rel, speed, -rest_push, DIRECTION_SPEED)) * (1.0 / (1 + k))
     roll_acc = roll_at + a_n * n
     roll_friction = roll_at + g * ez_t
     rel_acc = roll_acc.copy()
@@ -174,7 +180,7 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
     if limits or slipping_.any():
         slip = v_rel - r * _cross(w, n)
         slip_speed = np.sqrt(_dot(slip, slip))
-        slide_f = -(p.kinetic_friction * nm_pos) * _unit(slip, slip_speed, -roll_friction, SLIP_SPEED * 1e-3)
+        slide_f = -(p.kinetic_friction * nm_pos) * _unit(slip, slip_speed, -roll_friction, DIRECTION_SPEED)
         slide_acc = slide_f - g * ez_t + a_n * n
         w_t = w - w_n * n
         spin = resist / np.maximum(np.sqrt(_dot(w_t, w_t)), SPIN_SCALE)
@@ -195,7 +201,7 @@ def dynamics(p: BallParameters, mode: np.ndarray, y: np.ndarray, sp: SurfacePoin
         return out
     rest_friction = (big_a + g) * np.sqrt(_dot(ez_t, ez_t))
     return out, Limits(nm, speed, slip_speed, slip, np.sqrt(_dot(roll_friction, roll_friction)), rest_friction,
-                       np.sqrt(_dot(rest_push, rest_push)), rest_push)
+                       np.sqrt(_dot(rest_push, rest_push)), rest_push, roll_friction)
 
 
 def on_surface(y: np.ndarray, sp: SurfacePoint, index) -> None:

@@ -294,6 +294,8 @@ def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState,
         model = _Segment(p, surface, mode, wave)
         if mode == ROLLING:
             model.aim(state.t, state.y[:, 0])
+        elif mode == SLIPPING:
+            model.aim_slip(state.t, state.y[:, 0])
         result = solve_ivp(model.rhs, (state.t, t_end), state.y[:, 0], method=method, rtol=rtol, atol=atol,
                            events=model.events, dense_output=True, max_step=max_step)
         if result.status == -1:
@@ -379,22 +381,38 @@ class _Segment:
             lim = self._at(t, y)[2]
             return p.static_friction * max(lim.normal_per_mass[0], 0.0) - lim.rolling_friction[0]
 
+        slip_heading = np.zeros(3)  # a slip that turns back against its start has ended too
+
         def grips(t, y):
             return self._at(t, y)[2].slip_speed[0] - SLIP_SPEED
+
+        def turns(t, y):
+            return float(self._at(t, y)[2].slip[:, 0] @ slip_heading) + REVERSE_SPEED
+
+        turns.kind = "grips"
 
         def breaks_free(t, y):
             lim = self._at(t, y)[2]
             nm = max(lim.normal_per_mass[0], 0.0)
             return min(p.rolling_resistance * nm - lim.rest_push[0], p.static_friction * nm - lim.rest_friction[0])
 
-        chosen = {FLIGHT: [edge, lands], ROLLING: [edge, lifts, stops, slides], SLIPPING: [edge, lifts, grips],
+        chosen = {FLIGHT: [edge, lands], ROLLING: [edge, lifts, stops, slides], SLIPPING: [edge, lifts, grips, turns],
                   STUCK: [edge, lifts, breaks_free]}[mode]
         for event in chosen:
-            event.kind = event.__name__
+            event.kind = getattr(event, "kind", event.__name__)
             event.terminal = True
             event.direction = -1
         self.events = chosen
-        self.heading = heading
+        self.heading, self.slip_heading = heading, slip_heading
+
+    def aim_slip(self, t0: float, y0: np.ndarray) -> None:
+        """The slip direction ``turns`` watches: the slip at the start, or against the friction rolling needs."""
+        limits = self._at(t0, y0)[2]
+        slip = limits.slip[:, 0]
+        if not np.any(slip):
+            slip = -limits.rolling_friction_vector[:, 0]
+        size = float(np.linalg.norm(slip))
+        self.slip_heading[:] = slip / size if size > 0 else 0.0
 
     def aim(self, t0: float, y0: np.ndarray) -> None:
         """The heading ``stops`` watches: the velocity at the start, or from rest the way the ball is pushed."""
