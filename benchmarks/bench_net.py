@@ -8,6 +8,10 @@ surface cold (from the flat frame) and warm (from the equilibrium with every ser
 short of its target: about one 100 Hz step of the default wave).  Error: largest cell-centre distance
 from the net solved at a force tolerance of 1e-11.  Targets for the converged net:
 11x15 <= 5 ms warm and <= 50 ms cold, 50x50 <= 1 s.
+
+Then the ball bench under its scene's travelling wave, streamed as the model node does: a surface
+every 0.1 s (10 Hz), each solve warm from the last, over a few periods of the wave.  The node's
+worker thread has 100 ms per surface.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the launcher runs the nodes; set before numpy loads
@@ -27,6 +32,7 @@ from _timing import median_seconds, print_table  # noqa: E402
 from rads_model.lattice_model import LatticeModel  # noqa: E402
 from rads_model.scene import Scene, load_scene, parse_scene  # noqa: E402
 from rads_model.surface import NET_TOLERANCE, SurfaceModel, net_for_scene, pitch_mm  # noqa: E402
+from rads_model.wave_surface import PeriodSettings, surface_period  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 BALL = ROOT / "scenes" / "lattice_11x15_ball.yaml"
@@ -79,7 +85,36 @@ def main() -> int:
           "with the servos 0.5 deg short)")
     print_table(["lattice", "level", "force tol.", "cold", "warm", "Newton iterations cold / warm",
                  "max error vs tol. 1e-11"], rows)
+    print()
+    stream()
     return 0
+
+
+def stream(periods: int = 4) -> None:
+    """The ball bench's travelling wave at the node's 10 Hz surface rate, warm from solve to solve."""
+    scene = load_scene(BALL)
+    rows = []
+    for fidelity in NET_TOLERANCE:
+        surface = SurfaceModel(scene, fidelity)
+        solve, seconds, iterations = surface.net.solve, [], []
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            shape = solve(*args, **kwargs)
+            seconds.append(time.perf_counter() - start)
+            iterations.append(shape.iterations)
+            return shape
+        surface.net.solve = timed
+        phases = round(10.0 / scene.sequence.frequency_hz)
+        surface_period(scene, scene.sequence, PeriodSettings(phases=phases, substeps=5, fidelity=fidelity,
+                                                             max_net_periods=periods), surface_model=surface)
+        ms, its = np.array(seconds[1:]) * 1e3, np.array(iterations[1:])  # the first solve is cold
+        rows.append([fidelity, str(len(ms)), _ms(np.median(ms) / 1e3), _ms(np.percentile(ms, 90) / 1e3),
+                     _ms(ms.max() / 1e3), f"{np.median(its):.0f} / {its.max()}"])
+    sequence = scene.sequence
+    print(f"11x15 ball bench under its travelling wave ({sequence.frequency_hz:g} Hz, {sequence.amplitude_deg:g} deg), "
+          "a surface every 0.1 s, each warm from the last")
+    print_table(["level", "solves", "median", "90th percentile", "max", "Newton iterations median / max"], rows)
 
 
 def _ms(seconds: float) -> str:

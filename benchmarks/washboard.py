@@ -5,15 +5,19 @@ Run: ``.venv/bin/python benchmarks/washboard.py`` (a few minutes; on demand, not
 
 1. A row expanded between unexpanded rows (7x11, suspended sides, frame at 30 deg, row 3
    at 45 deg: 5.7 % too long), for dead bands of 30.26 (the scene's arctan(b/t)), 8 and 4 deg:
-   the net (lowest energy of three cold starts: flat, a low dome down, up) and the rigid
-   cells (``rads_model.rigid_cells``) from a slight rocking and from flat.
+   the net from four cold starts (flat, a low dome down, up, the row's joints rocking), the
+   rigid cells (``rads_model.rigid_cells``) from a slight rocking, from flat and from the net's
+   lowest-energy equilibrium.
 2. The net's Hessian at the flat, compressed state: its most unstable modes.
 3. The ball bench (11x15) with the travelling wave's servo rows at 45 and 15 deg: the net
    and the rigid cells along the servo rows.
+4. The ball bench under the scene's travelling wave, streamed as the model node does (10 Hz,
+   each solve warm from the last) at ``net_coarse``: the washboard measures over a period.
 
 "Two-cell" is the amplitude of the (-1)^column component of a row's heights over its
 interior cells (0 for any smooth profile, the amplitude for a zig-zag); "|d2|" the largest
-second difference of the heights along the row.
+second difference of the heights along the row.  Joints: the net's joint heights, the rigid
+cells' corners.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -32,11 +37,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table  # noqa: E402
 
 from rads_model.lattice_model import LatticeModel  # noqa: E402
-from rads_model.net_solver import NetParameters, NetSolver  # noqa: E402
+from rads_model.net_solver import NetParameters, NetShape, NetSolver  # noqa: E402
 from rads_model.relations import bend_limit_rad  # noqa: E402
-from rads_model.rigid_cells import RigidCells  # noqa: E402
+from rads_model.rigid_cells import RigidCells, rotation_vectors  # noqa: E402
 from rads_model.scene import load_scene  # noqa: E402
-from rads_model.surface import net_for_scene, pitch_mm  # noqa: E402
+from rads_model.surface import SurfaceModel, net_for_scene, pitch_mm  # noqa: E402
+from rads_model.wave_surface import PeriodSettings, surface_period  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SUSPENDED = {side: "suspended" for side in ("x_min", "x_max", "y_min", "y_max")}
@@ -53,59 +59,95 @@ def d2(heights: np.ndarray) -> float:
     return float(np.abs(np.diff(heights, 2)).max())
 
 
+def padded(joints: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], joints, [0.0]])
+
+
 def expanded_row(rows: int = 7, cols: int = 11) -> np.ndarray:
     pitch = np.full((rows, cols), FRAME_MM)
     pitch[rows // 2, 1:-1] = EXPANDED_MM
     return pitch
 
 
-def net_best(net: NetSolver, pitch: np.ndarray):
+def net_starts(net: NetSolver, pitch: np.ndarray) -> dict[str, NetShape]:
     rows, cols = pitch.shape
     dome = -5 * np.outer(np.sin(np.pi * np.arange(rows) / (rows - 1)), np.sin(np.pi * np.arange(cols) / (cols - 1)))
-    return min((net.solve(pitch, start_heights_mm=start) for start in (None, dome, -dome)), key=lambda s: s.energy)
+    rocking = np.zeros(net._joint_count)
+    rocking[np.arange(rows * (cols - 1)).reshape(rows, cols - 1)[rows // 2]] = 2.0 * (-1.0) ** np.arange(cols - 1)
+    return {"flat": net.solve(pitch), "dome down": net.solve(pitch, start_heights_mm=dome),
+            "dome up": net.solve(pitch, start_heights_mm=-dome),
+            "joints rocking": net.solve(pitch, start_joint_offsets_mm=rocking)}
+
+
+def rigid_start(cells: RigidCells, shape: NetShape) -> np.ndarray:
+    """Rigid-cell unknowns from a net shape: its centres, each cell turned along its arms."""
+    centres, row_joints, col_joints = shape.positions_mm, shape.row_joints_mm, shape.col_joints_mm
+    along_row, along_col = np.zeros_like(centres), np.zeros_like(centres)
+    along_row[:, :-1] += row_joints - centres[:, :-1]
+    along_row[:, 1:] += centres[:, 1:] - row_joints
+    along_col[:-1] += col_joints - centres[:-1]
+    along_col[1:] += centres[1:] - col_joints
+    x = along_row / np.linalg.norm(along_row, axis=-1, keepdims=True)
+    y = along_col - np.sum(along_col * x, axis=-1, keepdims=True) * x
+    y /= np.linalg.norm(y, axis=-1, keepdims=True)
+    turns = np.stack([x, y, np.cross(x, y)], axis=-1).reshape(-1, 3, 3)
+    moved = (centres.reshape(-1, 3) - cells.frame_mm)[cells._free]
+    return np.concatenate([moved.ravel(), rotation_vectors(turns).ravel()])
+
+
+def line(band: str, model: str, energy: float, z: np.ndarray, joints: np.ndarray) -> list[str]:
+    return [band, model, f"{energy:.2f}", f"{two_cell(z):.2f}", f"{d2(z):.1f}", f"{two_cell(padded(joints)):.2f}",
+            " ".join(f"{v:.1f}" for v in z)]
 
 
 def row_table() -> None:
     pitch = expanded_row()
     r = pitch.shape[0] // 2
-    lines = []
+    lines, agreement = [], []
     for band_deg in (30.26, 8.0, 4.0):
         parameters = NetParameters(dead_band_rad=math.radians(band_deg))
-        net = net_best(NetSolver(*pitch.shape, SUSPENDED, FRAME_MM, parameters), pitch)
-        z = net.heights_mm[r]
-        lines.append([f"{band_deg:g}", "net", f"{net.energy:.2f}", f"{two_cell(z):.2f}", f"{d2(z):.1f}", "-",
-                      " ".join(f"{v:.1f}" for v in z)])
+        shapes = net_starts(NetSolver(*pitch.shape, SUSPENDED, FRAME_MM, parameters), pitch)
+        for name, shape in shapes.items():
+            lines.append(line(f"{band_deg:g}", f"net, {name}", shape.energy, shape.heights_mm[r],
+                              shape.row_joints_mm[r, :, 2]))
+        best = min(shapes.values(), key=lambda s: s.energy)
         cells = RigidCells(*pitch.shape, pitch, FRAME_MM, parameters=parameters)
         for name, start in (("rigid cells, rocking start", cells.start(rocking_rad=0.05)),
-                            ("rigid cells, flat start", cells.start())):
+                            ("rigid cells, flat start", cells.start()),
+                            ("rigid cells, from the net", rigid_start(cells, best))):
             shape = cells.solve(start)
-            z = shape.heights_mm[r]
-            joints = shape.row_joints_mm[r, :, 2]
-            lines.append([f"{band_deg:g}", name, f"{shape.energy:.2f}", f"{two_cell(z):.2f}", f"{d2(z):.1f}",
-                          f"{two_cell(np.concatenate([[0], joints, [0]])):.2f}", " ".join(f"{v:.1f}" for v in z)])
-    print("A row 5.7 % too long between unexpanded rows (7x11, suspended): heights along it, mm")
+            lines.append(line(f"{band_deg:g}", name, shape.energy, shape.heights_mm[r], shape.row_joints_mm[r, :, 2]))
+            if name.endswith("from the net"):
+                agreement.append([f"{band_deg:g}", f"{np.abs(shape.heights_mm[r] - best.heights_mm[r]).max():.2f}",
+                                  f"{np.abs(shape.heights_mm - best.heights_mm).max():.2f}",
+                                  f"{d2(best.heights_mm[r]):.1f} / {d2(shape.heights_mm[r]):.1f}"])
+    print("A row 5.7 % too long between unexpanded rows (7x11, suspended): heights along it, mm "
+          "(energies compare within a model only)")
     print_table(["band deg", "model", "energy", "two-cell (centres)", "|d2| (centres)", "two-cell (joints)",
                  "centre heights"], lines)
+    print("\nThe rigid cells started from the net's lowest-energy equilibrium: how far they move, mm")
+    print_table(["band deg", "max |dz| on the row", "max |dz| anywhere", "|d2| net / rigid"], agreement)
 
 
 def hessian_modes() -> None:
     pitch = expanded_row()
     rows, cols = pitch.shape
     net = NetSolver(rows, cols, SUSPENDED, FRAME_MM, NetParameters(dead_band_rad=math.radians(30.26)))
-    rest = net._rest(pitch)
-    _energy, _gradient, (values, _convex) = net._terms(net.frame_mm.copy(), rest, True)
+    _energy, _gradient, (values, _convex) = net._terms(net._frame_state.copy(), net._rest(pitch), True)
     hessian = sp.csc_matrix((values, net._indices, net._indptr), shape=(net._size,) * 2).toarray()
     eigenvalues, vectors = np.linalg.eigh(hessian)
     free = net._free_index
-    z = free % 3 == 2
+    z = (free < net._joint_base) & (free % 3 == 2)
+    joints = free >= net._joint_base
     cells = free[z] // 3
     print("\nThe net's Hessian at the flat state with that row compressed: its most unstable modes")
     for k in range(3):
         mode = np.zeros((rows, cols))
         mode[cells // cols, cells % cols] = vectors[z, k]
-        row = mode[rows // 2] / np.abs(mode).max()
-        print(f"  eigenvalue {eigenvalues[k]:.3f}, vertical share {np.sum(vectors[z, k] ** 2):.2f}, |d2| {d2(row):.2f} "
-              f"(a zig-zag: 4), along the row: {' '.join(f'{v:+.2f}' for v in row)}")
+        row = mode[rows // 2] / np.abs(vectors[:, k]).max()
+        print(f"  eigenvalue {eigenvalues[k]:.3f}: share in the centre heights {np.sum(vectors[z, k] ** 2):.2f}, "
+              f"in the joints {np.sum(vectors[joints, k] ** 2):.2f}; heights along the row: "
+              f"{' '.join(f'{v:+.2f}' for v in row)}")
 
 
 def bench_table() -> None:
@@ -118,19 +160,56 @@ def bench_table() -> None:
     net = net_for_scene(scene).solve(pitch)
     frame = float(pitch_mm(scene, np.array(scene.cell.initial_angle_rad)))
     cells = RigidCells(11, 15, pitch, frame, scene.cell.side_mm, NetParameters(dead_band_rad=band))
-    rigid = cells.solve(cells.start(rocking_rad=0.05), tolerance=5e-5)  # the finite differences' floor here
-    tilt = np.degrees(np.arccos(np.clip(rigid.rotations[..., 2, 2], -1, 1)))
+    rigid = {}
+    for name, start in (("rigid cells, rocking start", cells.start(rocking_rad=0.05)),
+                        ("rigid cells, from the net", rigid_start(cells, net))):
+        try:
+            rigid[name] = cells.solve(start, tolerance=5e-5)  # the finite differences' floor here
+        except RuntimeError as error:
+            print(f"  {name}: {error}")
     print("\nThe ball bench (11x15), servo rows at 45 deg (row 2) and 15 deg (row 8): heights, mm")
     lines = []
     for r in (2, 8):
-        for name, z in (("net", net.heights_mm[r]), ("rigid cells", rigid.heights_mm[r])):
-            lines.append([str(r), name, f"{two_cell(z):.2f}", f"{d2(z):.1f}", " ".join(f"{v:.1f}" for v in z)])
-    print_table(["row", "model", "two-cell", "|d2|", "heights"], lines)
-    print(f"  energies: net {net.energy:.2f}, rigid cells {rigid.energy:.2f}; rigid cell tilts on the 45 deg servo "
-          f"cells {', '.join(f'{tilt[2, c]:.1f}' for c in (3, 7, 11))} deg, elsewhere median {np.median(tilt):.1f} deg")
+        lines.append([str(r), "net", f"{net.energy:.2f}", f"{two_cell(net.heights_mm[r]):.2f}",
+                      f"{d2(net.heights_mm[r]):.1f}", f"{two_cell(padded(net.row_joints_mm[r, :, 2])):.2f}",
+                      " ".join(f"{v:.1f}" for v in net.heights_mm[r])])
+        for name, shape in rigid.items():
+            z = shape.heights_mm[r]
+            lines.append([str(r), name, f"{shape.energy:.2f}", f"{two_cell(z):.2f}", f"{d2(z):.1f}",
+                          f"{two_cell(padded(shape.row_joints_mm[r, :, 2])):.2f}", " ".join(f"{v:.1f}" for v in z)])
+    print_table(["row", "model", "energy", "two-cell", "|d2|", "two-cell (joints)", "heights"], lines)
+
+
+def stream_table() -> None:
+    scene = load_scene(ROOT / "scenes" / "lattice_11x15_ball.yaml")
+    surface = SurfaceModel(scene, "net_coarse")
+    solve, seconds, iterations = surface.net.solve, [], []
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        shape = solve(*args, **kwargs)
+        seconds.append(time.perf_counter() - start)
+        iterations.append(shape.iterations)
+        return shape
+    surface.net.solve = timed
+    sequence = scene.sequence
+    phases = round(10.0 / sequence.frequency_hz)  # the node's 10 Hz surface rate
+    period = surface_period(scene, sequence, PeriodSettings(phases=phases, substeps=5, fidelity="net_coarse",
+                                                            max_net_periods=4), surface_model=surface)
+    z = period.centres_m[..., 2] * 1e3
+    warm_ms, warm_iterations = np.array(seconds[1:]) * 1e3, np.array(iterations[1:])
+    print(f"\nThe ball bench under its travelling wave ({sequence.frequency_hz:g} Hz, {sequence.amplitude_deg:g} deg), "
+          f"net_coarse streamed at 10 Hz ({len(warm_ms)} warm solves, {period.net_periods} periods):")
+    print(f"  two-cell along rows at most {max(two_cell(row) for phase in z for row in phase):.2f} mm, "
+          f"|d2| along rows at most {np.abs(np.diff(z, 2, axis=2)).max():.1f} mm, heights {z.min():.1f} to "
+          f"{z.max():.1f} mm; the period repeats within {period.closure_mm:.2f} mm")
+    print(f"  solve time median {np.median(warm_ms):.1f} ms, 90th percentile {np.percentile(warm_ms, 90):.1f} ms, "
+          f"max {warm_ms.max():.1f} ms; Newton iterations median {np.median(warm_iterations):.0f}, "
+          f"max {warm_iterations.max()}")
 
 
 if __name__ == "__main__":
     row_table()
     hessian_modes()
     bench_table()
+    stream_table()

@@ -22,16 +22,18 @@ with ``f(x) = max(0, x - c)^2`` (a cubic onset over the first ``SMOOTHING * c`` 
 band ``c``): a joint bends freely up to the dead band (the paper's phi = arctan(b/t)) and
 stiffly beyond.  ``r`` is the kink of a cell at its centre along a row (column): the slope of
 its arm on one side minus the slope on the other, each arm's slope being the chord's slope
-in the row's vertical plane plus the arm's angle to the chord in the joint's triangle.  A
-large ``cell_stiffness`` makes the cells straight, so the net bends only at its joints: a
+in the row's vertical plane (x-z for a row, y-z for a column) plus the arm's angle to the
+chord in the joint's triangle.  A large ``cell_stiffness`` (100 times a joint beyond its band)
+makes the cells straight, so the net bends only at its joints: a
 compressed row can no longer zig-zag node by node for free (its centres stay smooth), it
 rocks its cells at the joints instead.  ``k`` is the in-plane (lateral) component of
 ``x_a - 2 x_m + x_b`` over three consecutive nodes, with the band ``2 l sin(dead_band / 2)``.
 
 Boundary conditions per side (x_min: column 0, x_max: last column, y_min: row 0, y_max:
 last row): ``free``; ``pinned`` and ``suspended`` hold the side's nodes at the frame, free to
-rotate; ``clamped`` also holds the side cells' tangent across the side at a clamp angle,
-through fixed ghost nodes one bar beyond the side (a rigid cell term against a fixed arm).
+rotate across the side (the joints between two held cells stay straight: the frame holds
+them); ``clamped`` also holds the side cells' tangent across the side at a clamp angle,
+through fixed ghost nodes one bar beyond the side (a cell kink against a fixed, straight arm).
 The frame is the layout at the reference pitch, with the x span set to ``end_to_end_mm``
 when the scene gives one.
 

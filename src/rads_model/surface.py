@@ -3,7 +3,9 @@
 The geometric level lays cells out in the plane with the scene's pitch law (by default
 the paper's, pitch = L + 10 mm (alpha - 1)), accumulated along rows and columns, and
 lifts cells driven by linear stages to their stage height: no gravity, bending or
-boundary mechanics.  The net levels solve the lattice net (``net_solver``).
+boundary mechanics.  The net levels solve the lattice net (``net_solver``: rigid cells
+bending at their joints; the centres are returned, the joints stay in ``SurfaceModel.last``,
+which also warm-starts the next solve).
 """
 
 from __future__ import annotations
