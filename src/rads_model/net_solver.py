@@ -329,7 +329,8 @@ class NetSolver:
         p = self.parameters
         a, m, b = self._lateral.T
         lateral_rest = (flat[a] + 2 * flat[m] + flat[b]) / 4
-        return _Rest(arm_u, arm_v, diagonal, np.concatenate([p.stretch / chord ** 2, p.stretch * p.shear / diagonal ** 2]),
+        weights = np.concatenate([p.stretch / chord ** 2, p.stretch * p.shear / diagonal ** 2])
+        return _Rest(arm_u, arm_v, diagonal, weights,
                      1.0 / lateral_rest ** 2, 2 * lateral_rest * math.sin(p.dead_band_rad / 2),
                      arm_u[: self._joint_count])
 
@@ -426,7 +427,8 @@ class NetSolver:
         lband = rest.lateral_band
         lvalue, lfirst, lsecond = _dead_zone(np.abs(k), lband, SMOOTHING * lband)
         energy += float(rest.lateral_scale @ (lvalue + p.band_stiffness * k * k))
-        grads.append((np.outer(rest.lateral_scale * (lfirst * np.sign(k) + 2 * p.band_stiffness * k), _LATERAL)).ravel())
+        lateral_slope = rest.lateral_scale * (lfirst * np.sign(k) + 2 * p.band_stiffness * k)
+        grads.append(np.outer(lateral_slope, _LATERAL).ravel())
 
         # gravity; the floor, under the nodes and the joints (a joint's height: z_u + l_u sin(slope + gamma_u))
         n = self.rows * self.cols
