@@ -14,7 +14,7 @@ from rads.sweep_commands import parse_orders, parse_values
 from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
 from rads_model.scene import load_scene
-from rads_model.sweep import SweepSettings, SweepUnit, plan, run_unit
+from rads_model.sweep import SweepSettings, SweepUnit, phase_shift, plan, run_unit
 from rads_model.wave_surface import (PeriodSettings, WaveSurfaceError, is_rate_limited, servo_waveform,
                                      surface_period, wave_sequence)
 
@@ -42,35 +42,46 @@ def test_the_servos_follow_the_sine_up_to_their_rate_limit(scene):
 
 
 def test_one_period_of_surfaces_serves_every_frequency_the_servos_follow(scene):
+    # the same servo motion in phase gives the same surfaces, whatever the frequency (the net's
+    # history included: both are solved through the same phases from the same start)
     slow = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 0.2), QUICK)
     fast = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 0.9), QUICK, grid=slow.surface.grid)
     assert not slow.rate_limited and not fast.rate_limited
-    np.testing.assert_allclose(fast.centres_m, slow.centres_m, atol=QUICK.closure_mm * 1e-3)
-    assert slow.closure_mm <= QUICK.closure_mm
+    np.testing.assert_allclose(fast.centres_m, slow.centres_m, atol=1e-12)
     limited = surface_period(scene, wave_sequence(scene, (0, 1, 2), 15.0, 3.0), QUICK, grid=slow.surface.grid)
     assert limited.rate_limited
     assert np.abs(limited.centres_m[..., 2]).max() < np.abs(slow.centres_m[..., 2]).max()  # the servos move less
 
 
-def test_a_grid_is_cut_into_units_that_share_surfaces(scene):
+def test_orders_that_are_the_same_wave_shifted_in_time_share_surfaces(scene):
+    # with three rows 120 deg apart, 120 fires each row a third of a period after 012 would: same wave
+    assert phase_shift(scene, (1, 2, 0), (0, 1, 2)) == pytest.approx(2 / 3)
+    assert phase_shift(scene, (2, 0, 1), (0, 1, 2)) == pytest.approx(1 / 3)
+    assert phase_shift(scene, (0, 2, 1), (0, 1, 2)) is None  # the other direction
+    orders = [(0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]
+    units = plan(scene, orders, [0.5], [15.0])
+    assert [u.order for u in units] == [(0, 1, 2), (0, 2, 1)]
+    assert [o for o, _, _ in units[0].settings_list] == [(0, 1, 2), (1, 2, 0), (2, 0, 1)]
+
+
+def test_a_grid_is_cut_into_units_of_at_most_max_tables_periods(scene):
     # at 15 deg the servos follow up to 1.27 Hz: 0.5 and 1.0 share one period, 1.5 .. 3.0 need one each
     frequencies = np.round(np.arange(0.5, 3.01, 0.5), 3)
-    units = plan(scene, [(0, 1, 2), (0, 2, 1)], frequencies, [15.0])
-    assert [u.order for u in units] == [(0, 1, 2), (0, 2, 1)]
-    assert units[0].settings_list == tuple((15.0, f) for f in frequencies)
+    units = plan(scene, [(0, 1, 2)], frequencies, [15.0])
+    assert units[0].settings_list == tuple(((0, 1, 2), 15.0, f) for f in frequencies)
     small = plan(scene, [(0, 1, 2)], frequencies, [15.0], SweepSettings(max_tables=3))
-    assert [[f for _, f in u.settings_list] for u in small] == [[0.5, 1.0, 1.5, 2.0], [2.5, 3.0]]
+    assert [[f for _, _, f in u.settings_list] for u in small] == [[0.5, 1.0, 1.5, 2.0], [2.5, 3.0]]
     assert pickle.loads(pickle.dumps(units[0])) == units[0]  # a unit travels to any worker
     no_ball = dataclasses.replace(scene, ball=None)
     with pytest.raises(WaveSurfaceError, match="no ball"):
         plan(no_ball, [(0, 1, 2)], [1.0], [15.0])
 
 
-def test_a_unit_runs_every_frequency_and_classifies_each(scene):
-    unit = SweepUnit(scene, (0, 1, 2), ((15.0, 0.5), (15.0, 3.0), (10.0, 0.5)),
-                     SweepSettings(duration_s=1.0, period=QUICK))
+def test_a_unit_runs_every_setting_and_classifies_each(scene):
+    entries = (((0, 1, 2), 15.0, 0.5), ((0, 1, 2), 15.0, 3.0), ((1, 2, 0), 10.0, 0.5))
+    unit = SweepUnit(scene, (0, 1, 2), entries, SweepSettings(duration_s=1.0, period=QUICK))
     results = run_unit(unit)
-    assert [(r.amplitude_deg, r.frequency_hz) for r in results] == [(15.0, 0.5), (15.0, 3.0), (10.0, 0.5)]
+    assert [(r.order, r.amplitude_deg, r.frequency_hz) for r in results] == list(entries)
     assert [r.rate_limited for r in results] == [False, True, False]
     for r in results:
         assert r.regime in REGIMES

@@ -44,7 +44,7 @@ class SweepSettings:
     period: PeriodSettings = field(default_factory=PeriodSettings)
     edge: str = "leave"
     thresholds: Thresholds = field(default_factory=Thresholds)
-    max_tables: int = 128
+    max_tables: int = 64
 
     def __post_init__(self):
         for name in ("duration_s", "dt_s", "record_dt_s"):
@@ -57,12 +57,13 @@ class SweepSettings:
 
 @dataclass(frozen=True)
 class SweepUnit:
-    """Settings (amplitude deg, frequency Hz) of one row order, run as one batch: they share
-    surfaces where the servo motion is the same."""
+    """Settings (order, amplitude deg, frequency Hz) run as one batch.  Every order fires the rows
+    with the lags of ``order`` shifted by a constant, so all run on ``order``'s surfaces, each at
+    its own phase; settings with the same servo motion share one period of surfaces."""
 
     scene: Scene
     order: tuple[int, ...]
-    settings_list: tuple[tuple[float, float], ...]
+    settings_list: tuple[tuple[tuple[int, ...], float, float], ...]
     settings: SweepSettings
 
     @property
@@ -88,6 +89,7 @@ class SettingResult:
     infeasible_steps: int
     flights: int
     net_periods: int
+    closure_mm: float  # how far the last period of surfaces was from repeating the one before
 
     @property
     def order_text(self) -> str:
@@ -114,6 +116,15 @@ def direction_of(scene: Scene, order: tuple[int, ...], centres_m: np.ndarray) ->
     return wave_direction(np.array(positions), row_lags(scene, order))
 
 
+def phase_shift(scene: Scene, order: tuple[int, ...], reference: tuple[int, ...]) -> float | None:
+    """c such that ``order`` fires every row c periods after ``reference`` does (its surfaces at
+    phase u are the reference's at u - c), or None when the lags differ by more than a shift."""
+    difference = (row_lags(scene, order) - row_lags(scene, reference)) % 1.0
+    c = float(difference[0])
+    wrapped = (difference - c + 0.5) % 1.0 - 0.5
+    return c if np.all(np.abs(wrapped) < 1e-9) else None
+
+
 def run_unit(unit: SweepUnit) -> list[SettingResult]:
     """Every setting of one unit: surfaces, one batched ball integration, regimes (in the unit's order)."""
     scene, settings = unit.scene, unit.settings
@@ -121,7 +132,7 @@ def run_unit(unit: SweepUnit) -> list[SettingResult]:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
     surface_model = SurfaceModel(scene, settings.period.fidelity)  # warm from one period to the next
     tables, periods, table_of, shared = [], [], {}, {}
-    for amplitude, f in sorted(unit.settings_list):
+    for amplitude, f in sorted({(a, f) for _, a, f in unit.settings_list}):
         sequence = wave_sequence(scene, unit.order, amplitude, f)
         if not is_rate_limited(scene, sequence) and amplitude in shared:
             table_of[amplitude, f] = shared[amplitude]
@@ -137,54 +148,64 @@ def run_unit(unit: SweepUnit) -> list[SettingResult]:
     ball = BallParameters.from_scene(scene.ball, settings.edge)
     start = settings.ball_start_m or tuple(v * 1e-3 for v in scene.ball.initial_xy_mm)
     count = unit.count
-    wave = Wave(np.array([f for _, f in unit.settings_list]), np.zeros(count),
-                np.array([table_of[key] for key in unit.settings_list]))
+    shifts = [phase_shift(scene, order, unit.order) for order, _, _ in unit.settings_list]
+    if any(c is None for c in shifts):
+        raise WaveSurfaceError(f"unit of order {unit.order} holds orders that are not its phase shifts")
+    wave = Wave(np.array([f for _, _, f in unit.settings_list]), -np.array(shifts),
+                np.array([table_of[a, f] for _, a, f in unit.settings_list]))
     state = start_at_rest(ball, surface, np.tile(start, (count, 1)), 0.0, wave)
     run = simulate_fixed(ball, surface, state, settings.duration_s, settings.dt_s, wave, settings.record_dt_s)
-    direction = direction_of(scene, unit.order, periods[0].centres_m.mean(axis=0))
     left, flights = {}, {}
     for ball_index, t, _, to in run.events:
         if to >= LEFT:
             left.setdefault(ball_index, t)
         flights[ball_index] = flights.get(ball_index, 0) + (to == FLIGHT)
+    layout = periods[0].centres_m.mean(axis=0)
+    directions = {}
     results = []
-    for i, (amplitude, f) in enumerate(unit.settings_list):
+    for i, (order, amplitude, f) in enumerate(unit.settings_list):
         period = periods[table_of[amplitude, f]]
-        motion = classify(run.t, run.xy[:, i], direction, left.get(i, math.nan), settings.thresholds)
-        results.append(SettingResult(tuple(unit.order), amplitude, f, motion.regime, motion.mean_velocity,
+        if order not in directions:
+            directions[order] = direction_of(scene, order, layout)
+        motion = classify(run.t, run.xy[:, i], directions[order], left.get(i, math.nan), settings.thresholds)
+        results.append(SettingResult(tuple(order), amplitude, f, motion.regime, motion.mean_velocity,
                                      motion.displacement, motion.along_wave, motion.amplitude, motion.where,
                                      motion.left_at, period.rate_limited, period.infeasible_steps,
-                                     flights.get(i, 0), period.net_periods))
+                                     flights.get(i, 0), period.net_periods, period.closure_mm))
     return results
 
 
 def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterable[float],
          amplitudes_deg: Iterable[float], settings: SweepSettings = SweepSettings()) -> list[SweepUnit]:
-    """Units of work for a grid: one per row order (one batch of balls), cut where its periods of
-    surfaces (one per amplitude for the frequencies the servos follow, one per rate-limited
-    setting) would exceed ``max_tables``."""
+    """Units of work for a grid: the orders that are phase shifts of one another (012, 120 and 201
+    with the 120 deg step: the same wave started a third of a period apart) share one order's
+    surfaces and run in one batch, cut where its periods of surfaces (one per amplitude for the
+    frequencies the servos follow, one per rate-limited setting) would exceed ``max_tables``."""
     if scene.ball is None:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
     frequencies = sorted(set(float(f) for f in frequencies_hz))
     amplitudes = sorted(set(float(a) for a in amplitudes_deg))
+    classes: dict[tuple[int, ...], list[tuple[int, ...]]] = {}
+    for order in map(tuple, orders):
+        home = next((r for r in classes if phase_shift(scene, order, r) is not None), order)
+        classes.setdefault(home, []).append(order)
     units = []
-    for order in orders:
-        order = tuple(order)
+    for reference, members in classes.items():
         chunk, tables, shared = [], 0, set()
         for amplitude in amplitudes:
             for f in frequencies:
-                limited = is_rate_limited(scene, wave_sequence(scene, order, amplitude, f))
+                limited = is_rate_limited(scene, wave_sequence(scene, reference, amplitude, f))
                 needs = 1 if limited or amplitude not in shared else 0
                 if chunk and tables + needs > settings.max_tables:
-                    units.append(SweepUnit(scene, order, tuple(chunk), settings))
+                    units.append(SweepUnit(scene, reference, tuple(chunk), settings))
                     chunk, tables, shared = [], 0, set()
                     needs = 1
-                chunk.append((amplitude, f))
+                chunk += [(order, amplitude, f) for order in members]
                 tables += needs
                 if not limited:
                     shared.add(amplitude)
         if chunk:
-            units.append(SweepUnit(scene, order, tuple(chunk), settings))
+            units.append(SweepUnit(scene, reference, tuple(chunk), settings))
     return units
 
 

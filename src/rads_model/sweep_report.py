@@ -16,7 +16,7 @@ from .sweep import SettingResult
 
 COLUMNS = ("order", "amplitude_deg", "frequency_hz", "regime", "mean_vx_mm_s", "mean_vy_mm_s", "displacement_x_mm",
            "displacement_y_mm", "along_wave_mm", "oscillation_amplitude_mm", "where_x_mm", "where_y_mm", "left_at_s",
-           "rate_limited", "infeasible_steps", "flights", "net_periods")
+           "rate_limited", "infeasible_steps", "flights", "net_periods", "closure_mm")
 #: One letter per regime for the text map.
 LETTERS = {"follows": "F", "back_and_forth": "B", "static": "S", "rolls_back": "R", "leaves": "L"}
 COLOURS = {"follows": "#2ca02c", "back_and_forth": "#1f77b4", "static": "#bbbbbb", "rolls_back": "#d62728",
@@ -36,7 +36,8 @@ def write_csv(results: Sequence[SettingResult], path: Path) -> Path:
                              _mm(r.mean_velocity[0]), _mm(r.mean_velocity[1]), _mm(r.displacement[0]),
                              _mm(r.displacement[1]), _mm(r.along_wave), _mm(r.amplitude), _mm(r.where[0]),
                              _mm(r.where[1]), "" if math.isnan(r.left_at) else f"{r.left_at:.3f}",
-                             int(r.rate_limited), r.infeasible_steps, r.flights, r.net_periods])
+                             int(r.rate_limited), r.infeasible_steps, r.flights, r.net_periods,
+                             f"{r.closure_mm:.4f}"])
     return path
 
 

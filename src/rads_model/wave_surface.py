@@ -48,7 +48,7 @@ class PeriodSettings:
     spacing_m: float = DEFAULT_SPACING_M
     substeps: int = 4
     kinematic_periods: int = 2
-    max_net_periods: int = 8
+    max_net_periods: int = 3
     closure_mm: float = 0.01
     time_interpolation: str = "cubic"
 
