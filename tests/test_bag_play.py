@@ -231,7 +231,8 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
     t_original, original_clouds = surface_series(original)
     t_rerun, rerun_clouds = surface_series(rerun)
     assert len(t_rerun) >= 10
-    assert start_ns / 1e9 <= t_rerun.min() and t_rerun.max() <= end_ns / 1e9
+    rounding_s = 1e-6  # surface_series gives sec + nanosec * 1e-9 as a float: not exactly ns / 1e9
+    assert start_ns / 1e9 - rounding_s <= t_rerun.min() and t_rerun.max() <= end_ns / 1e9 + rounding_s
     # and its lattice follows the original run's: cell angles within ANGLE_TOLERANCE_DEG
     errors = []
     for t, cloud in zip(t_rerun, rerun_clouds):
