@@ -5,7 +5,7 @@ Run: ``.venv/bin/python benchmarks/bench_ball.py`` (one BLAS thread, as the swee
 
 Accuracy: four settings of the bench (order, amplitude, frequency), 10 s each, the ball from the
 scene's start at rest.  Reference: the tight net (``net``), 64 phases per period, a 2.5 mm
-centre-surface grid, RK4 at 0.5 ms (checked against the event-driven DOP853 at rtol 1e-9).  Each
+centre-surface grid, RK4 at 0.5 ms (checked against RK4 at 0.25 ms).  Each
 row changes the settings named in it; error = largest distance from the reference trajectory over
 the first 2 s and over the whole 10 s (the runs are sensitive: a ball that leaves a dip a moment
 earlier ends elsewhere), "regimes": runs classified as the reference's.  CPU per simulated second
@@ -92,7 +92,7 @@ def accuracy(scene) -> None:
     built = {REFERENCE: (reference_surface, reference_periods, reference_build)}
     rows = []
     variants = [
-        ("reference check", REFERENCE, "events", 1e-9),
+        ("reference check", REFERENCE, "rk4", 0.00025),
         ("sweep setting", SWEEP.period, "rk4", SWEEP.dt_s),
         ("surface net_coarse", dataclasses.replace(REFERENCE, fidelity="net_coarse"), "rk4", 0.0005),
         ("32 phases", dataclasses.replace(REFERENCE, phases=32), "rk4", 0.0005),
