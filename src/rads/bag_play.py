@@ -14,6 +14,7 @@ or more behind are skipped.
 from __future__ import annotations
 
 import collections
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -143,6 +144,13 @@ class BagSource:
             raise PlayError(f"{self.path}: no topic {', '.join(missing)} in the bag (it has "
                             f"{', '.join(sorted(self.topics))})")
         return [self.topics[t] for t in dict.fromkeys(wanted)]
+
+    def run_info(self) -> dict:
+        """The run info the recorder stored first in the bag ({} if none)."""
+        connections = [c for c in self.reader.connections if c.topic == RUN_INFO_TOPIC]
+        for connection, _timestamp, raw in self.reader.messages(connections):
+            return json.loads(self.reader.deserialize(raw, connection.msgtype).data)
+        return {}
 
     def messages(self, topics: Sequence[str], start_ns: int) -> Iterator[tuple[str, int, bytes]]:
         connections = [c for c in self.reader.connections if c.topic in set(topics)]

@@ -9,9 +9,11 @@ keep-last ``--qos-depth``, as discovery does not carry the depth), and
 
 from __future__ import annotations
 
+import sys
 import time
 
 from .cli_common import positive_float
+from .foxglove_options import add_foxglove_options, foxglove_port
 
 #: rosbag2 publishes /clock at 40 Hz by default; the stack's nodes run at 100 Hz.
 DEFAULT_CLOCK_HZ = 100.0
@@ -58,8 +60,29 @@ def _policy_name(value) -> str:
     return value.name.lower().replace("_", " ")
 
 
+def _foxglove_bridge(source, topics, port: int):
+    """The played topics served to Foxglove, the 3D scene from the scene in the bag's run info."""
+    from rads_model.scene import SceneError, parse_scene
+
+    from .foxglove_bridge import BridgeOptions, FoxgloveBridge, advertise_all
+    from .foxglove_scene import SceneStyle
+
+    text = source.run_info().get("scene", "")
+    try:
+        scene = parse_scene(text, f"{source.path} run info") if text else None
+    except SceneError as error:
+        print(f"[play] the bag's scene is not readable ({error}): a 30 mm ball, no surface mesh", flush=True)
+        scene = None
+    bridge = FoxgloveBridge(BridgeOptions(port=port, scene=SceneStyle.for_scene(scene)))
+    for topic, problem in advertise_all(bridge, [(t.topic, t.msgtype) for t in topics]).items():
+        print(f"[play] {topic}: not served to Foxglove: {problem}", flush=True)
+    print(f"[play] Foxglove WebSocket server on {bridge.url}", flush=True)
+    return bridge
+
+
 def cmd_bag_play(args) -> int:
     from .bag_play import BagSource, PlayError, PlayOptions, play
+    from .foxglove_bridge import BridgeError
     from .cli_common import UsageError
     from .topic_tools import ros_session, stop_on_signals
 
@@ -72,10 +95,13 @@ def cmd_bag_play(args) -> int:
     except PlayError as error:
         raise UsageError(str(error)) from None
     source = BagSource(args.bag)
+    bridge = None
     try:
         topics = source.select(options.topics)
         if not topics:
             raise PlayError(f"{args.bag}: no topics to play")
+        if foxglove_port(args) is not None:
+            bridge = _foxglove_bridge(source, topics, foxglove_port(args))
         stop_on_signals()
         with ros_session(args.domain_id, args.network, "rads_player") as session:
             from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -118,12 +144,20 @@ def cmd_bag_play(args) -> int:
                   f"{args.bag}: {span:.2f} s of bag at rate {options.rate:g}"
                   f"{f', /clock at {options.clock_hz:g} Hz' if options.clock_hz else ''}"
                   f"{', looping' if options.loop else ''}", flush=True)
-            report = play(source, [t.topic for t in topics], options,
-                          lambda topic, raw: publishers[topic].publish(raw), publish_clock)
+            publish = lambda topic, raw: publishers[topic].publish(raw)  # noqa: E731
+            if bridge is not None:
+                publish = bridge.tee(publish, time.time_ns)
+            report = play(source, [t.topic for t in topics], options, publish, publish_clock)
             print(f"[play] {report.summary()}", flush=True)
     except PlayError as error:
         raise UsageError(str(error)) from None
+    except BridgeError as error:
+        print(f"rads: error: {error}", file=sys.stderr)
+        return 1
     finally:
+        if bridge is not None:
+            print(f"[play] {bridge.summary()}", flush=True)
+            bridge.close()
         source.close()
     return 0
 
@@ -185,5 +219,6 @@ def add_play_parser(bag_commands) -> None:
                       help="keep-last depth of the publishers (default 100: 1 s at 100 Hz)")
     play.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: inherited)")
     play.add_argument("--network", action="store_true", help="discover peers beyond localhost")
+    add_foxglove_options(play)
     play.set_defaults(handler=cmd_bag_play)
 

@@ -76,6 +76,7 @@ class StackOptions:
     calibration: Optional[Path] = None  # the tracker's calibration (default: calibrate the simulated camera)
     record_images: bool = False  # also record /camera/image_raw
     work_dir: Optional[Path] = None  # generated files (default: a temporary directory removed at exit)
+    foxglove_port: Optional[int] = None  # serve the topics to Foxglove on this port (rads.foxglove_node)
 
 
 @dataclass
@@ -179,6 +180,9 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     if options.sequencer and scene.sequence is not None:
         specs.append(NodeSpec("rads_sequencer", "rads_control.node",
                               {"scene": scene_file, "wait_for_subscribers": command_subscribers}))
+    if options.foxglove_port is not None:
+        specs.append(NodeSpec("rads_foxglove", "rads.foxglove_node", {"port": options.foxglove_port,
+                                                                      "scene": scene_file}))
     return StackPlan(specs, notes)
 
 

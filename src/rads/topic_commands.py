@@ -65,7 +65,7 @@ def _print_message(message, args) -> None:
 
 
 def cmd_topic_echo(args) -> int:
-    from .topic_tools import ToolError, message_class, subscriber_qos
+    from .topic_tools import ToolError, message_class, matching_qos
 
     with _session(args) as session:
         try:
@@ -74,7 +74,7 @@ def cmd_topic_echo(args) -> int:
         except (ToolError, ValueError, ImportError, AttributeError) as error:
             return _fail(f"{args.topic}: {error}")
         received = []
-        session.node.create_subscription(cls, args.topic, received.append, subscriber_qos(session, args.topic))
+        session.node.create_subscription(cls, args.topic, received.append, matching_qos(session.node, args.topic))
         end = None if args.timeout is None else time.monotonic() + args.timeout
         printed = 0
         try:
@@ -92,7 +92,7 @@ def cmd_topic_echo(args) -> int:
 
 
 def cmd_topic_hz(args) -> int:
-    from .topic_tools import RateWindow, ToolError, message_class, subscriber_qos
+    from .topic_tools import RateWindow, ToolError, message_class, matching_qos
 
     with _session(args) as session:
         try:
@@ -102,7 +102,7 @@ def cmd_topic_hz(args) -> int:
         window = RateWindow(args.window)
         session.node.create_subscription(message_class(msgtype), args.topic,
                                          lambda _raw: window.add(time.monotonic()),
-                                         subscriber_qos(session, args.topic, depth=1000), raw=True)
+                                         matching_qos(session.node, args.topic, depth=1000), raw=True)
         end = None if args.duration is None else time.monotonic() + args.duration
         next_report = time.monotonic() + 1.0
         try:

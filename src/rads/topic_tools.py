@@ -175,12 +175,12 @@ def wait_for_topic(session: Session, topic: str, timeout_s: float | None, notice
     return found["type"]
 
 
-def subscriber_qos(session: Session, topic: str, depth: int = 100):
+def matching_qos(node, topic: str, depth: int = 100):
     """A QoS that matches every publisher of ``topic``: best effort if any offers only that,
     transient local if all of them keep samples for late joiners (as ``ros2 topic echo``)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    offered = [info.qos_profile for info in session.node.get_publishers_info_by_topic(topic)]
+    offered = [info.qos_profile for info in node.get_publishers_info_by_topic(topic)]
     reliability = ReliabilityPolicy.BEST_EFFORT if any(
         p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered) else ReliabilityPolicy.RELIABLE
     durability = DurabilityPolicy.TRANSIENT_LOCAL if offered and all(
