@@ -79,7 +79,8 @@ def test_bench_prints_table_and_writes_png(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("module", ["rads_model.node", "rads_control.node", "rads.recorder", "rads_driver.node"])
+@pytest.mark.parametrize("module", ["rads_model.node", "rads_control.node", "rads.recorder", "rads_driver.node",
+                                    "rads.foxglove_node", "rads.foxglove_layout"])
 def test_every_node_entry_point_has_help(module):
     result = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and "usage: python -m " + module in result.stdout

@@ -48,7 +48,8 @@ class FoxgloveNode(Node):
                                                        topic_whitelist=tuple(whitelist)))
         except BridgeError as error:
             raise NodeFailure(str(error)) from None
-        self._forwarding = {}
+        self._forwarding = {}  # topic -> its subscription, while a client watches it
+        self._classes = {}  # message type -> its rclpy class
         self._reported: set[str] = set()
         node_clock = self.get_clock()  # /clock under use_sim_time
         self._receive_ns = lambda: node_clock.now().nanoseconds
@@ -65,9 +66,15 @@ class FoxgloveNode(Node):
             self._unsubscribe(topic)
             self.bridge.unadvertise(topic)
         fresh = [(t, m) for t, m in present.items() if self.bridge.msgtypes.get(t) != m and t not in self._reported]
-        for topic, _msgtype in fresh:
+        problems = {}
+        for topic, msgtype in fresh:
             self._unsubscribe(topic)  # a type change: a new channel, a new subscription
-        for topic, problem in advertise_all(self.bridge, fresh).items():
+            try:
+                self._classes[msgtype] = message_class(msgtype)
+            except (ImportError, AttributeError, ValueError):
+                problems[topic] = f"type {msgtype} is not installed here"
+        problems.update(advertise_all(self.bridge, [(t, m) for t, m in fresh if t not in problems]))
+        for topic, problem in problems.items():
             self._reported.add(topic)
             self.get_logger().warning(f"{topic}: not served: {problem}")
 
@@ -76,15 +83,9 @@ class FoxgloveNode(Node):
         for topic in [t for t in self._forwarding if t not in wanted]:
             self._unsubscribe(topic)
         for topic in wanted - self._forwarding.keys():
-            try:
-                cls = message_class(self.bridge.msgtypes[topic])
-            except (ImportError, AttributeError, ValueError):
-                if topic not in self._reported:
-                    self._reported.add(topic)
-                    self.get_logger().warning(f"{topic}: type {self.bridge.msgtypes[topic]} not installed here")
-                continue
             self._forwarding[topic] = self.create_subscription(
-                cls, topic, self._forwarder(topic), matching_qos(self, topic), raw=True)
+                self._classes[self.bridge.msgtypes[topic]], topic, self._forwarder(topic), matching_qos(self, topic),
+                raw=True)
 
     def _forwarder(self, topic: str):
         bridge, receive_ns = self.bridge, self._receive_ns
