@@ -13,7 +13,7 @@ import pytest
 
 from conftest import SCENES
 from foxglove_client import collect
-from ros_helpers import fresh_domain_id, rads_process, ros_env
+from ros_helpers import flushed_messages, fresh_domain_id, interrupt, rads_process, ros_env, wait_until
 from rads.bagfile import TYPESTORE
 from rads.foxglove_bridge import BridgeError, BridgeOptions, FoxgloveBridge, advertise_all
 from rads.foxglove_layout import SHIPPED_LAYOUT, layout_json, plotted_servos
@@ -146,10 +146,18 @@ def live_run(tmp_path_factory):
     env = ros_env(tmp, fresh_domain_id())
     bag = tmp / "bag"
     launch = rads_process(["launch", str(BALL), "--sim", "--no-camera", "--foxglove-port", "0",
-                           "--record", str(bag), "--duration", "14"], env)
-    url = launch.wait_for(SERVER_LINE, timeout=60).group(1)
-    session = collect(url, {STATE: 20, COMMAND: 20, SURFACE: 8, SCENE_TOPIC: 8}, timeout_s=40)
-    assert launch.finish(timeout=90) == 0, launch.output()
+                           "--record", str(bag)], env)
+    try:
+        url = launch.wait_for(SERVER_LINE, timeout=60).group(1)
+        session = collect(url, {STATE: 20, COMMAND: 20, SURFACE: 8, SCENE_TOPIC: 8}, timeout_s=60)
+        # the recorder matches the publishers in its own time: until its flushed file holds a few
+        # seconds of state and surface, the bag would be too short to play
+        wait_until(lambda: len(flushed_messages(bag).get(SURFACE, ())) >= 30, 60, "30 surfaces in the bag")
+    except AssertionError as error:
+        raise AssertionError(f"{error}\nlaunch output:\n{launch.output()}") from None
+    finally:
+        code = interrupt(launch)  # Ctrl-C: the launcher stops the nodes, the recorder last
+    assert code == 0, launch.output()
     return {"session": session, "bag": bag, "env": env, "output": launch.output()}
 
 
