@@ -31,7 +31,8 @@ Types = TYPESTORE.types
 
 def point_stamped(x: float, y: float, z: float, frame: str = "rads_lattice") -> bytes:
     header = Types["std_msgs/msg/Header"](stamp=Types["builtin_interfaces/msg/Time"](sec=5, nanosec=7), frame_id=frame)
-    message = Types["geometry_msgs/msg/PointStamped"](header=header, point=Types["geometry_msgs/msg/Point"](x=x, y=y, z=z))
+    point = Types["geometry_msgs/msg/Point"](x=x, y=y, z=z)
+    message = Types["geometry_msgs/msg/PointStamped"](header=header, point=point)
     return bytes(TYPESTORE.serialize_cdr(message, "geometry_msgs/msg/PointStamped"))
 
 
