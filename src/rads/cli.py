@@ -17,9 +17,11 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
+from .discovery_server import add_discovery_server_command
+from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
 from .play_commands import add_play_parser
-from .record_options import add_record_options
+from .record_options import add_record_options, add_split_options
 from .sweep_commands import register as register_sweep
 from .tracking_commands import add_tracking_commands
 from .topic_commands import add_topic_commands
@@ -150,7 +152,8 @@ def cmd_launch(args) -> int:
         options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port,
                                fidelity=args.fidelity, tracking=not args.no_camera, camera=args.camera,
                                calibration=Path(args.calibration) if args.calibration else None,
-                               record_images=args.record_images, work_dir=Path(work_dir))
+                               record_images=args.record_images, work_dir=Path(work_dir),
+                               **multihost_options(args))
         plan = plan_stack(scene, options)
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
@@ -264,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Start each node as its own process, stream their logs, supervise them; Ctrl-C or "
                     "--duration shuts everything down cleanly.  A scene with camera and ball sections also gets "
                     "the ball tracker, fed by the synthetic camera (or by --camera).")
-    launch.add_argument("scene", help="scene YAML file")
+    launch.add_argument("scene", help="scene YAML file, or a Python launch script (x.py: run with the arguments "
+                                      "that follow it)")
     mode = launch.add_mutually_exclusive_group()
     mode.add_argument("--sim", action="store_true", help="model node as plant in place of the driver (default)")
     mode.add_argument("--driver", action="store_true", help="servo driver on the scene's servo bus")
@@ -286,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "synthetic camera from a rendered frame of the scene's markers at start")
     launch.add_argument("--record-images", action="store_true",
                         help="also record /camera/image_raw (0.9 MB a frame at 640x480)")
+    add_multihost_options(launch)
+    add_split_options(launch)
     launch.set_defaults(handler=cmd_launch)
 
     record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",
@@ -386,12 +392,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_play_parser(bag_commands)
     add_tracking_commands(commands)
     add_topic_commands(commands)
+    add_discovery_server_command(commands)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     try:
+        if is_launch_script(argv):
+            return run_launch_script(Path(argv[1]), argv[2:])
+        args = build_parser().parse_args(argv)
         return args.handler(args)
     except ValueError as error:  # invalid scene, argument, command or bag: the message says which
         print(f"rads: error: {error}", file=sys.stderr)

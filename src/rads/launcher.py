@@ -9,6 +9,13 @@ nodes that publish, then to the recorder once they are gone (so it keeps their
 last messages), SIGKILL for any node that does not exit in time, and finally
 the Fast DDS shared-memory files no live process uses are removed.  Children get
 SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG).
+
+The launch-script API (``examples/standing_wave.py``): a ``NodeSpec`` is one node process (its
+node name, the module run with ``python -m``, its ROS parameters, and whether it stops after the
+others as a recorder must); ``rads.stack.plan_stack(scene, StackOptions(...))`` gives the specs of
+the stack that ``rads launch`` would start, to edit or extend; ``run_launch(specs, duration_s, env)``
+starts, supervises and stops them and returns the exit status, and ``Launcher`` offers the same
+steps one by one (``start``, ``supervise``, ``shutdown``) for a script that acts in between.
 """
 
 from __future__ import annotations
@@ -34,9 +41,11 @@ PR_SET_PDEATHSIG = 1
 
 @dataclass
 class NodeSpec:
-    name: str
-    module: str
-    parameters: dict = field(default_factory=dict)
+    """One node process: ``python -m MODULE --ros-args --params-file`` (PARAMETERS, for every node in it)."""
+
+    name: str  # the node's name, also its log prefix
+    module: str  # e.g. rads_model.node
+    parameters: dict = field(default_factory=dict)  # ROS parameters: bool, int, float, str or lists of one
     stops_last: bool = False  # the recorder: stopped after the publishers
 
 
@@ -176,9 +185,12 @@ class Launcher:
             self.say(f"removed {removed} stale Fast DDS shared-memory files")
 
 
-def run_launch(specs: list[NodeSpec], duration_s: float | None, env: dict[str, str], restart_on_crash: bool,
-               max_restarts: int, stream: TextIO = sys.stdout) -> int:
-    """Start, supervise until Ctrl-C/SIGTERM/duration, shut down; 0 if no node failed."""
+def run_launch(specs: list[NodeSpec], duration_s: float | None = None, env: dict[str, str] | None = None,
+               restart_on_crash: bool = False, max_restarts: int = 3, stream: TextIO = sys.stdout) -> int:
+    """Start, supervise until Ctrl-C/SIGTERM/duration, shut down; 0 if no node failed.
+
+    ``env``: the nodes' environment (default: this process's; ``rads.stack.ros_environment`` gives
+    the one ``rads launch`` uses: domain, discovery range, the stack's Fast DDS profile)."""
     launcher = Launcher(specs, env, restart_on_crash, max_restarts, stream)
     previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

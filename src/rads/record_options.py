@@ -29,12 +29,17 @@ def _seconds(text: str) -> float:
     return value
 
 
-def add_record_options(record: argparse.ArgumentParser) -> None:
-    record.add_argument("--max-bag-size", type=_bytes, metavar="BYTES",
+def add_split_options(parser: argparse.ArgumentParser) -> None:
+    """The recorder's file options (``rads record``, and ``rads launch --record``)."""
+    parser.add_argument("--max-bag-size", type=_bytes, metavar="BYTES",
                         help="start a new numbered file (<bag>_0.mcap, <bag>_1.mcap, ...) before one reaches BYTES")
-    record.add_argument("--max-bag-duration", type=_seconds, metavar="S",
+    parser.add_argument("--max-bag-duration", type=_seconds, metavar="S",
                         help="start a new numbered file before one spans S seconds")
-    record.add_argument("--compression", choices=["zstd"], help="compress the MCAP chunks (zstd)")
+    parser.add_argument("--compression", choices=["zstd"], help="compress the MCAP chunks (zstd)")
+
+
+def add_record_options(record: argparse.ArgumentParser) -> None:
+    add_split_options(record)
     record.add_argument("--use-sim-time", action="store_true",
                         help="receive times from /clock (a bag played with rads bag play --clock)")
 

@@ -30,6 +30,7 @@ from typing import Optional
 from rads_model.scene import Scene
 
 from .launcher import NodeSpec
+from .node_selection import select_nodes
 
 #: The stack's Fast DDS participant profile: the builtin transports (shared memory, UDPv4), larger.
 FAST_DDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -76,6 +77,9 @@ class StackOptions:
     calibration: Optional[Path] = None  # the tracker's calibration (default: calibrate the simulated camera)
     record_images: bool = False  # also record /camera/image_raw
     work_dir: Optional[Path] = None  # generated files (default: a temporary directory removed at exit)
+    nodes: Optional[tuple[str, ...]] = None  # start only these nodes (rads.node_selection); None: all
+    use_sim_time: bool = False  # every node on /clock time
+    recorder_parameters: dict = field(default_factory=dict)  # split files, compression (rads.record_options)
 
 
 @dataclass
@@ -171,7 +175,8 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
                     "model_rate_hz": options.model_rate_hz, "host": os.uname().nodename}
         if tracking_info:
             run_info["tracking"] = tracking_info
-        recorder = {"bag": str(options.record_dir), "scene": scene_file, "run_info": json.dumps(run_info)}
+        recorder = {"bag": str(options.record_dir), "scene": scene_file, "run_info": json.dumps(run_info),
+                    **options.recorder_parameters}
         if options.record_images:
             recorder["topics"] = DEFAULT_TOPICS + [IMAGE_TOPIC]
             notes.append(f"recording {IMAGE_TOPIC} too")
@@ -179,7 +184,10 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     if options.sequencer and scene.sequence is not None:
         specs.append(NodeSpec("rads_sequencer", "rads_control.node",
                               {"scene": scene_file, "wait_for_subscribers": command_subscribers}))
-    return StackPlan(specs, notes)
+    if options.use_sim_time:
+        for spec in specs:
+            spec.parameters["use_sim_time"] = True
+    return select_nodes(StackPlan(specs, notes), options.nodes)
 
 
 def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
@@ -200,13 +208,14 @@ def fast_dds_profile() -> Path:
 
 
 def ros_environment(domain_id: Optional[int], localhost_only: bool = True) -> dict[str, str]:
+    """The nodes' environment: the domain, discovery on localhost or the subnet (``--network``), the profile."""
     env = dict(os.environ)
     if domain_id is not None:
         if not 0 <= domain_id <= 232:
             raise ValueError(f"--domain-id must lie in 0..232, got {domain_id}")
         env["ROS_DOMAIN_ID"] = str(domain_id)
-    if localhost_only:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # --network overrides an inherited LOCALHOST (multicast on every interface; rads.node_selection)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST" if localhost_only else "SUBNET"
     env.setdefault("PYTHONUNBUFFERED", "1")
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     # one BLAS thread per node: the nodes already share the cores, and the net solve's
