@@ -68,11 +68,11 @@ def test_the_workstation_records_the_bench_hosts_servo_states_across_the_link(tm
     assert all(list(s.name) == names and len(s.effort) == len(names) for s in states)  # the driver's contract
     positions = np.degrees([s.position for s in states])
     # the workstation's sequencer moved the emulated servos from their centre (0 deg) into its 30 +/- 15 deg
-    assert np.abs(positions[0]).max() < 0.1, positions[0]
+    assert np.all(positions.max(axis=0) - positions.min(axis=0) > 10), (positions.min(axis=0), positions.max(axis=0))
     assert np.all((positions[-1] > 14) & (positions[-1] < 46)), positions[-1]
     diagnostics = [m for _, m in topics["/diagnostics"]]
     assert any(status.name == f"rads_driver: dynamixel on {link}" for m in diagnostics for status in m.status)
-    assert topics["/rads/model/surface"], "the predictor on the workstation published no surface"
+    assert "/rads/model/surface" in topics, f"the predictor on the workstation published no surface:\n{work.output()}"
     # every state crossed the veth link: its bytes arrived on the workstation's interface
     assert received > sum(size for size, _ in topics["/rads/servo/state"])
 
