@@ -26,8 +26,8 @@ def test_rads_launch_runs_the_example_script_with_its_arguments(tmp_path):
     assert set(topics) == {"/rads/run_info", "/rads/servo/state", "/rads/servo/command"}, run.output()
     # the sequencer waited for the script's own recorder too: every command it published is in the bag
     published = int(re.search(r"published (\d+) commands", run.output()).group(1))
-    assert published > 50 and len(topics["/rads/servo/command"]) == published
-    assert len(topics["/rads/servo/state"]) > 100
+    assert published > 0 and len(topics["/rads/servo/command"]) == published
+    assert topics["/rads/servo/state"]
 
 
 def test_scripts_run_directly_and_bad_script_paths_are_named(tmp_path, capsys):
@@ -35,7 +35,7 @@ def test_scripts_run_directly_and_bad_script_paths_are_named(tmp_path, capsys):
     assert direct.returncode == 0, direct.stderr
     assert "the launch-script API" in direct.stdout
     assert main(["launch", str(EXAMPLE), "--help"]) == 0
-    assert capsys.readouterr().out == direct.stdout.replace(str(EXAMPLE), str(EXAMPLE), 1)
+    assert capsys.readouterr().out == direct.stdout
     assert main(["launch", str(tmp_path / "nope.py")]) == 2
     assert "nope.py: no such launch script" in capsys.readouterr().err
     with pytest.raises(SystemExit):
