@@ -66,7 +66,7 @@ def main() -> int:
         net = net_for_scene(scene)
         pitch = pitch_mm(scene, angles)
         reference = net.solve(pitch, tolerance=1e-11).positions_mm
-        print(f"{label}: {net.rows}x{net.cols} nodes, {net._banded.size} unknowns, band {net._banded.bandwidth}",
+        print(f"{label}: {net.rows}x{net.cols} nodes, {net._cholesky.size} unknowns",
               file=sys.stderr)
         error = np.linalg.norm(SurfaceModel(scene, "geometric").centres_m(angles) * 1e3 - reference, axis=-1)
         seconds = median_seconds(lambda: SurfaceModel(scene, "geometric").centres_m(angles))

@@ -210,7 +210,7 @@ def ros_environment(domain_id: Optional[int], localhost_only: bool = True) -> di
     env.setdefault("PYTHONUNBUFFERED", "1")
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     # one BLAS thread per node: the nodes already share the cores, and the net solve's
-    # small banded factorizations run faster single-threaded (benchmarks/bench_net.py)
+    # small sparse factorizations run faster single-threaded (benchmarks/bench_net.py)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     # camera images need more room than Fast DDS's defaults (the module docstring)
     if not env.get(PROFILE_VARIABLE):

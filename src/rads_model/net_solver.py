@@ -38,8 +38,8 @@ The frame is the layout at the reference pitch, with the x span set to ``end_to_
 when the scene gives one.
 
 The equilibrium is found by Newton's method.  The sparse Hessian fills a pattern built
-once; ``banded.BandedCholesky`` (reverse Cuthill-McKee ordering, LAPACK banded Cholesky)
-factors it and tells whether it is positive definite.  Where it is not (a compressed net
+once; ``sparse_cholesky.SparseCholesky`` (a nested-dissection ordering and CHOLMOD's
+supernodal Cholesky) factors it and tells whether it is positive definite.  Where it is not (a compressed net
 before it buckles), the step uses its convex part (the negative geometric stiffness of
 compressed bars and the curvature of the nonlinear measures left out) with an adaptive
 Levenberg shift.  A trust region caps each step, a backtracking (Armijo) line search makes
@@ -58,7 +58,7 @@ from typing import Mapping, NamedTuple, Optional
 
 import numpy as np
 
-from .banded import BandedCholesky
+from .sparse_cholesky import SparseCholesky
 
 SIDES = ("x_min", "x_max", "y_min", "y_max")
 #: Largest move of any coordinate in one Newton step, in frame pitches.
@@ -308,7 +308,7 @@ class NetSolver:
         self._indices = (keys % size).astype(np.int32)
         self._indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
         self._size = size
-        self._banded = BandedCholesky(self._indices, self._indptr, size)
+        self._cholesky = SparseCholesky(self._indices, self._indptr, size)
         self._gradient_ids = np.concatenate([dofs.ravel() for dofs in gradient_blocks])
 
     # -- energy, gradient, Hessian -------------------------------------------------------
@@ -557,18 +557,18 @@ class NetSolver:
                 reuse = None
                 hessian, convex_part = later()
                 if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
-                    solve = self._banded.factor(hessian)
+                    solve = self._cholesky.factor(hessian)
                     if solve is not None:
                         accepted = self._line_search(U, solve(-g), g, energy, rest)
                         reuse = solve if accepted is not None else None
                 if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
                     convex = convex_part()
-                    scale = float(convex[self._banded.diagonal_slots].mean())
+                    scale = float(convex[self._cholesky.diagonal_slots].mean())
                     while accepted is None:
                         if shift > 1e6:
                             raise NetSolverError(f"no descent step found after {iteration} iterations "
                                                  f"(largest force {max_force:.3g})")
-                        solve = self._banded.factor(convex, shift * scale)
+                        solve = self._cholesky.factor(convex, shift * scale)
                         if solve is not None:
                             accepted = self._line_search(U, solve(-g), g, energy, rest)
                         shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
