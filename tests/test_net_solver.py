@@ -317,3 +317,40 @@ def test_line_search_refuses_a_step_that_raises_the_energy_by_more_than_round_of
     full = state.copy()
     full.ravel()[free] += long * direction
     assert not np.array_equal(accepted[0], full)  # the step was shortened
+
+
+def test_pitch_response_matches_finite_differences_of_solves():
+    """The implicit-function-theorem response of an equilibrium to pitch changes equals central
+    differences of tight warm solves, on a net with every boundary kind, a held cell and a dead band."""
+    net = NetSolver(6, 8, {"x_min": "clamped", "x_max": "pinned", "y_min": "free", "y_max": "suspended"}, 37.0,
+                    NetParameters(dead_band_rad=math.radians(8), gravity=1e-3, floor_mm=-30.0,
+                                  clamp_angles_rad={"x_min": 0.1}), held_cells=((2, 3),))
+    pitch = np.full((6, 8), 37.0)
+    pitch[2:4, 2:6] += 2.0
+    shape = net.solve(pitch, start_heights_mm=-np.ones((6, 8)), held_heights_mm=[5.0], tolerance=1e-11)
+    assert np.abs(shape.heights_mm).max() > 5.0  # buckled: far from the flat frame
+    changes = np.zeros((2, 6, 8))
+    changes[0, 3, 2:5] = 1.0  # three cells of a row opening, as a servo does
+    changes[1] = np.random.default_rng(0).standard_normal((6, 8))
+    response = net.pitch_response(shape, pitch, changes)
+    assert response.shape == (2, 6, 8, 3)
+    h = 1e-4
+    for change, moved in zip(changes, response):
+        up, down = (net.solve(pitch + sign * h * change, previous=shape, held_heights_mm=[5.0],
+                              tolerance=1e-11).positions_mm for sign in (1, -1))
+        finite = (up - down) / (2 * h)
+        assert np.abs(finite).max() > 1.0  # the cells really move, by mm per mm of pitch
+        assert np.abs(moved - finite).max() < 1e-5 * np.abs(finite).max()
+        assert moved[2, 3, 2] == 0.0 and np.all(moved[:, -1] == 0.0)  # the held cell and the pinned side stay
+
+
+def test_pitch_response_refuses_a_saddle():
+    net = NetSolver(5, 9, PINNED, 37.0, NetParameters(gravity=0.0))
+    pitch = np.full((5, 9), 37.0)
+    pitch[2] += 2.0  # a compressed row, still flat: a saddle the net buckles away from
+    flat = net.solve(pitch, tolerance=1e9)
+    assert flat.iterations == 0
+    with pytest.raises(NetSolverError, match="not positive definite"):
+        net.pitch_response(flat, pitch, np.ones((1, 5, 9)))
+    with pytest.raises(ValueError, match=r"\(k, 5, 9\)"):
+        net.pitch_response(flat, pitch, np.ones((5, 9)))

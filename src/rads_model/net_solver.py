@@ -76,6 +76,8 @@ HELD = ("pinned", "suspended", "clamped")
 #: further (inside the trust region): a net sliding along one of its mechanisms (a row's cells
 #: rocking at their joints) gets there in fewer factorizations.
 EXPAND = (2.0, 4.0)
+#: Largest pitch change of the central difference of the forces in ``pitch_response``, mm.
+PITCH_DIFFERENCE_MM = 1e-3
 
 
 class NetSolverError(RuntimeError):
@@ -121,6 +123,7 @@ class NetShape:
     joint_offsets_mm: np.ndarray  # per joint (row joints row-major, then column joints): bend x frame pitch / 4
     row_joints_mm: np.ndarray  # (rows, cols - 1, 3): the joint between cells (r, c) and (r, c + 1)
     col_joints_mm: np.ndarray  # (rows - 1, cols, 3): the joint between cells (r, c) and (r + 1, c)
+    factorizations: int = 0  # sparse Cholesky factorizations the solve took (positive definite or not)
 
     @property
     def heights_mm(self) -> np.ndarray:
@@ -334,6 +337,11 @@ class NetSolver:
                      1.0 / lateral_rest ** 2, 2 * lateral_rest * math.sin(p.dead_band_rad / 2),
                      arm_u[: self._joint_count])
 
+    @property
+    def factorizations(self) -> int:
+        """Sparse Cholesky factorizations since the net was built (solves and ``pitch_response``)."""
+        return self._cholesky.factorizations
+
     def rest_lengths(self, pitch_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Chord rest lengths of the joints (straight, mm) and of the diagonals, from a (rows, cols) pitch."""
         rest = self._rest(pitch_mm)
@@ -538,6 +546,7 @@ class NetSolver:
         free = self._free_index
         energy, gradient, later = self._terms(U, rest, False)
         energies = [energy]
+        factorizations = self.factorizations
         try_exact, previous_force = True, math.inf
         reuse = None  # the last positive definite factorization, kept while it keeps converging fast
         shift = 1e-9
@@ -547,7 +556,8 @@ class NetSolver:
             if not math.isfinite(max_force):
                 raise NetSolverError(f"non-finite forces after {iteration} iterations")
             if max_force <= tolerance:
-                return self._shape(U, rest, energy, iteration, max_force, energies)
+                return self._shape(U, rest, energy, iteration, max_force, energies,
+                                   self.factorizations - factorizations)
             if iteration == max_iterations:
                 break
             if reuse is not None and max_force > REUSE_BELOW * previous_force:
@@ -613,6 +623,38 @@ class NetSolver:
             t *= 0.5
         return None
 
+    def pitch_response(self, shape: NetShape, pitch_mm: np.ndarray, pitch_changes_mm: np.ndarray) -> np.ndarray:
+        """How the equilibrium ``shape`` (solved for ``pitch_mm``) moves with the pitch, to first order.
+
+        ``pitch_changes_mm``: (k, rows, cols) pitch changes; returns (k, rows, cols, 3), the cell
+        centres' change for each.  By the implicit function theorem the free coordinates move by
+        ``-H^-1 (dg/dpitch) dpitch``, with the Hessian ``H`` at the shape factored once for all k
+        and the gradient's change along each pitch change by a central difference (no extra solve).
+        Raises ``NetSolverError`` if the Hessian there is not positive definite (not a minimum).
+        """
+        changes = np.asarray(pitch_changes_mm, dtype=float)
+        if changes.ndim != 3 or changes.shape[1:] != (self.rows, self.cols) or not np.isfinite(changes).all():
+            raise ValueError(f"pitch_changes_mm must be a finite (k, {self.rows}, {self.cols}) array")
+        rest = self._rest(pitch_mm)
+        n = self.rows * self.cols
+        U = self._state(shape.positions_mm, shape.joint_offsets_mm)
+        U[3 * self._held + 2] = shape.positions_mm.reshape(n, 3)[self._held, 2]
+        hessian, _convex = self._terms(U, rest, True)[2]
+        solve = self._cholesky.factor(hessian)
+        if solve is None:
+            raise NetSolverError("the Hessian at this shape is not positive definite: it is no minimum")
+        free = self._free_index
+        pitch = np.asarray(pitch_mm, dtype=float)
+        rhs = np.zeros((len(free), len(changes)))
+        for i, change in enumerate(changes):
+            h = PITCH_DIFFERENCE_MM / max(float(np.abs(change).max()), 1e-300)
+            up = self._terms(U, self._rest(pitch + h * change), False)[1][free]
+            down = self._terms(U, self._rest(pitch - h * change), False)[1][free]
+            rhs[:, i] = (down - up) / (2 * h)
+        moved = np.zeros((len(changes), self.size_all))
+        moved[:, free] = solve(rhs).T
+        return moved[:, : 3 * n].reshape(len(changes), self.rows, self.cols, 3)
+
     def joints_mm(self, U: np.ndarray, rest: _Rest) -> np.ndarray:
         """(joints, 3) joint positions: the first cell's arm from its centre, in the bar's vertical plane."""
         J = self._joint_count
@@ -628,7 +670,7 @@ class NetSolver:
         joints[:, 2] = X[u, 2] + arm * np.sin(phi)
         return joints
 
-    def _shape(self, U, rest, energy, iterations, max_force, energies) -> NetShape:
+    def _shape(self, U, rest, energy, iterations, max_force, energies, factorizations) -> NetShape:
         n = self.rows * self.cols
         positions = U[: 3 * n].reshape(self.rows, self.cols, 3).copy()
         offsets = U[self._joint_base: self._joint_base + self._joint_count].copy()
@@ -636,5 +678,5 @@ class NetSolver:
         nr = len(self._row_bars)
         return NetShape(positions, float(energy), iterations, max_force, tuple(energies), offsets,
                         joints[:nr].reshape(self.rows, self.cols - 1, 3),
-                        joints[nr:].reshape(self.rows - 1, self.cols, 3))
+                        joints[nr:].reshape(self.rows - 1, self.cols, 3), factorizations)
 

@@ -5,9 +5,13 @@ upper surface scaled to the lattice's x span, or a polyline in mm) the same for 
 row, or any height map.  The forward model is the
 whole stack's: servo angles -> cell angles (the backlash play operator, from the scene's
 initial state, so a design does not depend on a history) -> the lattice net's equilibrium
-(the ``net_coarse`` level), warm-started from the previous evaluation.  The angles are
+(the ``net`` level), warm-started from the previous evaluation.  The angles are
 fitted within the servo limits by bounded least squares on the heights at every cell
-centre; each Jacobian column is one solve warm from the current equilibrium.
+centre.  The Jacobian needs no extra solve: each servo's pitch change (the play operator
+and the pitch law, by a finite difference) moves the equilibrium as the implicit function
+theorem says (``NetSolver.pitch_response``: the Hessian at the equilibrium factored once for
+all servos).  Where that Hessian is not positive definite, each column is one solve warm
+from the current equilibrium instead.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .lattice_model import LatticeModel
-from .net_solver import NetShape
+from .net_solver import NetShape, NetSolverError
 from .scene import Scene
 from .surface import NET_TOLERANCE, net_for_scene, pitch_mm
 
@@ -40,7 +44,8 @@ class ServoDesign:
     target_mm: np.ndarray  # (rows, cols) target height at each cell centre
     rms_mm: float
     max_mm: float
-    solves: int
+    solves: int  # forward solves of the net
+    factorizations: int  # sparse Cholesky factorizations, in the solves and the Jacobians
 
 
 def profile_target(along_mm: np.ndarray, height_mm: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -55,7 +60,8 @@ def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.nd
     """Servo angles (deg, within their limits) whose predicted skin is nearest the target.
 
     ``target(x_mm, y_mm)`` gives the wanted height at the cell centres (arrays (rows, cols)).
-    The Jacobian comes from one solve per servo, each warm from the current equilibrium.
+    The Jacobian comes from the equilibrium's response to the servos' pitch changes (see the
+    module docstring).
     """
     servos = scene.expanding_actuators
     if not servos:
@@ -65,40 +71,46 @@ def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.nd
     current: dict[str, object] = {"angles": None, "shape": None}
     solves = 0
 
+    def pitch(angles_deg: np.ndarray) -> np.ndarray:
+        model = LatticeModel(scene)  # from the initial state: one design, one lattice
+        model.command({a.name: math.radians(v) for a, v in zip(servos, angles_deg)})
+        return pitch_mm(scene, model.cell_angles_rad)
+
     def solve(angles_deg: np.ndarray, previous: NetShape | None) -> NetShape:
         nonlocal solves
         solves += 1
-        model = LatticeModel(scene)  # from the initial state: one design, one lattice
-        model.command({a.name: math.radians(v) for a, v in zip(servos, angles_deg)})
-        # net_coarse: within microns of the tight solve, far below the Jacobian's height steps
-        return net.solve(pitch_mm(scene, model.cell_angles_rad), previous=previous,
-                         tolerance=NET_TOLERANCE["net_coarse"])
+        # the tight level: the Jacobian linearizes about a real equilibrium (net_coarse stops on
+        # the flat start, where gravity alone is below its force tolerance)
+        return net.solve(pitch(angles_deg), previous=previous, tolerance=NET_TOLERANCE["net"])
 
-    def error(shape: NetShape) -> np.ndarray:
-        return (shape.heights_mm - target(shape.positions_mm[..., 0], shape.positions_mm[..., 1])).ravel()
+    def error(positions_mm: np.ndarray) -> np.ndarray:
+        return (positions_mm[..., 2] - target(positions_mm[..., 0], positions_mm[..., 1])).ravel()
 
     def residual(angles_deg: np.ndarray) -> np.ndarray:
         current["shape"] = solve(angles_deg, current["shape"])
         current["angles"] = angles_deg.copy()
-        return error(current["shape"])
+        return error(current["shape"].positions_mm)
 
     def jacobian(angles_deg: np.ndarray) -> np.ndarray:
         if current["angles"] is None or not np.array_equal(current["angles"], angles_deg):
             residual(angles_deg)
-        base_shape, base = current["shape"], error(current["shape"])
-        columns = []
-        for i in range(len(servos)):
-            step = STEP_DEG if angles_deg[i] + STEP_DEG <= limits[i, 1] else -STEP_DEG
-            moved = angles_deg.copy()
-            moved[i] += step
-            columns.append((error(solve(moved, base_shape)) - base) / step)
-        return np.column_stack(columns)
+        base_shape = current["shape"]
+        base, base_pitch = error(base_shape.positions_mm), pitch(angles_deg)
+        steps = np.where(angles_deg + STEP_DEG <= limits[:, 1], STEP_DEG, -STEP_DEG)
+        moved = [angles_deg + step * np.eye(len(servos))[i] for i, step in enumerate(steps)]
+        try:
+            response = net.pitch_response(base_shape, base_pitch, np.stack([pitch(a) - base_pitch for a in moved]))
+            positions = base_shape.positions_mm + response  # the linearized equilibrium after each servo's step
+        except NetSolverError:  # not at a minimum: one solve per servo
+            positions = [solve(a, base_shape).positions_mm for a in moved]
+        return np.column_stack([(error(p) - base) / step for p, step in zip(positions, steps)])
 
     start = np.clip(math.degrees(scene.cell.initial_angle_rad), limits[:, 0], limits[:, 1])
     fitted = least_squares(residual, start, jac=jacobian, bounds=(limits[:, 0], limits[:, 1]), xtol=1e-3,
                            ftol=1e-4, max_nfev=max_iterations)
-    shape = solve(fitted.x, current["shape"])
+    shape = current["shape"] if np.array_equal(current["angles"], fitted.x) else solve(fitted.x, current["shape"])
     wanted = target(shape.positions_mm[..., 0], shape.positions_mm[..., 1])
     miss = shape.heights_mm - wanted
     return ServoDesign({a.name: float(v) for a, v in zip(servos, fitted.x)}, shape, wanted,
-                       float(np.sqrt(np.mean(miss ** 2))), float(np.abs(miss).max()), solves)
+                       float(np.sqrt(np.mean(miss ** 2))), float(np.abs(miss).max()), solves,
+                       net.factorizations)
