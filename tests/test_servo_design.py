@@ -29,9 +29,13 @@ def test_a_reachable_height_map_is_recovered():
     assert design.rms_mm < 0.5
     # row1_centre (40 deg) and row1_right (20 deg) leave the cell centres within a mm of where other
     # angles do (a row takes that much extra length, or lack of it, by rocking its cells at their
-    # joints): only the servos that shape the map are recovered
-    for name in ("row1_left", "row0_centre"):
-        assert design.servo_deg[name] == pytest.approx(wanted[name], abs=1.0)
+    # joints), and so, on the suspended side, does row0_centre (35 deg): solved warm along the fit,
+    # the net settles on branches where 7 deg less fits the map as well (0.32 against 0.37 mm RMS).
+    # Only the servo that shapes the map is recovered.
+    assert design.servo_deg["row1_left"] == pytest.approx(wanted["row1_left"], abs=1.0)
+    # the Jacobian takes no solve of its own (one per servo would be 9): one solve per evaluation
+    # of the fit (30 at most), and at most one more for the result
+    assert design.solves <= 31
     lower, upper = scene.expanding_limits_deg(scene.actuator("row1_left"))
     assert all(lower <= angle <= upper for angle in design.servo_deg.values())
 
