@@ -80,11 +80,12 @@ def main() -> int:
                                     min_total_s=0.0, min_runs=3) if servo_deg else math.nan
             error = np.linalg.norm(cold.positions_mm - reference, axis=-1).max()
             rows.append([label, fidelity, f"{tolerance:g}", _ms(cold_s), _ms(warm_s) if servo_deg else "-",
-                         f"{cold.iterations} / {warm.iterations if servo_deg else '-'}", f"{error:.4f} mm"])
+                         f"{cold.iterations} / {warm.iterations if servo_deg else '-'}",
+                         f"{cold.factorizations} / {warm.factorizations if servo_deg else '-'}", f"{error:.4f} mm"])
     print("Surface levels, median wall time per solve (cold: from the flat frame; warm: from the equilibrium "
           "with the servos 0.5 deg short)")
     print_table(["lattice", "level", "force tol.", "cold", "warm", "Newton iterations cold / warm",
-                 "max error vs tol. 1e-11"], rows)
+                 "factorizations cold / warm", "max error vs tol. 1e-11"], rows)
     print()
     stream()
     return 0
@@ -96,25 +97,29 @@ def stream(periods: int = 4) -> None:
     rows = []
     for fidelity in NET_TOLERANCE:
         surface = SurfaceModel(scene, fidelity)
-        solve, seconds, iterations = surface.net.solve, [], []
+        solve, seconds, iterations, factorizations = surface.net.solve, [], [], []
 
         def timed(*args, **kwargs):
             start = time.perf_counter()
             shape = solve(*args, **kwargs)
             seconds.append(time.perf_counter() - start)
             iterations.append(shape.iterations)
+            factorizations.append(shape.factorizations)
             return shape
         surface.net.solve = timed
         phases = round(10.0 / scene.sequence.frequency_hz)
         surface_period(scene, scene.sequence, PeriodSettings(phases=phases, substeps=5, fidelity=fidelity,
                                                              max_net_periods=periods), surface_model=surface)
         ms, its = np.array(seconds[1:]) * 1e3, np.array(iterations[1:])  # the first solve is cold
+        facts = np.array(factorizations[1:])
         rows.append([fidelity, str(len(ms)), _ms(np.median(ms) / 1e3), _ms(np.percentile(ms, 90) / 1e3),
-                     _ms(ms.max() / 1e3), f"{np.median(its):.0f} / {its.max()}"])
+                     _ms(ms.max() / 1e3), f"{np.median(its):.0f} / {its.max()}",
+                     f"{np.median(facts):.0f} / {facts.max()} / {facts.sum()}"])
     sequence = scene.sequence
     print(f"11x15 ball bench under its travelling wave ({sequence.frequency_hz:g} Hz, {sequence.amplitude_deg:g} deg), "
           "a surface every 0.1 s, each warm from the last")
-    print_table(["level", "solves", "median", "90th percentile", "max", "Newton iterations median / max"], rows)
+    print_table(["level", "solves", "median", "90th percentile", "max", "Newton iterations median / max",
+                 "factorizations median / max / total"], rows)
 
 
 def _ms(seconds: float) -> str:

@@ -269,6 +269,9 @@ class NetSolver:
         self._free_index = np.flatnonzero(free)
         self._frame_state = np.concatenate([self.frame_mm.ravel(), np.zeros(len(self._bars))])
         self._build_pattern()
+        #: (shape, solve): a positive definite factorization from the end of the solve that gave the
+        #: shape (or at the shape itself, from ``pitch_response``), for a solve warm from that shape
+        self._kept = None
 
     # -- sparse pattern, built once ------------------------------------------------------
     def _build_pattern(self) -> None:
@@ -548,7 +551,11 @@ class NetSolver:
         energies = [energy]
         factorizations = self.factorizations
         try_exact, previous_force = True, math.inf
-        reuse = None  # the last positive definite factorization, kept while it keeps converging fast
+        # the last positive definite factorization, kept while it keeps converging fast: warm, the
+        # previous solve's own, while nothing else has been factored since
+        kept = self._kept
+        reuse = kept[1] if (previous is not None and kept is not None and kept[0] is previous
+                            and self._cholesky.current(kept[1])) else None
         shift = 1e-9
         for iteration in range(max_iterations + 1):
             g = gradient[free]
@@ -556,8 +563,10 @@ class NetSolver:
             if not math.isfinite(max_force):
                 raise NetSolverError(f"non-finite forces after {iteration} iterations")
             if max_force <= tolerance:
-                return self._shape(U, rest, energy, iteration, max_force, energies,
-                                   self.factorizations - factorizations)
+                shape = self._shape(U, rest, energy, iteration, max_force, energies,
+                                    self.factorizations - factorizations)
+                self._kept = (shape, reuse) if reuse is not None else None
+                return shape
             if iteration == max_iterations:
                 break
             if reuse is not None and max_force > REUSE_BELOW * previous_force:
