@@ -5,6 +5,8 @@ Run: ``.venv/bin/python benchmarks/bench_design.py``.  Lock design: NACA 0018/24
 the stored row parameters.  Servo design: a reachable height map (the net's skin for known
 servo angles), a groove along x (8 mm deep) and NACA 2408 (upward: the suspended bench can
 only sink its skin, so the best is to stay flat).  Target: inverse design for 11x15 <= 0.5 s.
+The forward solves and the net's sparse factorizations (solves and Jacobians) do not depend
+on the machine's load; the wall times do.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def main() -> int:
         along, height = read_target(NACA / f"{name}.dat", 384.0)
         design, seconds = timed(lambda: design_locks(parameters, along, height, 384.0))
         rows.append(["8x11 airfoil, lock crowns", name, f"{design.rms_mm:.2f} mm", f"{design.max_mm:.2f} mm",
-                     str(design.solves), f"{seconds:.2f} s"])
+                     str(design.solves), "-", f"{seconds:.2f} s"])
     scene = load_scene(ROOT / "scenes" / "lattice_11x15_ball.yaml")
     net = net_for_scene(scene)
     model = LatticeModel(scene)
@@ -61,9 +63,9 @@ def main() -> int:
     for label, target in targets:
         design, seconds = timed(lambda: design_servos(scene, target))
         rows.append(["11x15 ball bench, 9 servos", label, f"{design.rms_mm:.2f} mm", f"{design.max_mm:.2f} mm",
-                     str(design.solves), f"{seconds:.2f} s"])
+                     str(design.solves), str(design.factorizations), f"{seconds:.2f} s"])
     print("Inverse design, wall time per design")
-    print_table(["bench", "target", "RMS", "max", "forward solves", "time"], rows)
+    print_table(["bench", "target", "RMS", "max", "forward solves", "net factorizations", "time"], rows)
     return 0
 
 

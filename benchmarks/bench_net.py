@@ -70,14 +70,16 @@ def main() -> int:
               file=sys.stderr)
         error = np.linalg.norm(SurfaceModel(scene, "geometric").centres_m(angles) * 1e3 - reference, axis=-1)
         seconds = median_seconds(lambda: SurfaceModel(scene, "geometric").centres_m(angles))
-        rows.append([label, "geometric", "-", _ms(seconds), _ms(seconds), "-", f"{error.max():.1f} mm"])
+        rows.append([label, "geometric", "-", _ms(seconds), _ms(seconds), "-", "-",
+                     f"{error.max():.1f} mm"])
         for fidelity, tolerance in NET_TOLERANCE.items():
             start = net.solve(pitch_mm(scene, before), tolerance=tolerance)
-            cold = net.solve(pitch, tolerance=tolerance)
             warm = net.solve(pitch, previous=start, tolerance=tolerance)
+            cold = net.solve(pitch, tolerance=tolerance)
             cold_s = median_seconds(lambda: net.solve(pitch, tolerance=tolerance), min_total_s=0.0, min_runs=3)
-            warm_s = median_seconds(lambda: net.solve(pitch, previous=start, tolerance=tolerance),
-                                    min_total_s=0.0, min_runs=3) if servo_deg else math.nan
+            warm_s = warm_seconds(lambda: net.solve(pitch_mm(scene, before), tolerance=tolerance),
+                                  lambda shape: net.solve(pitch, previous=shape, tolerance=tolerance),
+                                  runs=3 if net.rows * net.cols > 1000 else 15) if servo_deg else math.nan
             error = np.linalg.norm(cold.positions_mm - reference, axis=-1).max()
             rows.append([label, fidelity, f"{tolerance:g}", _ms(cold_s), _ms(warm_s) if servo_deg else "-",
                          f"{cold.iterations} / {warm.iterations if servo_deg else '-'}",
@@ -89,6 +91,18 @@ def main() -> int:
     print()
     stream()
     return 0
+
+
+def warm_seconds(start, warm, runs: int) -> float:
+    """Median wall time of ``warm(start())``, the start untimed: a solve warm from the equilibrium
+    just solved, as in a stream (it begins with that solve's last factorization)."""
+    samples = []
+    for _ in range(runs):
+        shape = start()
+        began = time.perf_counter()
+        warm(shape)
+        samples.append(time.perf_counter() - began)
+    return float(np.median(samples))
 
 
 def stream(periods: int = 4) -> None:

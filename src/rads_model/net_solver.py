@@ -44,7 +44,8 @@ before it buckles), the step uses its convex part (the negative geometric stiffn
 compressed bars and the curvature of the nonlinear measures left out) with an adaptive
 Levenberg shift.  A trust region caps each step, a backtracking (Armijo) line search makes
 every accepted step lower the energy, and a factorization is reused while it keeps cutting
-the force fast.  The solve has converged when the largest force on a free coordinate is
+the force fast (a solve warm from the shape the last solve returned starts with that solve's
+last factorization).  The solve has converged when the largest force on a free coordinate is
 below ``tolerance``; otherwise ``NetSolverError`` is raised.  A solve starts from
 ``previous`` (warm, for streaming) or from the flat frame layout lifted by
 ``start_heights_mm`` (optionally with ``start_joint_offsets_mm``).
@@ -269,8 +270,8 @@ class NetSolver:
         self._free_index = np.flatnonzero(free)
         self._frame_state = np.concatenate([self.frame_mm.ravel(), np.zeros(len(self._bars))])
         self._build_pattern()
-        #: (shape, solve): a positive definite factorization from the end of the solve that gave the
-        #: shape (or at the shape itself, from ``pitch_response``), for a solve warm from that shape
+        #: (shape, solve): the positive definite factorization the solve that gave the shape ended
+        #: with, for the first steps of a solve warm from that shape
         self._kept = None
 
     # -- sparse pattern, built once ------------------------------------------------------
