@@ -74,12 +74,11 @@ def main() -> int:
                      f"{error.max():.1f} mm"])
         for fidelity, tolerance in NET_TOLERANCE.items():
             start = net.solve(pitch_mm(scene, before), tolerance=tolerance)
-            warm = net.solve(pitch, previous=start, tolerance=tolerance)
             cold = net.solve(pitch, tolerance=tolerance)
+            warm = net.solve(pitch, previous=start, tolerance=tolerance)
             cold_s = median_seconds(lambda: net.solve(pitch, tolerance=tolerance), min_total_s=0.0, min_runs=3)
-            warm_s = warm_seconds(lambda: net.solve(pitch_mm(scene, before), tolerance=tolerance),
-                                  lambda shape: net.solve(pitch, previous=shape, tolerance=tolerance),
-                                  runs=3 if net.rows * net.cols > 1000 else 15) if servo_deg else math.nan
+            warm_s = median_seconds(lambda: net.solve(pitch, previous=start, tolerance=tolerance),
+                                    min_total_s=0.0, min_runs=3) if servo_deg else math.nan
             error = np.linalg.norm(cold.positions_mm - reference, axis=-1).max()
             rows.append([label, fidelity, f"{tolerance:g}", _ms(cold_s), _ms(warm_s) if servo_deg else "-",
                          f"{cold.iterations} / {warm.iterations if servo_deg else '-'}",
@@ -91,18 +90,6 @@ def main() -> int:
     print()
     stream()
     return 0
-
-
-def warm_seconds(start, warm, runs: int) -> float:
-    """Median wall time of ``warm(start())``, the start untimed: a solve warm from the equilibrium
-    just solved, as in a stream (it begins with that solve's last factorization)."""
-    samples = []
-    for _ in range(runs):
-        shape = start()
-        began = time.perf_counter()
-        warm(shape)
-        samples.append(time.perf_counter() - began)
-    return float(np.median(samples))
 
 
 def stream(periods: int = 4) -> None:

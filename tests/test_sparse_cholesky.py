@@ -29,7 +29,6 @@ def test_solves_refuses_indefinite_values_and_guards_replaced_factors():
     np.testing.assert_allclose(matrix @ solve(rhs[:, 0]), rhs[:, 0], atol=1e-10)
     shifted = cholesky.factor(matrix.data, shift=2.0)  # the diagonal shift of a Levenberg step
     np.testing.assert_allclose((matrix + 2.0 * sp.identity(n)) @ shifted(rhs), rhs, atol=1e-10)
-    assert not cholesky.current(solve) and cholesky.current(shifted)
     with pytest.raises(StaleFactorError):
         solve(rhs)
     indefinite = matrix.data.copy()

@@ -44,8 +44,7 @@ before it buckles), the step uses its convex part (the negative geometric stiffn
 compressed bars and the curvature of the nonlinear measures left out) with an adaptive
 Levenberg shift.  A trust region caps each step, a backtracking (Armijo) line search makes
 every accepted step lower the energy, and a factorization is reused while it keeps cutting
-the force fast (a solve warm from the shape the last solve returned starts with that solve's
-last factorization).  The solve has converged when the largest force on a free coordinate is
+the force fast.  The solve has converged when the largest force on a free coordinate is
 below ``tolerance``; otherwise ``NetSolverError`` is raised.  A solve starts from
 ``previous`` (warm, for streaming) or from the flat frame layout lifted by
 ``start_heights_mm`` (optionally with ``start_joint_offsets_mm``).
@@ -270,9 +269,6 @@ class NetSolver:
         self._free_index = np.flatnonzero(free)
         self._frame_state = np.concatenate([self.frame_mm.ravel(), np.zeros(len(self._bars))])
         self._build_pattern()
-        #: (shape, solve): the positive definite factorization the solve that gave the shape ended
-        #: with, for the first steps of a solve warm from that shape
-        self._kept = None
 
     # -- sparse pattern, built once ------------------------------------------------------
     def _build_pattern(self) -> None:
@@ -552,11 +548,7 @@ class NetSolver:
         energies = [energy]
         factorizations = self.factorizations
         try_exact, previous_force = True, math.inf
-        # the last positive definite factorization, kept while it keeps converging fast: warm, the
-        # previous solve's own, while nothing else has been factored since
-        kept = self._kept
-        reuse = kept[1] if (previous is not None and kept is not None and kept[0] is previous
-                            and self._cholesky.current(kept[1])) else None
+        reuse = None  # the last positive definite factorization, kept while it keeps converging fast
         shift = 1e-9
         for iteration in range(max_iterations + 1):
             g = gradient[free]
@@ -564,10 +556,8 @@ class NetSolver:
             if not math.isfinite(max_force):
                 raise NetSolverError(f"non-finite forces after {iteration} iterations")
             if max_force <= tolerance:
-                shape = self._shape(U, rest, energy, iteration, max_force, energies,
-                                    self.factorizations - factorizations)
-                self._kept = (shape, reuse) if reuse is not None else None
-                return shape
+                return self._shape(U, rest, energy, iteration, max_force, energies,
+                                   self.factorizations - factorizations)
             if iteration == max_iterations:
                 break
             if reuse is not None and max_force > REUSE_BELOW * previous_force:

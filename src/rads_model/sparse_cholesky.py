@@ -70,9 +70,4 @@ class SparseCholesky:
             right = matrix(np.ascontiguousarray(rhs, dtype=float).reshape(self.size, -1))
             cholmod.solve(factor, right)
             return np.array(right).reshape(np.shape(rhs))
-        solve.generation = generation
         return solve
-
-    def current(self, solve: Callable[[np.ndarray], np.ndarray]) -> bool:
-        """Whether ``solve`` (from ``factor``) still holds the live factorization."""
-        return getattr(solve, "generation", None) == self._generation
