@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, NamedTuple, Optional
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from .sparse_cholesky import SparseCholesky
 
@@ -304,12 +305,14 @@ class NetSolver:
         reduced = np.full(self.size_all, -1)
         reduced[self._free_index] = np.arange(len(self._free_index))
         keep = (reduced[rows_all] >= 0) & (reduced[cols_all] >= 0)
-        self._keep = keep
         r, c = reduced[rows_all[keep]], reduced[cols_all[keep]]
         size = len(self._free_index)
-        keys, self._slot = np.unique(c.astype(np.int64) * size + r, return_inverse=True)
+        keys, slot = np.unique(c.astype(np.int64) * size + r, return_inverse=True)
         self._indices = (keys % size).astype(np.int32)
         self._indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
+        # the assembly: every kept entry of every block added into its slot of the CSC data
+        self._assembly = csr_matrix((np.ones(len(slot)), (slot, np.flatnonzero(keep))),
+                                    shape=(len(self._indices), len(keep)))
         self._size = size
         self._cholesky = SparseCholesky(self._indices, self._indptr, size)
         self._gradient_ids = np.concatenate([dofs.ravel() for dofs in gradient_blocks])
@@ -509,8 +512,7 @@ class NetSolver:
                           lateral.ravel()]
                 if floor_gn is not None:
                     blocks.append((floor_gn if convex else floor_gn + floor_rest).ravel())
-                entries = np.concatenate(blocks + [diagonal])[self._keep]
-                return np.bincount(self._slot, weights=entries, minlength=len(self._indices))
+                return self._assembly @ np.concatenate(blocks + [diagonal])
             return values(False), lambda: values(True)
         return energy, gradient, later() if hessian else later
 
