@@ -66,3 +66,19 @@ def test_design_command_on_the_ball_bench(tmp_path):
     assert rms < 0.9 * flat_rms  # better than leaving the servos where they start (the flat skin)
     assert len(re.findall(r"^row\d_\w+\s+[\d.]+$", result.stdout, re.M)) == 9
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_an_upward_bump_is_approached_within_what_the_lattice_can_take():
+    """The suspended bench cannot raise its skin much: the fit pushes neighbouring servos apart until
+    the cells between them cannot follow.  The design stays on what the lattice can take and still
+    beats leaving the servos where they start."""
+    scene = load_scene(BALL)
+    span = 530.0  # the x span of the frame, mm
+    x = np.linspace(0.0, span, 30)
+    target = profile_target(x, 5.0 * np.sin(np.pi * x / span))
+    design = design_servos(scene, target)
+    model = LatticeModel(scene)
+    model.command({name: math.radians(angle) for name, angle in design.servo_deg.items()})  # raises if not
+    flat = net_for_scene(scene).solve(pitch_mm(scene, LatticeModel(scene).cell_angles_rad))
+    start_miss = flat.heights_mm - target(flat.positions_mm[..., 0], flat.positions_mm[..., 1])
+    assert design.rms_mm < 0.9 * math.sqrt(np.mean(start_miss ** 2))

@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
+from .kinematics import InfeasibleActuationError
 from .lattice_model import LatticeModel
 from .net_solver import NetShape, NetSolverError
 from .scene import Scene
@@ -31,6 +32,8 @@ from .surface import NET_TOLERANCE, net_for_scene, pitch_mm
 
 #: Servo angle step of the finite-difference Jacobian, deg.
 STEP_DEG = 0.05
+#: Bisections onto the edge of what the lattice can take, when the fit asks for more.
+FEASIBLE_BISECTIONS = 20
 
 
 class ServoDesignError(ValueError):
@@ -68,49 +71,83 @@ def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.nd
         raise ServoDesignError(f"{scene.name}: no expanding servos to design")
     net = net_for_scene(scene)
     limits = np.array([scene.expanding_limits_deg(a) for a in servos], dtype=float)
-    current: dict[str, object] = {"angles": None, "shape": None}
+    start = np.clip(math.degrees(scene.cell.initial_angle_rad), limits[:, 0], limits[:, 1])
+    # the last evaluation: the angles asked for, the angles the lattice took, their pitch and equilibrium
+    current: dict[str, object] = {"asked": None, "angles": start, "pitch": None, "shape": None}
     solves = 0
 
     def pitch(angles_deg: np.ndarray) -> np.ndarray:
+        """The pitch the servo angles give; raises ``InfeasibleActuationError`` if the lattice cannot take them."""
         model = LatticeModel(scene)  # from the initial state: one design, one lattice
         model.command({a.name: math.radians(v) for a, v in zip(servos, angles_deg)})
         return pitch_mm(scene, model.cell_angles_rad)
 
-    def solve(angles_deg: np.ndarray, previous: NetShape | None) -> NetShape:
+    def realizable(angles_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(angles, pitch): the angles themselves, or, where the lattice cannot take them (two servos
+        too far apart for the cells between them), the last point it can take on the way there from
+        the angles of the last evaluation."""
+        try:
+            return angles_deg, pitch(angles_deg)
+        except InfeasibleActuationError:
+            good, bad = current["angles"], angles_deg
+            for _ in range(FEASIBLE_BISECTIONS):
+                middle = (good + bad) / 2
+                try:
+                    pitch(middle)
+                    good = middle
+                except InfeasibleActuationError:
+                    bad = middle
+            return good, pitch(good)
+
+    def solve(cell_pitch_mm: np.ndarray, previous: NetShape | None) -> NetShape:
         nonlocal solves
         solves += 1
         # the tight level: the Jacobian linearizes about a real equilibrium (net_coarse stops on
         # the flat start, where gravity alone is below its force tolerance)
-        return net.solve(pitch(angles_deg), previous=previous, tolerance=NET_TOLERANCE["net"])
+        return net.solve(cell_pitch_mm, previous=previous, tolerance=NET_TOLERANCE["net"])
 
     def error(positions_mm: np.ndarray) -> np.ndarray:
         return (positions_mm[..., 2] - target(positions_mm[..., 0], positions_mm[..., 1])).ravel()
 
     def residual(angles_deg: np.ndarray) -> np.ndarray:
-        current["shape"] = solve(angles_deg, current["shape"])
-        current["angles"] = angles_deg.copy()
-        return error(current["shape"].positions_mm)
+        angles, pitch_now = realizable(angles_deg)
+        shape = solve(pitch_now, current["shape"])
+        current.update(asked=angles_deg.copy(), angles=angles, pitch=pitch_now, shape=shape)
+        return error(shape.positions_mm)
 
     def jacobian(angles_deg: np.ndarray) -> np.ndarray:
-        if current["angles"] is None or not np.array_equal(current["angles"], angles_deg):
+        if current["asked"] is None or not np.array_equal(current["asked"], angles_deg):
             residual(angles_deg)
-        base_shape = current["shape"]
-        base, base_pitch = error(base_shape.positions_mm), pitch(angles_deg)
-        steps = np.where(angles_deg + STEP_DEG <= limits[:, 1], STEP_DEG, -STEP_DEG)
-        moved = [angles_deg + step * np.eye(len(servos))[i] for i, step in enumerate(steps)]
+        angles, base_pitch, base_shape = current["angles"], current["pitch"], current["shape"]
+        base = error(base_shape.positions_mm)
+        steps, changes = [], []
+        for i in range(len(servos)):  # a step each servo can take, up (or down at its limit or a coupling)
+            for step in (STEP_DEG, -STEP_DEG):
+                moved = angles + step * np.eye(len(servos))[i]
+                if limits[i, 0] <= moved[i] <= limits[i, 1]:
+                    try:
+                        changes.append(pitch(moved) - base_pitch)
+                        steps.append(step)
+                        break
+                    except InfeasibleActuationError:
+                        continue
+            else:
+                changes.append(np.zeros_like(base_pitch))  # held by its neighbours both ways
+                steps.append(STEP_DEG)
         try:
-            response = net.pitch_response(base_shape, base_pitch, np.stack([pitch(a) - base_pitch for a in moved]))
+            response = net.pitch_response(base_shape, base_pitch, np.stack(changes))
             positions = base_shape.positions_mm + response  # the linearized equilibrium after each servo's step
         except NetSolverError:  # not at a minimum: one solve per servo
-            positions = [solve(a, base_shape).positions_mm for a in moved]
+            positions = [solve(base_pitch + change, base_shape).positions_mm for change in changes]
         return np.column_stack([(error(p) - base) / step for p, step in zip(positions, steps)])
 
-    start = np.clip(math.degrees(scene.cell.initial_angle_rad), limits[:, 0], limits[:, 1])
     fitted = least_squares(residual, start, jac=jacobian, bounds=(limits[:, 0], limits[:, 1]), xtol=1e-3,
                            ftol=1e-4, max_nfev=max_iterations)
-    shape = current["shape"] if np.array_equal(current["angles"], fitted.x) else solve(fitted.x, current["shape"])
+    if current["asked"] is None or not np.array_equal(current["asked"], fitted.x):
+        residual(fitted.x)
+    angles, shape = current["angles"], current["shape"]
     wanted = target(shape.positions_mm[..., 0], shape.positions_mm[..., 1])
     miss = shape.heights_mm - wanted
-    return ServoDesign({a.name: float(v) for a, v in zip(servos, fitted.x)}, shape, wanted,
+    return ServoDesign({a.name: float(v) for a, v in zip(servos, angles)}, shape, wanted,
                        float(np.sqrt(np.mean(miss ** 2))), float(np.abs(miss).max()), solves,
                        net.factorizations)
