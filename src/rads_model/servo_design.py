@@ -11,7 +11,9 @@ centre.  The Jacobian needs no extra solve: each servo's pitch change (the play 
 and the pitch law, by a finite difference) moves the equilibrium as the implicit function
 theorem says (``NetSolver.pitch_response``: the Hessian at the equilibrium factored once for
 all servos).  Where that Hessian is not positive definite, each column is one solve warm
-from the current equilibrium instead.
+from the current equilibrium instead.  Where the fit asks for angles the lattice cannot
+take (two servos too far apart for the cells between them), it is evaluated at the last
+angles on the way there that the lattice can take, and the design reports those.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from .scene import Scene
 from .surface import NET_TOLERANCE, net_for_scene, pitch_mm
 
 
-#: Servo angle step of the finite-difference Jacobian, deg.
+#: Servo angle step of the pitch's finite difference in the Jacobian, deg.
 STEP_DEG = 0.05
 #: Bisections onto the edge of what the lattice can take, when the fit asks for more.
 FEASIBLE_BISECTIONS = 20
