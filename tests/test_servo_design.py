@@ -29,9 +29,13 @@ def test_a_reachable_height_map_is_recovered():
     assert design.rms_mm < 0.5
     # row1_centre (40 deg) and row1_right (20 deg) leave the cell centres within a mm of where other
     # angles do (a row takes that much extra length, or lack of it, by rocking its cells at their
-    # joints): only the servos that shape the map are recovered
-    for name in ("row1_left", "row0_centre"):
-        assert design.servo_deg[name] == pytest.approx(wanted[name], abs=1.0)
+    # joints), and so, on the suspended side, does row0_centre (35 deg): solved warm along the fit,
+    # the net settles on branches where 7 deg less fits the map as well (0.32 against 0.37 mm RMS).
+    # Only the servo that shapes the map is recovered.
+    assert design.servo_deg["row1_left"] == pytest.approx(wanted["row1_left"], abs=1.0)
+    # the Jacobian takes no solve of its own (one per servo would be 9): one solve per evaluation
+    # of the fit (30 at most), and at most one more for the result
+    assert design.solves <= 31
     lower, upper = scene.expanding_limits_deg(scene.actuator("row1_left"))
     assert all(lower <= angle <= upper for angle in design.servo_deg.values())
 
@@ -62,3 +66,19 @@ def test_design_command_on_the_ball_bench(tmp_path):
     assert rms < 0.9 * flat_rms  # better than leaving the servos where they start (the flat skin)
     assert len(re.findall(r"^row\d_\w+\s+[\d.]+$", result.stdout, re.M)) == 9
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_an_upward_bump_is_approached_within_what_the_lattice_can_take():
+    """The suspended bench cannot raise its skin much: the fit pushes neighbouring servos apart until
+    the cells between them cannot follow.  The design stays on what the lattice can take and still
+    beats leaving the servos where they start."""
+    scene = load_scene(BALL)
+    span = 530.0  # the x span of the frame, mm
+    x = np.linspace(0.0, span, 30)
+    target = profile_target(x, 5.0 * np.sin(np.pi * x / span))
+    design = design_servos(scene, target)
+    model = LatticeModel(scene)
+    model.command({name: math.radians(angle) for name, angle in design.servo_deg.items()})  # raises if not
+    flat = net_for_scene(scene).solve(pitch_mm(scene, LatticeModel(scene).cell_angles_rad))
+    start_miss = flat.heights_mm - target(flat.positions_mm[..., 0], flat.positions_mm[..., 1])
+    assert design.rms_mm < 0.9 * math.sqrt(np.mean(start_miss ** 2))
