@@ -24,7 +24,8 @@ from _timing import print_table  # noqa: E402
 
 from rads_model.design import design_locks, read_target  # noqa: E402
 from rads_model.lattice_model import LatticeModel  # noqa: E402
-from rads_model.row_model import load_parameters  # noqa: E402
+from rads_model.mechanics import load_mechanics  # noqa: E402
+from rads_model.row_model import RowParameters  # noqa: E402
 from rads_model.scene import load_scene  # noqa: E402
 from rads_model.servo_design import design_servos, profile_target  # noqa: E402
 from rads_model.surface import net_for_scene, pitch_mm  # noqa: E402
@@ -41,7 +42,7 @@ def timed(call):
 
 def main() -> int:
     rows = []
-    parameters = load_parameters(ROOT / "params" / "row_v1.yaml")
+    parameters = RowParameters.from_mechanics(load_mechanics(), 11)
     for name in ("naca0018", "naca2408", "naca4412"):
         along, height = read_target(NACA / f"{name}.dat", 384.0)
         design, seconds = timed(lambda: design_locks(parameters, along, height, 384.0))

@@ -20,14 +20,15 @@ from _timing import median_seconds, print_table  # noqa: E402
 
 from rads_model.captures import chord_profile, read_motive_csv  # noqa: E402
 from rads_model.profile_solver import row_lengths_mm, solve_chain  # noqa: E402
-from rads_model.row_model import load_parameters, locks_from_name  # noqa: E402
+from rads_model.mechanics import load_mechanics  # noqa: E402
+from rads_model.row_model import RowParameters, locks_from_name  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 NAME = "t4_48_45_40_40_38_22_30_40_45"
 
 
 def main() -> int:
-    parameters = load_parameters(ROOT / "params" / "row_v1.yaml")
+    parameters = RowParameters.from_mechanics(load_mechanics(), 11)
     profile = chord_profile(NAME, read_motive_csv(ROOT / "data" / "optitrack" / "multiform" / f"{NAME}.csv")
                             .mean_markers_mm)
     lengths = row_lengths_mm(parameters.pitches_mm(locks_from_name(NAME, parameters)))

@@ -10,9 +10,7 @@ cell:
   angle_min_deg: 0.0
   angle_max_deg: 60.0
   initial_angle_deg: 0.0
-# The strand's fitted pitch law (params/strand_v1.yaml: 37.34 mm + 0.256 mm per deg of
-# cell angle), written in alpha: 39.90 mm at alpha = 1, 0.256 x 70 = 17.92 mm per alpha.
-pitch_law: {at_unit_dilation_mm: 39.90, gain_mm: 17.92}
+# Pitch law, dead band and weight: the calibrated ones (params/mechanics_v1.yaml).
 locks:
   - {cell: [0, 0], angle_deg: 30.0}
   - {cell: [0, 3], angle_deg: 30.0}

@@ -186,7 +186,7 @@ def test_surface_model_starts_cold_after_a_failed_solve():
 
 def test_a_strand_on_its_table_arches_up_and_stays_on_it():
     scene = load_scene(SCENES / "strand_12.yaml")
-    assert scene.boundary.table and scene.pitch_law.at_unit_dilation_mm == pytest.approx(39.9)
+    assert scene.boundary.table and scene.pitch_law is None  # the calibrated pitch law
     model = LatticeModel(scene)
     z = SurfaceModel(scene, "net").centres_m(model.cell_angles_rad)[..., 2] * 1e3
     assert z.max() > 30.0  # the locks' extra length leaves the table upwards

@@ -100,12 +100,17 @@ def test_validate_strand_command(tmp_path):
     assert broken.returncode != 0 and "bad.csv: line 1" in broken.stderr
 
 
-def test_stored_strand_parameters_load_and_bad_files_are_named(tmp_path):
-    from rads_model.strand_model import load_strand_parameters
+def test_stored_parameters_load_and_bad_files_are_named(tmp_path):
+    from rads_model.mechanics import load_mechanics
 
-    stored = load_strand_parameters(ROOT / "params" / "strand_v1.yaml")
-    assert stored.fitted_on and stored.dead_band_deg > 0 and stored.gravity_per_mm > 0
-    bad = tmp_path / "strand.yaml"
-    bad.write_text("flat_pitch_mm: 37\npitch_gain_mm_per_deg: 0.2\ngravity_per_mm: 1e-5\nwobble: 1\n")
-    with pytest.raises(ValueError, match=r"strand.yaml: wobble: unknown key"):
-        load_strand_parameters(bad)
+    stored = load_mechanics(ROOT / "params" / "mechanics_v1.yaml")
+    assert stored.fitted_on and stored.gravity_per_mm > 0 and 0 < stored.pitch_gain_mm_per_deg < 1
+    strand = StrandParameters.from_mechanics(stored)
+    assert strand.dead_band_deg == stored.dead_band_deg and strand.cells == 12
+    bad = tmp_path / "mechanics.yaml"
+    bad.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: 8\ngravity_per_mm: 1e-5\nclamp_start_deg: 28\nwobble: 1\n")
+    with pytest.raises(ValueError, match=r"mechanics.yaml: wobble: unknown key"):
+        load_mechanics(bad)
+    bad.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: -1\ngravity_per_mm: 1e-5\nclamp_start_deg: 28\n")
+    with pytest.raises(ValueError, match=r"dead_band_deg: must be a finite number >= 0"):
+        load_mechanics(bad)

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from rads_model.scene import Lock, load_scene
 
-from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
-from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
+from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
+from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate
 from .play_commands import add_play_parser
 from .record_options import add_record_options
 from .sweep_commands import register as register_sweep
@@ -313,17 +313,22 @@ def build_parser() -> argparse.ArgumentParser:
     add_servo_parser(commands)
 
     fit = commands.add_parser(
-        "fit-row", help="fit the row model's parameters on declared captures",
-        description="Fit the lattice-row model (pitch gain per lock degree, start clamp angle, weight to "
-                    "bending ratio) on the named captures and write a versioned parameter file.")
-    fit.add_argument("--captures", required=True, help="folder of Motive CSV captures")
-    fit.add_argument("--flat", help="name of the flat capture (gives the flat pitch; default: the flat: of the "
-                                    "folder's captures.yaml, or its one flat_<date> capture)")
-    fit.add_argument("--fit", nargs="+", required=True, help="capture names to fit on")
+        "fit-mechanics", help="fit the one mechanics model on every bench together",
+        description="Jointly fit the one parameter set of the mechanics model (pitch gain from the arc lengths; "
+                    "neighbour tolerance, dead band, weight to bending ratio and the row benches' start clamp by a "
+                    "grid search) on the "
+                    "named captures of row capture folders and a strand table, and write it with the command and "
+                    "the data it came from.  Each lattice's flat pitch is measured (its flat capture; the strand's "
+                    "unlocked fitting states).")
+    fit.add_argument("--captures", nargs="+", help="folders of Motive CSV row captures (one bench each)")
+    fit.add_argument("--strand", help="markerxyz file of strand states (one bench)")
+    fit.add_argument("--fit", nargs="+", required=True,
+                     help="captures to fit on, as BENCH/NAME (BENCH: the folder's or table's name without suffix)")
+    fit.add_argument("--grid", choices=("full", "small"), default="full", help="search grid (small: a quick check)")
+    fit.add_argument("--leave-out", action="store_true",
+                     help="first refit leaving out each bench, then each row capture, and score what was left out")
     fit.add_argument("--out", required=True, help="parameter file to write")
-    fit.add_argument("--leave-one-out", action="store_true",
-                     help="first score each --fit capture with parameters fitted on the others")
-    fit.set_defaults(handler=cmd_fit_row)
+    fit.set_defaults(handler=cmd_fit_mechanics)
 
     validate = commands.add_parser(
         "validate", help="score the row or strand model on captures it was not fitted on",
@@ -336,22 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
     source = validate.add_mutually_exclusive_group(required=True)
     source.add_argument("--captures", help="folder of Motive CSV captures")
     source.add_argument("--strand", help="markerxyz file of strand states")
-    validate.add_argument("--params", help="parameter file (default: params/row_v1.yaml, or params/strand_v1.yaml "
-                                           "with --strand)")
+    validate.add_argument("--params", help="parameter file (default: params/mechanics_v1.yaml)")
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
-    validate.add_argument("--flat-pitch-mm", type=positive_float, help="flat pitch of this bench, if not the fitted one")
+    validate.add_argument("--flat-pitch-mm", type=positive_float, help="flat pitch of this bench, if not the one measured on its flat capture")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
-
-    fit_strand = commands.add_parser(
-        "fit-strand", help="fit the strand model's parameters on declared states",
-        description="Fit the strand model (flat pitch and pitch gain per lock degree from the arc lengths, then "
-                    "the joints' dead band and the weight to bending ratio) on the named states and write a versioned "
-                    "parameter file.")
-    fit_strand.add_argument("--strand", required=True, help="markerxyz file of strand states")
-    fit_strand.add_argument("--fit", nargs="+", required=True, help="state names to fit on")
-    fit_strand.add_argument("--out", required=True, help="parameter file to write")
-    fit_strand.set_defaults(handler=cmd_fit_strand)
 
     design = commands.add_parser(
         "design", help="choose lock or servo angles so the surface conforms to a target profile",
@@ -363,8 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("--target", required=True, help="NACA .dat file or x y polyline (mm)")
     design.add_argument("--scene", required=True,
                         help="scene with locks and boundary.end_to_end_mm, or with expanding servos")
-    design.add_argument("--params", default=str(DEFAULT_ROW_PARAMETERS),
-                        help="row parameter file (default: params/row_v1.yaml)")
+    design.add_argument("--params", help="parameter file (default: params/mechanics_v1.yaml)")
     design.add_argument("--crowns", help="available lock angles in deg, comma separated (default: 22..48 set)")
     design.add_argument("--out", help="PNG comparing target and prediction")
     design.set_defaults(handler=cmd_design)

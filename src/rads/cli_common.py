@@ -9,8 +9,7 @@ from pathlib import Path
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENE = PROJECT_ROOT / "scenes" / "lattice_11x15_ball.yaml"
 FIDELITIES = ("geometric", "net_coarse", "net")  # rads_model.surface.FIDELITIES, without importing scipy here
-DEFAULT_ROW_PARAMETERS = PROJECT_ROOT / "params" / "row_v1.yaml"
-DEFAULT_STRAND_PARAMETERS = PROJECT_ROOT / "params" / "strand_v1.yaml"
+DEFAULT_PARAMETERS = PROJECT_ROOT / "params" / "mechanics_v1.yaml"  # rads_model.mechanics.DEFAULT_PARAMETERS
 
 
 class UsageError(ValueError):

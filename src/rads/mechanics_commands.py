@@ -1,4 +1,4 @@
-"""The ``rads`` commands of the mechanics: fit-row, fit-strand, validate, design."""
+"""The ``rads`` commands of the mechanics: fit-mechanics, validate, design."""
 
 from __future__ import annotations
 
@@ -11,209 +11,160 @@ import numpy as np
 
 from rads_model.scene import load_scene
 
-from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_STRAND_PARAMETERS, UsageError
+from .cli_common import DEFAULT_PARAMETERS, UsageError
 
 
-def _row_folder(directory, parameters):
-    """The folder's captures and what each one is (its captures.yaml, else the file names)."""
-    from rads_model.manifest import row_folder
+def _benches(args):
+    """The row folders of --captures and the strand table of --strand as benches."""
+    from rads_model.joint_fit import row_bench, strand_bench
 
-    if not Path(directory).is_dir():
-        raise UsageError(f"{directory}: not a folder of captures")
-    folder = row_folder(directory, tuple(c + 1 for c in parameters.lock_columns), parameters.cells)
-    if not folder.files:
-        raise UsageError(f"{directory}: no .csv captures")
-    return folder
-
-
-def _profiles(folder) -> dict:
-    from rads_model.captures import chord_profile, read_motive_csv
-
-    return {name: chord_profile(name, read_motive_csv(path).mean_markers_mm, folder.up_axis)
-            for name, path in folder.files.items()}
+    benches = []
+    for directory in args.captures or []:
+        if not Path(directory).is_dir():
+            raise UsageError(f"{directory}: not a folder of captures")
+        benches.append(row_bench(directory))
+    if args.strand:
+        benches.append(strand_bench(args.strand))
+    names = [b.name for b in benches]
+    if len(set(names)) != len(names):
+        raise UsageError(f"benches must have distinct names, got {', '.join(names)}")
+    return benches
 
 
-def _row_parameters_for(folder, parameters):
-    """The parameters on this folder's lattice (its manifest's cell count, when it has one)."""
-    import dataclasses as dc
-
-    if folder.lattice is not None and folder.lattice.cells != parameters.cells:
-        return dc.replace(parameters, cells=folder.lattice.cells)
-    return parameters
-
-
-def _configured_from(folder) -> str:
-    listed = sum(c.source != "file name" for c in folder.configurations.values())
-    named = len(folder.configurations) - listed
-    parts = ([f"{listed} from {folder.manifest}"] if listed else []) + ([f"{named} from their file names"]
-                                                                         if named else [])
-    return "configurations: " + ", ".join(parts)
+def _fit_names(args, benches) -> dict:
+    """--fit BENCH/NAME... as bench name -> capture names."""
+    fit: dict = {}
+    known = {b.name: b for b in benches}
+    for item in args.fit:
+        bench, _, name = item.partition("/")
+        if bench not in known or name not in known[bench].profiles:
+            raise UsageError(f"--fit {item}: no capture {name!r} in a bench named {bench!r} "
+                             f"(benches: {', '.join(known)})")
+        fit.setdefault(bench, []).append(name)
+    return fit
 
 
-def cmd_fit_row(args) -> int:
-    from rads_model.manifest import Clamp
-    from rads_model.row_model import RowParameters, fit_parameters, save_parameters, validate
+def _summary_line(label: str, report) -> str:
+    summary = report.summary()
+    model, paper, mean = summary["model"], summary["paper_baseline"], summary["mean_baseline"]
+    text = f"{label:<44} {model['mean_rms_mm']:7.2f} {model['worst_max_mm']:7.2f} | paper {paper['mean_rms_mm']:6.2f}"
+    text += f" | mean {mean['mean_rms_mm']:6.2f}" if mean else " | mean      -"
+    states = [r["model"] for r in report.rows if "states" in r["model"] and not r["in_fit"]]
+    if states:
+        text += (f" | {np.mean([s['states'] for s in states]):.1f} states, top-ranked "
+                 f"{np.mean([s['top_state_rms_mm'] for s in states]):.2f}")
+    return text
 
-    # the row model's starting parameters also give the lock columns of tN_<angles> names and the row length
-    start = RowParameters(flat_pitch_mm=1.0, pitch_gain_mm_per_deg=0.12, clamp_start_deg=30.0, gravity_per_mm=1e-3)
-    folder = _row_folder(args.captures, start)
-    start = _row_parameters_for(folder, start)
-    profiles = _profiles(folder)
-    flat_name = args.flat or folder.flat
-    if flat_name is None:
-        raise UsageError(f"--flat: {args.captures} names no flat capture (give --flat or flat: in its captures.yaml)")
-    flat = profiles.get(flat_name)
-    if flat is None:
-        raise UsageError(f"--flat {flat_name}: no such capture in {args.captures}")
-    missing = [n for n in args.fit if n not in profiles]
-    if missing:
-        raise UsageError(f"--fit: no capture named {', '.join(missing)} in {args.captures}")
-    clamped = [n for n in args.fit if folder.configurations[n].clamp != Clamp()]
-    if clamped:
-        raise UsageError(f"--fit: {', '.join(clamped)} give their own clamp angles in the manifest; fit-row fits "
-                         "the clamp, so fit on captures without one")
-    locks = {n: folder.configurations[n].locks_0based() for n in args.fit}
-    flat_pitch = flat.arc_mm / (len(flat.along_mm) - 1)
+
+def cmd_fit_mechanics(args) -> int:
+    from rads_model.joint_fit import GRID, SMALL_GRID, fit_mechanics, leave_one_bench_out, leave_one_capture_out
+    from rads_model.mechanics import save_mechanics
+
+    benches = _benches(args)
+    fit = _fit_names(args, benches)
+    grid = SMALL_GRID if args.grid == "small" else GRID
     lines = []
-    if args.leave_one_out:
-        if len(args.fit) < 3:
-            raise UsageError("--leave-one-out needs at least 3 captures in --fit")
-        print(f"leave-one-out over {len(args.fit)} captures (each held out, fitted on the others):", flush=True)
-        print(f"{'held out':<34} {'rms mm':>7} {'max mm':>7} {'arc %':>6}   fitted gain / clamp / gravity", flush=True)
+
+    def report(line: str) -> None:
+        print(line, flush=True)
+        lines.append(line)
+
+    by_name = {b.name: b for b in benches}
+    if args.leave_out:
+        report("held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)")
+        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid):
+            report(_summary_line(f"bench {bench_name} (gain {parameters.pitch_gain_mm_per_deg:.3f}, band "
+                                 f"{parameters.dead_band_deg:g})", fold))
+        held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
         scores = []
-        for held in args.fit:
-            others = [n for n in args.fit if n != held]
-            fold = fit_parameters(profiles, others, flat_pitch, start, locks)
-            row = validate({held: profiles[held]}, fold, locks_by_name=locks).rows[0]["model"]
-            scores.append(row)
-            line = (f"{held:<34} {row['rms_mm']:7.2f} {row['max_mm']:7.2f} {row['arc_pct']:6.2f}   "
-                    f"{fold.pitch_gain_mm_per_deg:.4f} mm/deg / {fold.clamp_start_deg:.2f} deg / "
-                    f"{fold.gravity_per_mm:.3g} 1/mm")
-            print(line, flush=True)
-            lines.append(line)
-        summary = (f"leave-one-out: mean RMS {np.mean([r['rms_mm'] for r in scores]):.2f} mm, "
-                   f"worst max {np.max([r['max_mm'] for r in scores]):.2f} mm")
-        print(summary, flush=True)
-        lines.append(summary)
-    print(f"flat pitch {flat_pitch:.3f} mm from {flat_name}; fitting on {', '.join(args.fit)} ...", file=sys.stderr)
-    parameters = fit_parameters(profiles, args.fit, flat_pitch, start, locks)
-    report = validate({n: profiles[n] for n in args.fit}, parameters, locks_by_name=locks)
-    header = "\n".join([f"Row model parameters, fitted by: rads fit-row --captures {args.captures} --flat {flat_name} "
-                        f"--fit {' '.join(args.fit)}{' --leave-one-out' if args.leave_one_out else ''}",
-                        "fit RMS per capture (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
-                                                             for r in report.rows), *lines])
-    save_parameters(parameters, args.out, header)
-    print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, start clamp "
-          f"{parameters.clamp_start_deg:.2f} deg, gravity/bending {parameters.gravity_per_mm:.3g} 1/mm")
+        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid):
+            row = fold.rows[0]
+            scores.append(row["model"])
+            report(f"capture {label:<36} {row['model']['rms_mm']:7.2f} {row['model']['max_mm']:7.2f} | paper "
+                   f"{row['paper']['rms_mm']:6.2f} | mean {row['mean']['rms_mm'] if row['mean'] else float('nan'):6.2f}")
+        if scores:
+            report(f"leave-one-capture-out over {len(scores)} row captures: mean RMS "
+                   f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max {np.max([s['max_mm'] for s in scores]):.2f} mm")
+    print(f"fitting on {sum(map(len, fit.values()))} captures of {len(fit)} benches ...", file=sys.stderr)
+    parameters, cost = fit_mechanics(benches, fit, grid)
+    for bench in benches:
+        names = fit.get(bench.name, [])
+        if names:
+            report(_summary_line(f"fit {bench.name} ({len(names)} captures)",
+                                 bench.score(parameters, names, [])))
+    provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
+                        | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
+    command = ("rads fit-mechanics" + "".join(f" --captures {d}" for d in args.captures or [])
+               + (f" --strand {args.strand}" if args.strand else "") + f" --fit {' '.join(args.fit)}"
+               + (f" --grid {args.grid}" if args.grid != "full" else "") + (" --leave-out" if args.leave_out else "")
+               + f" --out {args.out}")
+    header = "\n".join([
+        "The one mechanics model's parameters (rads_model.mechanics), fitted by:", command,
+        "Data: the RADs authors' public captures (TransformativeRoboticsLab/Auxetic-Backlash-Model), described by "
+        + ", ".join(provenance) + ".",
+        f"Grid {grid}; cost (mean over benches of the fitting captures' mean height RMS) {cost:.2f} mm.", *lines])
+    save_mechanics(parameters, args.out, header)
+    print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, dead band "
+          f"{parameters.dead_band_deg:g} deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm, start clamp "
+          f"{parameters.clamp_start_deg:g} deg")
     return 0
 
 
-def _strand_states(path: Path, parameters=None):
-    """(profiles, configurations) of a strand table's states (its captures.yaml, else the state names)."""
-    from rads_model.captures import read_markerxyz
-    from rads_model.manifest import strand_configurations
-    from rads_model.strand_model import strand_profile
+def _validate_bench(args, parameters):
+    """(report, notes) of --captures DIR or --strand FILE with the one parameter set."""
+    from rads_model.joint_fit import fitted_names, row_bench, strand_bench
 
-    profiles = {name.removesuffix(".csv"): strand_profile(name, markers)
-                for name, markers in read_markerxyz(path).items()}
-    cells = parameters.cells if parameters is not None else 12
-    return profiles, strand_configurations(path, list(profiles), cells)
-
-
-def cmd_fit_strand(args) -> int:
-    from rads_model.strand_model import fit_strand, save_strand_parameters, validate_strand
-
-    profiles, configurations = _strand_states(args.strand)
-    missing = [n for n in args.fit if n not in profiles]
-    if missing:
-        raise UsageError(f"--fit: no state named {', '.join(missing)} in {args.strand}")
-    locks = {n: configurations[n].locks_deg for n in profiles}
-    print(f"fitting on {len(args.fit)} states of {args.strand} ...", file=sys.stderr)
-    parameters = fit_strand(profiles, args.fit, locks)
-    report = validate_strand({n: profiles[n] for n in args.fit}, parameters, locks)
-    header = "\n".join([f"Strand parameters, fitted by: rads fit-strand --strand {args.strand} --fit {' '.join(args.fit)}",
-                        "fit RMS per state (mm): " + ", ".join(f"{r['name']} {r['model']['rms_mm']:.2f}"
-                                                            for r in report.rows)])
-    save_strand_parameters(parameters, args.out, header)
-    print(f"wrote {args.out}: flat pitch {parameters.flat_pitch_mm:.2f} mm, gain {parameters.pitch_gain_mm_per_deg:.4f} "
-          f"mm/deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm")
-    return 0
-
-
-def _validate_rows(args):
-    """(report, parameters file, parameters, where the configurations came from) for --captures."""
-    import dataclasses as dc
-
-    from rads_model.row_model import Validation, load_parameters, validate
-
-    params_path = args.params or DEFAULT_ROW_PARAMETERS
-    parameters = load_parameters(params_path)
-    if args.flat_pitch_mm:
-        parameters = dc.replace(parameters, flat_pitch_mm=args.flat_pitch_mm)
-    folder = _row_folder(args.captures, parameters)
-    parameters = _row_parameters_for(folder, parameters)
-    profiles = _profiles(folder)
-    fitting = []
+    if args.strand:
+        bench = strand_bench(args.strand)
+    else:
+        if not Path(args.captures).is_dir():
+            raise UsageError(f"{args.captures}: not a folder of captures")
+        bench = row_bench(args.captures)
+    fitting = fitted_names(parameters, bench)
+    reference = None
     if args.reference:
-        reference_folder = _row_folder(args.reference, parameters)
-        reference = _profiles(reference_folder)
-        fitting = [reference[n] for n in parameters.fitted_on if n in reference]
-    side_mm = folder.lattice.side_mm if folder.lattice is not None else 35.0
-    report = Validation()
-    for name, profile in profiles.items():
-        configuration = folder.configurations[name]
-        clamp = configuration.clamp
-        bench = dc.replace(parameters,
-                           clamp_start_deg=parameters.clamp_start_deg if clamp.start_deg is None else clamp.start_deg,
-                           clamp_end_deg=parameters.clamp_end_deg if clamp.end_deg is None else clamp.end_deg)
-        one = validate({name: profile}, bench, fitting, {name: configuration.locks_0based()}, side_mm)
-        report.rows.extend(one.rows)
-    notes = [_configured_from(folder)]
-    if folder.flat is not None and folder.flat in profiles and not args.flat_pitch_mm:
-        flat = profiles[folder.flat]
-        measured = flat.arc_mm / (len(flat.along_mm) - 1)
-        if round(measured, 2) != round(parameters.flat_pitch_mm, 2):
-                notes.append(f"flat pitch measured on {folder.flat}: {measured:.2f} mm (parameters: "
-                         f"{parameters.flat_pitch_mm:.2f} mm; --flat-pitch-mm {measured:.2f} predicts with it)")
-    return report, params_path, parameters, notes
+        other = row_bench(args.reference)
+        reference = [other.profiles[n] for n in fitted_names(parameters, other)]
+    report = bench.score(parameters, list(bench.profiles), fitting, reference=reference,
+                         flat_pitch_mm=args.flat_pitch_mm)
+    flat = args.flat_pitch_mm or bench.flat_pitch_mm(fitting)
+    source = ("--flat-pitch-mm" if args.flat_pitch_mm else f"measured on {bench.flat}" if bench.kind == "row"
+              and flat else "measured on the fitted unlocked states" if flat else "the parameters' default")
+    listed = sum(1 for n in bench.profiles if n in bench.locks)
+    notes = [f"bench {bench.name}: {len(bench.profiles)} captures, {listed} configured (manifest or names); "
+             f"flat pitch {flat or parameters.flat_pitch_mm:.2f} mm ({source})"]
+    return report, notes
 
 
 def cmd_validate(args) -> int:
-    if args.strand:
-        from rads_model.strand_model import load_strand_parameters, validate_strand
+    from rads_model.mechanics import load_mechanics
 
-        if args.reference or args.flat_pitch_mm:
-            raise UsageError("--reference and --flat-pitch-mm apply to --captures only (a strand file holds its "
-                             "fitting states itself)")
-
-        params_path = args.params or DEFAULT_STRAND_PARAMETERS
-        parameters = load_strand_parameters(params_path)
-        profiles, configurations = _strand_states(args.strand, parameters)
-        report = validate_strand(profiles, parameters, {n: c.locks_deg for n, c in configurations.items()})
-        listed = sum(c.source != "file name" for c in configurations.values())
-        notes = [f"configurations: {listed} states from the captures.yaml beside the table, "
-                 f"{len(configurations) - listed} from their names"]
-    else:
-        report, params_path, parameters, notes = _validate_rows(args)
+    if args.strand and (args.reference or args.flat_pitch_mm):
+        raise UsageError("--reference and --flat-pitch-mm apply to --captures only (a strand file holds its "
+                         "fitting states itself)")
+    params_path = args.params or DEFAULT_PARAMETERS
+    parameters = load_mechanics(params_path)
+    report, notes = _validate_bench(args, parameters)
     if args.json:
         print(json.dumps({"captures": [dict(r["model"], in_fit=r["in_fit"], paper_baseline=r["paper"],
                                             mean_baseline=r["mean"]) for r in report.rows],
                           "summary": report.summary()}))
         return 0
-    print(f"parameters {params_path} (fitted on {', '.join(parameters.fitted_on) or '-'})")
+    print(f"parameters {params_path} (fitted on {len(parameters.fitted_on)} captures)")
     for note in notes:
         print(note)
-    state = " state" if args.strand else ""
+    state = " state top rms" if args.strand else ""
     print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6}{state} | {'paper rms':>9} | "
           f"{'mean rms':>8}")
     for r in report.rows:
         m, p, b = r["model"], r["paper"], r["mean"]
         mean_text = f"{b['rms_mm']:8.2f}" if b else f"{'-':>8}"
-        matched = f" {m['state_rank'] + 1:>2}/{m['states']}" if args.strand else ""
+        matched = f" {m['state_rank'] + 1:>2}/{m['states']} {m['top_state_rms_mm']:7.2f}" if args.strand else ""
         print(f"{r['name']:<34} {'fit' if r['in_fit'] else 'test':<5} {m['rms_mm']:7.2f} {m['max_mm']:7.2f} "
               f"{m['arc_pct']:6.2f}{matched} | {p['rms_mm']:9.2f} | {mean_text}")
     if args.strand:
-        print("state: energy rank of the nearest predicted stable state / stable states found")
+        print("state: energy rank of the nearest predicted stable state / stable states found; top rms: the "
+              "lowest-energy state's")
     summary = report.summary()
     print(f"over the {summary['held_out']} captures not used for fitting:")
     for key in ("model", "paper_baseline", "mean_baseline"):
@@ -234,14 +185,13 @@ def cmd_design(args) -> int:
 
 
 def _design_locks(args, scene) -> int:
-    import dataclasses as dc
-
     from rads_model.design import LOCK_CROWNS_DEG, design_locks, read_target
-    from rads_model.row_model import load_parameters
+    from rads_model.mechanics import load_mechanics
+    from rads_model.row_model import RowParameters
 
-    parameters = load_parameters(args.params)
-    columns = sorted({lock.cell[1] for lock in scene.locks}) or list(parameters.lock_columns)
-    parameters = dc.replace(parameters, cells=scene.lattice.cols, lock_columns=tuple(columns))
+    columns = sorted({lock.cell[1] for lock in scene.locks})
+    parameters = RowParameters.from_mechanics(load_mechanics(args.params or DEFAULT_PARAMETERS), scene.lattice.cols,
+                                              rows=scene.lattice.rows, lock_columns=tuple(columns))
     chord = scene.boundary.end_to_end_mm
     along, height = read_target(args.target, chord)
     crowns = [float(c) for c in args.crowns.split(",")] if args.crowns else LOCK_CROWNS_DEG

@@ -61,10 +61,13 @@ class ManifestLattice:
     side_mm: float = 35.0
     angle_min_deg: float = 0.0
     angle_max_deg: float = 60.0
+    rows: Optional[int] = None  # rows of the lattice the captured row lies in (default: the bench's)
 
     def __post_init__(self):
         if self.cells < 2:
             raise ValueError(f"cells: must be >= 2, got {self.cells}")
+        if self.rows is not None and self.rows < 1:
+            raise ValueError(f"rows: must be >= 1, got {self.rows}")
         if self.side_mm <= 0:
             raise ValueError(f"side_mm: must be > 0, got {self.side_mm}")
         if self.angle_min_deg >= self.angle_max_deg:
@@ -165,7 +168,8 @@ def _lattice(path: Path, data: dict) -> ManifestLattice:
         scene = load_scene(path.parent / data["scene"])
     except SceneError as error:
         raise ManifestError(path, "scene", str(error)) from None
-    return ManifestLattice(scene.lattice.cols, scene.cell.side_mm, scene.cell.angle_min_deg, scene.cell.angle_max_deg)
+    return ManifestLattice(scene.lattice.cols, scene.cell.side_mm, scene.cell.angle_min_deg, scene.cell.angle_max_deg,
+                           scene.lattice.rows)
 
 
 def _unknown_keys(path: Path, data: dict, allowed: tuple[str, ...]) -> None:

@@ -88,6 +88,7 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     n = len(lengths)
     offset = len(head)
     weight = gravity_per_mm * lengths.mean()
+    scale = 1.0 / (1.0 + weight * lengths.sum())
     below = n - 1 - np.arange(n)  # interior nodes after each segment (a segment lifts those)
     lower = np.tril(np.ones((n - 1, n)))  # node k (1..n-1) is lifted by segments j < k
 
@@ -120,8 +121,10 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     for index, start in enumerate(([previous.angles_rad] if warm else []) + cold_starts):
         # a warm start far from the new equilibrium is given up early: the cold starts are cheaper
         budget = min(max_iterations, WARM_ITERATIONS) if warm and index == 0 else max_iterations
-        result = minimize(energy, start, jac=energy_gradient, method="SLSQP", constraints=constraints,
-                          options={"maxiter": budget, "ftol": tolerance})
+        # SLSQP's tolerance is absolute: the energy is scaled to order one, whatever the weight
+        result = minimize(lambda psi: scale * energy(psi), start, jac=lambda psi: scale * energy_gradient(psi),
+                          method="SLSQP", constraints=constraints, options={"maxiter": budget, "ftol": tolerance})
+        result.fun = energy(result.x)
         x, y = nodes(result.x)
         closure = max(abs(x[-1] - end_to_end_mm), abs(y[-1] - end_height_mm))
         if result.success and closure <= 1e-3:

@@ -1,31 +1,30 @@
-"""Predicting the height profile of a locked lattice row, its fitted parameters, and baselines.
+"""A lattice row's height profile: the row view of the one mechanics model, and baselines.
 
-A row of ``cells`` cells; locks set the angle of some columns.  Pitch per
-cell: ``flat_pitch_mm + pitch_gain_mm_per_deg * lock angle`` (unlocked cells
-keep the flat pitch).  The shape is the chain equilibrium of
-``profile_solver`` between the row's end cells, held where the bench holds
-them (the measured positions of the first and last chord markers: a boundary
-condition of the bench, not a fitted value), the low-x end clamped at
-``clamp_start_deg`` to the table and the other end at ``clamp_end_deg``.
+A row of ``cells`` cells in a lattice ``rows`` rows wide; locks set the angle of
+some columns of the marker row and open their neighbours through the play operator
+(``mechanics.column_angles_deg``); each column's pitch is the pitch law at its mean
+angle over the rows.  The shape is the chain equilibrium of ``profile_solver``
+between the row's end cells, held where the bench holds them (the measured positions
+of the first and last chord markers: a boundary condition of the bench, not a fitted
+value), the low-x end clamped at ``clamp_start_deg`` to the table and the other end
+at ``clamp_end_deg``.
 
-Parameters live in a versioned YAML file (``params/row_v1.yaml``), written by
-``fit_parameters`` (``rads fit-row``) and read by ``rads validate``.
+``RowParameters.from_mechanics`` builds the view from ``params/mechanics_v1.yaml``
+and the bench's own properties (cells, rows, flat pitch, clamps).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy.optimize import brentq, minimize
+from scipy.optimize import brentq
 
 from .captures import CaptureNameError, Profile, locks_from_capture_name
-from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
-from .schema import load_yaml, save_yaml
+from .mechanics import PAPER_TOLERANCE_DEG, ROW_BENCH_ROWS, MechanicsParameters, column_angles_deg
+from .profile_solver import ChainShape, row_lengths_mm, solve_chain
 
 
 @dataclass(frozen=True)
@@ -38,23 +37,28 @@ class RowParameters:
     dead_band_deg: float = 0.0
     cells: int = 11
     lock_columns: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8, 9)
-    version: int = 1
+    rows: int = ROW_BENCH_ROWS  # the lattice's rows (the marker row in the middle)
+    tolerance_deg: float = PAPER_TOLERANCE_DEG  # the play operator's neighbour tolerance
     fitted_on: tuple[str, ...] = ()
-    note: str = "-"
+
+    @classmethod
+    def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 11, flat_pitch_mm: Optional[float] = None,
+                       rows: int = ROW_BENCH_ROWS, clamp_start_deg: Optional[float] = None,
+                       clamp_end_deg: Optional[float] = None, lock_columns: Optional[tuple[int, ...]] = None,
+                       ) -> "RowParameters":
+        """The row bench's view: the shared constants and the bench's own (None: the defaults)."""
+        return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
+                   pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg,
+                   clamp_start_deg=mechanics.clamp_start_deg if clamp_start_deg is None else clamp_start_deg,
+                   gravity_per_mm=mechanics.gravity_per_mm, clamp_end_deg=clamp_end_deg or 0.0,
+                   dead_band_deg=mechanics.dead_band_deg, cells=cells,
+                   lock_columns=tuple(range(1, cells - 1)) if lock_columns is None else lock_columns, rows=rows,
+                   tolerance_deg=mechanics.tolerance_deg, fitted_on=mechanics.fitted_on)
 
     def pitches_mm(self, locks_deg: dict[int, float]) -> np.ndarray:
-        pitch = np.full(self.cells, self.flat_pitch_mm)
-        for column, angle in locks_deg.items():
-            pitch[column] += self.pitch_gain_mm_per_deg * angle
-        return pitch
-
-
-def load_parameters(path: str | Path) -> RowParameters:
-    return load_yaml(RowParameters, path)
-
-
-def save_parameters(parameters: RowParameters, path: str | Path, header: str) -> None:
-    save_yaml(parameters, path, header)
+        """Each column's pitch along the row (locks: column, 0-based -> deg)."""
+        angles = column_angles_deg(locks_deg, self.cells, self.rows, self.tolerance_deg)
+        return self.flat_pitch_mm + self.pitch_gain_mm_per_deg * angles
 
 
 def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, float]]:
@@ -136,57 +140,6 @@ def paper_baseline(profile: Profile, locks_deg: dict[int, float], cells: int, si
 def mean_baseline(profile: Profile, fitting: Sequence[Profile]) -> np.ndarray:
     """No physics: the mean of the fitting profiles, resampled at this profile's markers."""
     return np.mean([np.interp(profile.along_mm, p.along_mm, p.height_mm) for p in fitting], axis=0)
-
-
-def fit_parameters(profiles: dict[str, Profile], fit_names: Sequence[str], flat_pitch_mm: float,
-                   start: RowParameters | None = None,
-                   locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> RowParameters:
-    """Fit pitch gain, start clamp and gravity ratio on ``fit_names`` (least height RMS).
-
-    ``locks_by_name``: lock angle per column (0-based) per capture; by default read from the names.
-    """
-    base = start or RowParameters(flat_pitch_mm=flat_pitch_mm, pitch_gain_mm_per_deg=0.12, clamp_start_deg=30.0,
-                                  gravity_per_mm=1e-3)
-    base = dataclasses.replace(base, flat_pitch_mm=flat_pitch_mm)
-    cases = []
-    for name in fit_names:
-        case_locks = (locks_by_name[name] if locks_by_name is not None and name in locks_by_name
-                      else locks_from_name(name, base))
-        if case_locks is None:
-            raise ValueError(f"{name}: cannot tell the locks from the capture name")
-        cases.append([profiles[name], case_locks, None])
-
-    def candidate(v) -> RowParameters:
-        return dataclasses.replace(base, pitch_gain_mm_per_deg=float(v[0]), clamp_start_deg=float(v[1]),
-                                   gravity_per_mm=float(abs(v[2]) * 1e-3))
-
-    def cost(v, warm: bool) -> float:
-        parameters = candidate(v)
-        total = 0.0
-        for case in cases:
-            profile, locks, previous = case
-            try:
-                heights, shape = predict_profile(parameters, locks, profile, previous if warm else None)
-            except (SolverError, ValueError):
-                return 1e6
-            if warm:
-                case[2] = shape  # follow the equilibrium while the parameters move
-            total += float(np.mean((heights - profile.height_mm) ** 2))
-        return total / len(cases)
-
-    # Search with warm-started solves (fast), from three starts; judge the results with cold solves
-    # (the lowest-energy equilibrium, as a prediction finds it) so a fit never rests on another branch.
-    starts = [[base.pitch_gain_mm_per_deg, base.clamp_start_deg, base.gravity_per_mm * 1e3],
-              [0.10, 25.0, 0.02], [0.12, 35.0, 0.1]]
-    results = []
-    for x0 in starts:
-        for case in cases:
-            case[2] = None
-        found = minimize(cost, x0, args=(True,), method="Nelder-Mead",
-                         options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 200})
-        results.append((cost(found.x, False), found.x))
-    _cost, best_x = min(results, key=lambda r: r[0])
-    return dataclasses.replace(candidate(best_x), fitted_on=tuple(fit_names))
 
 
 @dataclass

@@ -435,7 +435,7 @@ class Scene:
     cell: CellGeometry
     description: str = "-"
     angle_law: AngleLaw = field(default_factory=AngleLaw)
-    pitch_law: PitchLaw = field(default_factory=PitchLaw)
+    pitch_law: Optional[PitchLaw] = None  # None: the calibrated law of params/mechanics_v1.yaml
     actuators: tuple[Actuator, ...] = ()
     locks: tuple[Lock, ...] = ()
     boundary: Boundary = field(default_factory=Boundary)

@@ -1,9 +1,9 @@
-"""The 12-cell strand with lock crowns: its stable states, fitted parameters and baselines (ROS-free).
+"""The 12-cell strand with lock crowns: the strand view of the one mechanics model (ROS-free).
 
 Cell angles come from the backlash play operator along the strand (the locks pinned at
 their crown angle, every other cell starting at 0 deg), so a lock also opens its
-neighbours within the die-off distance.  Pitch per cell: ``flat_pitch_mm +
-pitch_gain_mm_per_deg * angle``.  The shape is a chain through the cell-centre markers,
+neighbours within the die-off distance.  Pitch per cell: the pitch law of
+``params/mechanics_v1.yaml`` (``StrandParameters.from_mechanics``), the strand one row wide.  The shape is a chain through the cell-centre markers,
 its end cells held where the bench holds them (the measured end markers: a boundary
 condition, not a fitted value) and free to rotate there, under its weight, on the table
 (never below the lower end).  Several starts (a bump at five positions, two widths) give
@@ -20,18 +20,14 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .captures import Profile
-from .kinematics import BacklashLattice, LatticeGraph, PlayOperator
+from .mechanics import PAPER_TOLERANCE_DEG, MechanicsParameters, column_angles_deg
 from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
-from .relations import neighbour_tolerance_rad
 from .row_model import Score, Validation, circular_arc, mean_baseline, paper_pitch_mm, score
-from .schema import load_yaml, save_yaml
 
 #: ``AOM_L0_k`` (no locks) and ``AOM_L3_a_b_c_303030_k`` (crown angles, 2 digits each; k: state).
 STRAND_NAME = re.compile(r"^AOM_L(?P<count>\d+)(?:_(?P<cells>(?:\d+_)*\d+)_(?P<angles>\d+))?_(?P<state>\d+)$")
@@ -46,18 +42,17 @@ class StrandParameters:
     gravity_per_mm: float
     dead_band_deg: float = 0.0
     cells: int = 12
-    tolerance_deg: float = math.degrees(neighbour_tolerance_rad(3.5, 35.0))  # b/L = 0.1
-    version: int = 1
+    tolerance_deg: float = PAPER_TOLERANCE_DEG  # b/L = 0.1
     fitted_on: tuple[str, ...] = ()
-    note: str = "-"
 
-
-def load_strand_parameters(path: str | Path) -> StrandParameters:
-    return load_yaml(StrandParameters, path)
-
-
-def save_strand_parameters(parameters: StrandParameters, path: str | Path, header: str) -> None:
-    save_yaml(parameters, path, header)
+    @classmethod
+    def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 12,
+                       flat_pitch_mm: Optional[float] = None) -> "StrandParameters":
+        """The strand bench's view: the shared constants, the strand's cells and flat pitch."""
+        return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
+                   pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg, gravity_per_mm=mechanics.gravity_per_mm,
+                   dead_band_deg=mechanics.dead_band_deg, cells=cells, tolerance_deg=mechanics.tolerance_deg,
+                   fitted_on=mechanics.fitted_on)
 
 
 def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
@@ -81,13 +76,8 @@ def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
 
 
 def cell_angles_deg(locks: dict[int, float], parameters: StrandParameters) -> np.ndarray:
-    """Cell angles (deg) from the play operator, locks pinned, the rest starting at 0."""
-    if not locks:
-        return np.zeros(parameters.cells)
-    operator = PlayOperator(LatticeGraph(1, parameters.cells), [(0, c - 1) for c in locks],
-                            math.radians(parameters.tolerance_deg), 0.0, math.radians(90.0))
-    lattice = BacklashLattice(operator, 0.0)
-    return np.degrees(lattice.step(np.radians(list(locks.values())))[0])
+    """Cell angles (deg) from the play operator, locks (cell, 1-based -> deg) pinned, the rest from 0."""
+    return column_angles_deg({c - 1: a for c, a in locks.items()}, parameters.cells, 1, parameters.tolerance_deg)
 
 
 def _bump_starts(segments: int) -> list[np.ndarray]:
@@ -126,8 +116,9 @@ def strand_profile(name: str, markers_mm: np.ndarray) -> Profile:
 
 
 def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
-                  locks: Optional[dict[int, float]] = None) -> tuple[Score, int, int]:
-    """Score against the nearest predicted stable state: (score, its energy rank, states found).
+                  locks: Optional[dict[int, float]] = None) -> tuple[Score, int, int, Score]:
+    """Score against the nearest predicted stable state: (score, its energy rank, states found,
+    the score of the lowest-energy state: the one the model ranks most likely).
 
     ``locks``: held lock angle per cell (1-based); by default read from the state name.
     """
@@ -137,41 +128,7 @@ def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
     states = stable_states(parameters, locks, np.column_stack([profile.along_mm, profile.height_mm]))
     scores = [score(name, profile, s.heights_at(profile.along_mm)) for s in states]
     rank = int(np.argmin([s.rms_mm for s in scores]))
-    return scores[rank], rank, len(states)
-
-
-def fit_strand(profiles: dict[str, Profile], fit_names: Sequence[str],
-               locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> StrandParameters:
-    """Pitch law from the measured arc lengths (least squares), then the joints' dead band and the
-    weight to bending ratio that bring the fitting states nearest to predicted ones (Nelder-Mead)."""
-    base = StrandParameters(flat_pitch_mm=37.0, pitch_gain_mm_per_deg=0.2, gravity_per_mm=1e-5)
-    rows, arcs = [], []
-    known = locks_by_name or {}
-    for name in fit_names:
-        locks = known[name] if name in known else locks_from_strand_name(name)
-        if locks is None:
-            raise ValueError(f"{name}: not a strand state name")
-        angles = cell_angles_deg(locks, base)
-        weights = np.ones(base.cells)
-        weights[[0, -1]] = 0.5  # the chain runs from the first marker to the last (cell centres)
-        rows.append([base.cells - 1, float(weights @ angles)])
-        arcs.append(profiles[name].arc_mm)
-    (flat, gain), *_ = np.linalg.lstsq(np.array(rows), np.array(arcs), rcond=None)
-    base = dataclasses.replace(base, flat_pitch_mm=float(flat), pitch_gain_mm_per_deg=float(gain))
-
-    def cost(v) -> float:
-        dead_band_deg, log_gravity = float(v[0]), float(v[1])
-        if not (0.0 <= dead_band_deg <= 20.0 and -6.0 <= log_gravity <= -3.0):
-            return 1e6
-        trial = dataclasses.replace(base, dead_band_deg=dead_band_deg, gravity_per_mm=10.0 ** log_gravity)
-        try:
-            return float(np.mean([nearest_state(trial, n, profiles[n], known.get(n))[0].rms_mm for n in fit_names]))
-        except SolverError:
-            return 1e6
-    best = minimize(cost, [6.0, -4.8], method="Nelder-Mead",
-                    options={"xatol": 0.05, "fatol": 0.02, "initial_simplex": [[6.0, -4.8], [9.0, -4.8], [6.0, -4.5]]})
-    return dataclasses.replace(base, dead_band_deg=float(best.x[0]), gravity_per_mm=float(10.0 ** best.x[1]),
-                               fitted_on=tuple(fit_names))
+    return scores[rank], rank, len(states), scores[0]
 
 
 def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
@@ -188,14 +145,15 @@ def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
         if locks is None:
             report.skipped.append(name)
             continue
-        model, rank, count = nearest_state(parameters, name, profile, locks)
+        model, rank, count, top = nearest_state(parameters, name, profile, locks)
         # the paper's relations: its pitch law, a circular arc between the held end markers
         arc = float(row_lengths_mm(paper_pitch_mm(cell_angles_deg(locks, parameters))).sum())
         along, height = profile.along_mm, profile.height_mm
         paper = (circular_arc(along, along[0], along[-1], arc)
                  + np.interp(along, [along[0], along[-1]], [height[0], height[-1]]))
         report.rows.append({"name": name, "in_fit": name in parameters.fitted_on,
-                            "model": dict(model.as_dict(), state_rank=rank, states=count),
+                            "model": dict(model.as_dict(), state_rank=rank, states=count,
+                                          top_state_rms_mm=round(top.rms_mm, 3)),
                             "paper": score(name, profile, paper).as_dict(),
                             "mean": score(name, profile, mean_baseline(profile, fitting)).as_dict() if fitting else None})
     return report

@@ -1,7 +1,7 @@
 """The surface at a chosen fidelity level: cell-centre positions from the cell angles.
 
-The geometric level lays cells out in the plane with the scene's pitch law (by default
-the paper's, pitch = L + 10 mm (alpha - 1)), accumulated along rows and columns, and
+The geometric level lays cells out in the plane with the pitch law (the scene's, by default
+the calibrated one of ``params/mechanics_v1.yaml``), accumulated along rows and columns, and
 lifts cells driven by linear stages to their stage height: no gravity, bending or
 boundary mechanics.  The net levels solve the lattice net (``net_solver``: rigid cells
 bending at their joints; the centres are returned, the joints stay in ``SurfaceModel.last``,
@@ -12,9 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from functools import lru_cache
+
+from .mechanics import DEFAULT_PARAMETERS, MechanicsParameters, load_mechanics
 from .net_solver import NetParameters, NetSolver
-from .relations import bend_limit_rad
 from .scene import Scene
+
+
+@lru_cache(maxsize=4)
+def mechanics(path: str = str(DEFAULT_PARAMETERS)) -> MechanicsParameters:
+    """The calibrated mechanics parameters (read once per file)."""
+    return load_mechanics(path)
 
 
 def cell_centres_m(scene: Scene, cell_angles_rad: np.ndarray, stage_heights_m: dict | None = None) -> np.ndarray:
@@ -39,16 +47,19 @@ TABLE_START_MM = 20.0
 
 
 def pitch_mm(scene: Scene, cell_angles_rad: np.ndarray) -> np.ndarray:
-    """Per-cell pitch from the cell angles (the scene's pitch law; by default the paper's), mm."""
+    """Per-cell pitch from the cell angles (the scene's pitch law; by default the calibrated one), mm."""
+    if scene.pitch_law is None:
+        return mechanics().pitch_mm(np.degrees(cell_angles_rad))
     return scene.pitch_law.pitch_mm(scene.angle_law.alpha(cell_angles_rad), scene.cell.side_mm)
 
 
 def net_for_scene(scene: Scene, parameters: NetParameters | None = None) -> NetSolver:
-    """The net of a scene: its boundary, its frame at the initial cell angle, its linear stages."""
+    """The net of a scene: its boundary, its frame at the initial cell angle, its linear stages.
+
+    ``parameters``: by default the calibrated constants (dead band, weight, net constants).
+    """
     if parameters is None:
-        parameters = NetParameters(dead_band_rad=float(bend_limit_rad(scene.cell.backlash_mm,
-                                                                      scene.cell.thickness_mm)),
-                                   floor_mm=0.0 if scene.boundary.table else None)
+        parameters = mechanics().net_parameters(floor_mm=0.0 if scene.boundary.table else None)
     boundary = scene.boundary
     frame = float(pitch_mm(scene, np.array(scene.cell.initial_angle_rad)))
     stages = tuple(a.cell for a in scene.actuators if a.kind == "linear")

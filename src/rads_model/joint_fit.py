@@ -1,0 +1,248 @@
+"""Joint calibration of the one mechanics model on every bench together, and its held-out folds (ROS-free).
+
+Benches: folders of row captures (each with its manifest or readable file names) and a
+strand table.  Measured, not fitted: each lattice's flat pitch (its flat capture; for
+the strand, its unlocked fitting states).  Fitted on the fitting captures of all
+benches at once:
+
+1. for each neighbour tolerance of the grid, the pitch gain by least squares on the arc
+   lengths (a chain of cells is as long as its pitches say), each bench weighted equally;
+2. the tolerance, the dead band, the weight to bending ratio and the row benches' start
+   clamp, by a grid search on the mean over benches of the mean height RMS (a strand
+   state: its nearest predicted stable state).
+
+``leave_one_bench_out`` and ``leave_one_capture_out`` refit without the held-out data and
+score it, next to the paper's relations and the no-physics mean of the fitting captures
+of the same bench.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .captures import Profile, chord_profile, read_markerxyz, read_motive_csv
+from .manifest import Clamp, row_folder, strand_configurations
+from .mechanics import PAPER_TOLERANCE_DEG, ROW_BENCH_ROWS, MechanicsParameters, column_angles_deg
+from .profile_solver import SolverError
+from .row_model import RowParameters, Validation, validate
+from .strand_model import StrandParameters, strand_profile, validate_strand
+
+#: The search grid: the play operator's neighbour tolerance (deg; the pitch gain is fitted for each),
+#: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
+GRID = {"tolerance_deg": (9.0, PAPER_TOLERANCE_DEG, 14.0),
+        "dead_band_deg": (0.0, 3.0, 6.0, 9.0, 12.0),
+        "log_gravity": (-5.5, -5.0, -4.5),
+        "clamp_start_deg": (26.0, 29.0, 32.0, 35.0, 38.0)}
+#: A small grid for quick checks (tests).
+SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "dead_band_deg": (0.0, 8.0), "log_gravity": (-5.0,),
+              "clamp_start_deg": (26.0, 30.0)}
+#: Cost of a case whose equilibrium cannot be found, mm.
+FAILED_MM = 1e3
+
+
+class JointFitError(ValueError):
+    """Benches or fitting captures that cannot be fitted together; the message says which."""
+
+
+@dataclass
+class Bench:
+    """One bench's captures and what each one is."""
+
+    name: str
+    kind: str  # "row" or "strand"
+    profiles: dict[str, Profile]
+    locks: dict[str, dict[int, float]]  # rows: column 0-based; strand: cell 1-based -> deg
+    cells: int
+    rows: int = 1
+    flat: Optional[str] = None  # the flat capture (rows)
+    clamps: dict[str, Clamp] = field(default_factory=dict)
+    side_mm: float = 35.0
+
+    def flat_pitch_mm(self, fit_names: Sequence[str]) -> Optional[float]:
+        """Measured: the flat capture's per-cell arc (rows), the unlocked fitting states' (strand)."""
+        names = ([self.flat] if self.kind == "row" and self.flat in self.profiles
+                 else [n for n in fit_names if self.kind == "strand" and not self.locks[n]])
+        if not names:
+            return None
+        return float(np.mean([self.profiles[n].arc_mm / (len(self.profiles[n].along_mm) - 1) for n in names]))
+
+    def view(self, mechanics: MechanicsParameters, name: str, flat_pitch_mm: Optional[float]):
+        if self.kind == "strand":
+            return StrandParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm)
+        clamp = self.clamps.get(name, Clamp())
+        return RowParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm, self.rows, clamp.start_deg,
+                                            clamp.end_deg)
+
+    def angle_sum_deg(self, mechanics: MechanicsParameters, name: str) -> float:
+        """The chain's length beyond flat, per mm of pitch gain: end cells count half."""
+        locks = self.locks[name] if self.kind == "row" else {c - 1: a for c, a in self.locks[name].items()}
+        angles = column_angles_deg(locks, self.cells, self.rows, mechanics.tolerance_deg)
+        weights = np.ones(self.cells)
+        weights[[0, -1]] = 0.5
+        return float(weights @ angles)
+
+    def score(self, mechanics: MechanicsParameters, names: Sequence[str], fitting: Sequence[str] = (),
+              flat_from: Optional[Sequence[str]] = None, reference: Optional[Sequence[Profile]] = None,
+              flat_pitch_mm: Optional[float] = None) -> Validation:
+        """The model and both baselines on ``names``, ``fitting`` (of this bench) marked as fitted.
+
+        ``flat_from``: the captures whose flat pitch is measured (default ``fitting``), unless
+        ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean baseline (default the
+        fitting ones; a strand's mean is over its fitting states).
+        """
+        flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from) \
+            or mechanics.flat_pitch_mm
+        fitted = dataclasses.replace(mechanics, fitted_on=tuple(fitting))
+        mean_of = [self.profiles[n] for n in fitting] if reference is None else list(reference)
+        report = Validation()
+        for name in names:
+            parameters = self.view(fitted, name, flat)
+            profiles = {name: self.profiles[name]}
+            if self.kind == "strand":
+                # the mean baseline needs the fitting states beside the scored one
+                profiles.update({n: self.profiles[n] for n in fitting})
+                one = validate_strand(profiles, parameters, self.locks)
+                report.rows.extend(r for r in one.rows if r["name"] == name)
+            else:
+                one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)
+                report.rows.extend(one.rows)
+        for row in report.rows:
+            row["bench"] = self.name
+        return report
+
+    def model_rms_mm(self, mechanics: MechanicsParameters, name: str, flat_pitch_mm: float) -> float:
+        """Height RMS of the model alone (a strand state: its nearest predicted state)."""
+        from .row_model import predict_profile, score
+        from .strand_model import nearest_state
+
+        parameters = self.view(mechanics, name, flat_pitch_mm)
+        profile = self.profiles[name]
+        try:
+            if self.kind == "strand":
+                return nearest_state(parameters, name, profile, self.locks[name])[0].rms_mm
+            heights, _shape = predict_profile(parameters, self.locks[name], profile)
+        except (SolverError, ValueError):
+            return FAILED_MM
+        return score(name, profile, heights).rms_mm
+
+
+def row_bench(directory: str | Path, cells: int = 11, rows: int = ROW_BENCH_ROWS) -> Bench:
+    """A folder of row captures as a bench (its manifest, else the authors' file names)."""
+    folder = row_folder(directory, tuple(range(2, cells)), cells)
+    if not folder.files:
+        raise JointFitError(f"{directory}: no .csv captures")
+    cells = folder.lattice.cells if folder.lattice is not None else cells
+    rows = folder.lattice.rows if folder.lattice is not None and folder.lattice.rows else rows
+    profiles = {name: chord_profile(name, read_motive_csv(path).mean_markers_mm, folder.up_axis)
+                for name, path in folder.files.items()}
+    configurations = folder.configurations
+    return Bench(Path(directory).name, "row", profiles, {n: c.locks_0based() for n, c in configurations.items()},
+                 cells, rows, folder.flat, {n: c.clamp for n, c in configurations.items()},
+                 folder.lattice.side_mm if folder.lattice is not None else 35.0)
+
+
+def strand_bench(table: str | Path, cells: int = 12) -> Bench:
+    """A strand table as a bench (the captures.yaml beside it, else the state names)."""
+    profiles = {name.removesuffix(".csv"): strand_profile(name, markers) for name, markers in read_markerxyz(table).items()}
+    configurations = strand_configurations(table, list(profiles), cells)
+    return Bench(Path(table).stem, "strand", profiles, {n: c.locks_deg for n, c in configurations.items()}, cells)
+
+
+def fit_gain(benches: Sequence[Bench], fit: dict[str, Sequence[str]], mechanics: MechanicsParameters) -> float:
+    """Pitch gain (mm/deg) by least squares on the arc lengths, each bench weighted equally."""
+    numerator = denominator = 0.0
+    for bench in benches:
+        names = fit.get(bench.name, ())
+        flat = bench.flat_pitch_mm(names)
+        if not names or flat is None:
+            continue
+        x = np.array([bench.angle_sum_deg(mechanics, n) for n in names])
+        y = np.array([bench.profiles[n].arc_mm - flat * (bench.cells - 1) for n in names])
+        numerator += float(x @ y) / len(names)
+        denominator += float(x @ x) / len(names)
+    if denominator == 0:
+        raise JointFitError("no locked fitting capture with a measured flat pitch: the pitch gain is undetermined")
+    return numerator / denominator
+
+
+def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
+                  start: Optional[MechanicsParameters] = None) -> tuple[MechanicsParameters, float]:
+    """The one parameter set fitted on ``fit`` (bench name -> capture names): (parameters, cost in mm)."""
+    by_name = {b.name: b for b in benches}
+    unknown = [f"{b}: {n}" for b, names in fit.items() for n in names
+               if b not in by_name or n not in by_name[b].profiles]
+    if unknown:
+        raise JointFitError(f"no such bench or capture: {', '.join(unknown)}")
+    used = [b for b in benches if fit.get(b.name)]
+    base = start or MechanicsParameters(pitch_gain_mm_per_deg=0.2, dead_band_deg=0.0, gravity_per_mm=1e-5,
+                                        clamp_start_deg=28.0)
+    flats = {b.name: b.flat_pitch_mm(fit[b.name]) or base.flat_pitch_mm for b in used}
+    rows = [b for b in used if b.kind == "row"]
+    strands = [b for b in used if b.kind == "strand"]
+
+    def bench_cost(bench: Bench, mechanics: MechanicsParameters) -> float:
+        return float(np.mean([bench.model_rms_mm(mechanics, n, flats[bench.name]) for n in fit[bench.name]]))
+
+    best = None
+    for tolerance in grid["tolerance_deg"]:
+        spread = dataclasses.replace(base, tolerance_deg=float(tolerance))
+        spread = dataclasses.replace(spread, pitch_gain_mm_per_deg=fit_gain(used, fit, spread))
+
+        def trial(band: float, log_gravity: float, clamp: float) -> MechanicsParameters:
+            return dataclasses.replace(spread, dead_band_deg=band, gravity_per_mm=float(10.0 ** log_gravity),
+                                       clamp_start_deg=clamp)
+
+        # the strand does not depend on the clamp: its cost is computed once per (band, gravity)
+        strand_costs = {(band, g): [bench_cost(b, trial(band, g, 0.0)) for b in strands]
+                        for band, g in itertools.product(grid["dead_band_deg"], grid["log_gravity"])}
+        for band, g, clamp in itertools.product(grid["dead_band_deg"], grid["log_gravity"], grid["clamp_start_deg"]):
+            mechanics = trial(band, g, clamp)
+            cost = float(np.mean([bench_cost(b, mechanics) for b in rows] + strand_costs[(band, g)]))
+            if best is None or cost < best[0]:
+                best = (cost, mechanics)
+    cost, mechanics = best
+    fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
+    flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
+    return dataclasses.replace(mechanics, fitted_on=fitted_on, flat_pitch_mm=flat), cost
+
+
+def fitted_names(mechanics: MechanicsParameters, bench: Bench) -> list[str]:
+    """The bench's captures the parameters were fitted on (``fitted_on`` holds bench/name)."""
+    return [n for n in bench.profiles if f"{bench.name}/{n}" in mechanics.fitted_on]
+
+
+def _bench_fit(fit: dict[str, Sequence[str]], without_bench: str = "", without: str = "") -> dict[str, list[str]]:
+    return {b: [n for n in names if n != without] for b, names in fit.items() if b != without_bench}
+
+
+def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
+                        start: Optional[MechanicsParameters] = None) -> list[tuple[str, MechanicsParameters, Validation]]:
+    """Per bench with fitting captures: fitted on the others, every capture of it scored."""
+    folds = []
+    for bench in benches:
+        if not fit.get(bench.name):
+            continue
+        parameters, _cost = fit_mechanics(benches, _bench_fit(fit, without_bench=bench.name), grid, start)
+        # the held-out bench's flat pitch is still measured (its flat capture, or its unlocked states)
+        report = bench.score(parameters, list(bench.profiles), [], flat_from=fit[bench.name])
+        folds.append((bench.name, parameters, report))
+    return folds
+
+
+def leave_one_capture_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], held: Sequence[tuple[str, str]],
+                          grid: dict = GRID, start: Optional[MechanicsParameters] = None) -> list[tuple[str, MechanicsParameters, Validation]]:
+    """Per (bench, capture) in ``held``: fitted on every other fitting capture, that capture scored."""
+    by_name = {b.name: b for b in benches}
+    folds = []
+    for bench_name, name in held:
+        bench = by_name[bench_name]
+        fold_fit = {b: [n for n in names if not (b == bench_name and n == name)] for b, names in fit.items()}
+        parameters, _cost = fit_mechanics(benches, fold_fit, grid, start)
+        folds.append((f"{bench_name}/{name}", parameters, bench.score(parameters, [name], fold_fit.get(bench_name, []))))
+    return folds

@@ -1,0 +1,120 @@
+"""The one mechanics model: cell angles of a lattice, the joint fit from its header command, the extremes."""
+
+from __future__ import annotations
+
+import math
+import shlex
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import ROOT
+from rads.cli import main
+from rads_model.captures import chord_profile, read_motive_csv
+from rads_model.mechanics import MechanicsParameters, column_angles_deg, lattice_angles_deg, load_mechanics
+from rads_model.row_model import RowParameters, predict
+from rads_model.strand_model import StrandParameters, stable_states
+
+DATA = ROOT / "data"
+T4 = "t4_48_45_40_40_38_22_30_40_45"
+
+
+def test_a_lock_opens_a_diamond_of_cells_and_a_row_pitch_is_its_columns_mean():
+    angles = lattice_angles_deg({4: 45.0}, 8, 11, 3, 10.0)
+    assert angles[3, 4] == 45.0
+    assert angles[2, 4] == angles[3, 5] == angles[4, 4] == 35.0  # graph distance 1
+    assert angles[4, 3] == angles[1, 4] == 25.0 and angles[0, 4] == 15.0 and angles[7, 4] == 5.0  # distance 2, 3, 4
+    assert angles[3, 9] == 0.0 and angles[0, 0] == 0.0  # beyond the die-off distance
+    column = column_angles_deg({4: 45.0}, 11, 8, 10.0)
+    assert math.isclose(column[4], (15 + 25 + 35 + 45 + 35 + 25 + 15 + 5) / 8)
+    # two locks asking more than the cells between them can give: the middle of the two bounds
+    strained = lattice_angles_deg({0: 40.0, 2: 0.0}, 1, 3, 0, 10.0)
+    assert strained.tolist() == [[40.0, 20.0, 0.0]]
+    one_row = column_angles_deg({1: 30.0}, 4, 1, 10.0)
+    assert one_row.tolist() == [20.0, 30.0, 20.0, 10.0]
+
+
+def _fit_command(out) -> list[str]:
+    return ["fit-mechanics", "--captures", str(DATA / "optitrack" / "multiform"),
+            "--strand", str(DATA / "lock_strand" / "markerxyz_public.csv"),
+            "--fit", f"multiform/{T4}", "markerxyz_public/AOM_L3_1_4_7_303030_1", "markerxyz_public/AOM_L0_1",
+            "--grid", "small", "--out", str(out)]
+
+
+def test_the_joint_fit_is_reproduced_by_the_command_in_its_header(tmp_path, capsys):
+    first = tmp_path / "first.yaml"
+    assert main(_fit_command(first)) == 0
+    header = first.read_text().splitlines()
+    command = shlex.split(header[1].removeprefix("# "))
+    assert command[:2] == ["rads", "fit-mechanics"] and command[-2:] == ["--out", str(first)]
+    assert any("captures.yaml" in line for line in header[:4])  # the data provenance
+    again = tmp_path / "again.yaml"
+    assert main(command[1:-1] + [str(again)]) == 0
+    assert yaml.safe_load(again.read_text()) == yaml.safe_load(first.read_text())
+    fitted = load_mechanics(first)
+    assert fitted.fitted_on == (f"multiform/{T4}", "markerxyz_public/AOM_L3_1_4_7_303030_1",
+                                "markerxyz_public/AOM_L0_1")
+    # the March lattice was not in this fit: its single lock, spread by the play operator, is predicted
+    capsys.readouterr()
+    assert main(["validate", "--captures", str(DATA / "optitrack" / "march_2024"), "--params", str(first),
+                 "--json"]) == 0
+    report = yaml.safe_load(capsys.readouterr().out)
+    scores = {c["name"]: c for c in report["captures"]}
+    assert scores["lock45_column4_20240319"]["rms_mm"] < 5.0
+    assert scores["lock45_column4_20240319"]["rms_mm"] < scores["lock45_column4_20240319"]["paper_baseline"][
+        "rms_mm"] / 3
+    assert not any(c["in_fit"] for c in report["captures"])
+
+
+def test_fit_names_an_unknown_capture(tmp_path, capsys):
+    command = _fit_command(tmp_path / "x.yaml")
+    command[command.index("--fit") + 1] = "multiform/t9_nothing"
+    assert main(command) == 2
+    assert "--fit multiform/t9_nothing: no capture 't9_nothing' in a bench named 'multiform'" in capsys.readouterr().err
+
+
+BASE = MechanicsParameters(pitch_gain_mm_per_deg=0.25, dead_band_deg=8.0, gravity_per_mm=1e-5, clamp_start_deg=28.0,
+                           flat_pitch_mm=37.0)
+EXTREMES = {"huge backlash": dict(tolerance_deg=90.0, dead_band_deg=60.0),
+            "no backlash": dict(tolerance_deg=1e-9, dead_band_deg=0.0),
+            "weightless": dict(gravity_per_mm=0.0),
+            "heavy": dict(gravity_per_mm=1e-2),
+            "stiff": dict(dead_band_deg=0.0, gravity_per_mm=1e-9)}
+
+
+@pytest.fixture(scope="module")
+def t4():
+    return chord_profile(T4, read_motive_csv(DATA / "optitrack" / "multiform" / f"{T4}.csv").mean_markers_mm)
+
+
+@pytest.mark.parametrize("case", list(EXTREMES))
+def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_the_table(case, t4):
+    import dataclasses
+
+    mechanics = dataclasses.replace(BASE, **EXTREMES[case])
+    locks = {1: 48.0, 3: 40.0, 6: 22.0}
+    row = RowParameters.from_mechanics(mechanics, 11)
+    shape = predict(row, locks, 360.0)
+    lengths = np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm))
+    pitch = row.pitches_mm(locks)
+    assert np.allclose(lengths, (pitch[:-1] + pitch[1:]) / 2, atol=1e-6)
+    assert abs(shape.x_mm[-1] - 360.0) < 1e-3 and abs(shape.y_mm[-1]) < 1e-3
+    assert shape.y_mm.min() >= -1e-3 and np.isfinite(shape.energy)
+    strand = StrandParameters.from_mechanics(mechanics, 12)
+    states = stable_states(strand, {4: 30.0, 9: 30.0}, np.array([[0.0, 0.0], [400.0, 0.0]]))
+    assert states and all(s.y_mm.min() >= -1e-3 for s in states)
+    assert [s.energy for s in states] == sorted(s.energy for s in states)
+    if case == "huge backlash":  # the locks open no neighbour: only their own columns are longer
+        assert np.count_nonzero(pitch > mechanics.flat_pitch_mm) == 3
+    if case == "no backlash":  # every cell of the lattice follows the locks
+        assert np.all(pitch > mechanics.flat_pitch_mm + 0.25 * 20)
+
+
+def test_heavy_rows_sag_below_light_ones():
+    import dataclasses
+
+    locks = {c: 40.0 for c in range(1, 10)}
+    light = predict(RowParameters.from_mechanics(dataclasses.replace(BASE, gravity_per_mm=0.0), 11), locks, 390.0)
+    heavy = predict(RowParameters.from_mechanics(dataclasses.replace(BASE, gravity_per_mm=1e-2), 11), locks, 390.0)
+    assert heavy.y_mm.mean() < light.y_mm.mean() - 1.0
