@@ -111,6 +111,6 @@ def test_stored_parameters_load_and_bad_files_are_named(tmp_path):
     bad.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: 8\ngravity_per_mm: 1e-5\nclamp_start_deg: 28\nwobble: 1\n")
     with pytest.raises(ValueError, match=r"mechanics.yaml: wobble: unknown key"):
         load_mechanics(bad)
-    bad.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: -1\ngravity_per_mm: 1e-5\nclamp_start_deg: 28\n")
+    bad.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: -1\ngravity_per_mm: 1.0e-5\nclamp_start_deg: 28\n")
     with pytest.raises(ValueError, match=r"dead_band_deg: must be a finite number >= 0"):
         load_mechanics(bad)

@@ -80,8 +80,9 @@ def cmd_fit_mechanics(args) -> int:
         for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid):
             row = fold.rows[0]
             scores.append(row["model"])
+            mean = f"{row['mean']['rms_mm']:6.2f}" if row["mean"] else f"{'-':>6}"
             report(f"capture {label:<36} {row['model']['rms_mm']:7.2f} {row['model']['max_mm']:7.2f} | paper "
-                   f"{row['paper']['rms_mm']:6.2f} | mean {row['mean']['rms_mm'] if row['mean'] else float('nan'):6.2f}")
+                   f"{row['paper']['rms_mm']:6.2f} | mean {mean}")
         if scores:
             report(f"leave-one-capture-out over {len(scores)} row captures: mean RMS "
                    f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max {np.max([s['max_mm'] for s in scores]):.2f} mm")

@@ -35,10 +35,12 @@ from .strand_model import StrandParameters, strand_profile, validate_strand
 
 #: The search grid: the play operator's neighbour tolerance (deg; the pitch gain is fitted for each),
 #: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
-GRID = {"tolerance_deg": (9.0, PAPER_TOLERANCE_DEG, 14.0),
-        "dead_band_deg": (0.0, 3.0, 6.0, 9.0, 12.0),
+#: The tolerance stays the paper's arcsin(2b/L) (the scenes' backlash gives the same): fitted over
+#: (9, 11.5, 14) deg it chased the fitting benches and every bench held out got worse.
+GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
+        "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
         "log_gravity": (-5.5, -5.0, -4.5),
-        "clamp_start_deg": (26.0, 29.0, 32.0, 35.0, 38.0)}
+        "clamp_start_deg": (26.0, 30.0, 34.0, 38.0)}
 #: A small grid for quick checks (tests).
 SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "dead_band_deg": (0.0, 8.0), "log_gravity": (-5.0,),
               "clamp_start_deg": (26.0, 30.0)}
