@@ -12,6 +12,10 @@ cell:
   angle_max_deg: 60.0
   initial_angle_deg: 30.0
 angle_law: {slope_deg: 70.0, offset_deg: -60.0}
+# The frame, the markers and the camera below are laid out with the paper's pitch law (37.86 mm
+# cells at 30 deg); with the calibrated law of params/mechanics_v1.yaml (44.5 mm at 30 deg) the
+# lattice would cover the markers.  Dead band and weight: the calibrated ones.
+pitch_law: {at_unit_dilation_mm: 35.0, gain_mm: 10.0}
 actuators:
   - {name: row0_left,   id: 1, cell: [2, 3]}
   - {name: row0_centre, id: 2, cell: [2, 7]}

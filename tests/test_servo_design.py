@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import subprocess
@@ -20,7 +21,8 @@ BALL = SCENES / "lattice_11x15_ball.yaml"
 
 
 def test_a_reachable_height_map_is_recovered():
-    scene = load_scene(BALL)
+    # the calibrated pitch law (the scene file keeps the paper's for its camera and marker layout)
+    scene = dataclasses.replace(load_scene(BALL), pitch_law=None)
     wanted = {"row1_left": 48.0, "row1_centre": 40.0, "row1_right": 20.0, "row0_centre": 35.0}
     model = LatticeModel(scene)
     model.command({name: math.radians(angle) for name, angle in wanted.items()})

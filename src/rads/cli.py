@@ -331,13 +331,14 @@ def build_parser() -> argparse.ArgumentParser:
     fit.set_defaults(handler=cmd_fit_mechanics)
 
     validate = commands.add_parser(
-        "validate", help="score the row or strand model on captures it was not fitted on",
-        description="Predict every capture with the stored parameters, fitting nothing on them, and print height "
+        "validate", help="score the mechanics model on row captures or strand states",
+        description="Predict every capture with the one parameter file, fitting nothing on them (the lattice's "
+                    "flat pitch is measured on its flat capture), and print height "
                     "RMS / max error at the markers and arc-length error, next to the paper's relations and a "
                     "no-physics mean.  --captures DIR: Motive CSV row captures, each described in the folder's "
                     "captures.yaml or by its name (tN_<9 lock angles>, lockD_columnK[_lockD_columnK...]_<date>, "
                     "flat_<date>).  --strand FILE: strand states in the markerxyz format, each scored "
-                    "against the nearest predicted stable state.")
+                    "against the nearest predicted stable state (and the lowest-energy state's error).")
     source = validate.add_mutually_exclusive_group(required=True)
     source.add_argument("--captures", help="folder of Motive CSV captures")
     source.add_argument("--strand", help="markerxyz file of strand states")

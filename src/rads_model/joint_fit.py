@@ -30,8 +30,8 @@ from .captures import Profile, chord_profile, read_markerxyz, read_motive_csv
 from .manifest import Clamp, row_folder, strand_configurations
 from .mechanics import PAPER_TOLERANCE_DEG, ROW_BENCH_ROWS, MechanicsParameters, column_angles_deg
 from .profile_solver import SolverError
-from .row_model import RowParameters, Validation, validate
-from .strand_model import StrandParameters, strand_profile, validate_strand
+from .row_model import RowParameters, Validation, predict_profile, score, validate
+from .strand_model import StrandParameters, nearest_state, strand_profile, validate_strand
 
 #: The search grid: the play operator's neighbour tolerance (deg; the pitch gain is fitted for each),
 #: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
@@ -107,10 +107,8 @@ class Bench:
             parameters = self.view(fitted, name, flat)
             profiles = {name: self.profiles[name]}
             if self.kind == "strand":
-                # the mean baseline needs the fitting states beside the scored one
-                profiles.update({n: self.profiles[n] for n in fitting})
-                one = validate_strand(profiles, parameters, self.locks)
-                report.rows.extend(r for r in one.rows if r["name"] == name)
+                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting])
+                report.rows.extend(one.rows)
             else:
                 one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)
                 report.rows.extend(one.rows)
@@ -120,9 +118,6 @@ class Bench:
 
     def model_rms_mm(self, mechanics: MechanicsParameters, name: str, flat_pitch_mm: float) -> float:
         """Height RMS of the model alone (a strand state: its nearest predicted state)."""
-        from .row_model import predict_profile, score
-        from .strand_model import nearest_state
-
         parameters = self.view(mechanics, name, flat_pitch_mm)
         profile = self.profiles[name]
         try:

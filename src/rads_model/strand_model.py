@@ -20,7 +20,7 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -132,12 +132,15 @@ def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
 
 
 def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
-                    locks_by_name: Optional[dict[str, dict[int, float]]] = None) -> Validation:
+                    locks_by_name: Optional[dict[str, dict[int, float]]] = None,
+                    fitting: Optional[Sequence[Profile]] = None) -> Validation:
     """Every state: the model's nearest state and both baselines (mean of the fitting states).
 
     ``locks_by_name``: held lock angle per cell (1-based) per state; by default read from the names.
+    ``fitting``: the states of the mean baseline (default: those of ``profiles`` the parameters name).
     """
-    fitting = [profiles[n] for n in parameters.fitted_on if n in profiles]
+    if fitting is None:
+        fitting = [profiles[n] for n in parameters.fitted_on if n in profiles]
     known = locks_by_name or {}
     report = Validation()
     for name, profile in profiles.items():
