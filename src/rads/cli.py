@@ -344,7 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--strand", help="markerxyz file of strand states")
     validate.add_argument("--params", help="parameter file (default: params/mechanics_v1.yaml)")
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
-    validate.add_argument("--flat-pitch-mm", type=positive_float, help="flat pitch of this bench, if not the one measured on its flat capture")
+    validate.add_argument("--flat-pitch-mm", type=positive_float,
+                          help="flat pitch of this bench, if not the one measured on its flat capture")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
 

@@ -85,7 +85,8 @@ def cmd_fit_mechanics(args) -> int:
                    f"{row['paper']['rms_mm']:6.2f} | mean {mean}")
         if scores:
             report(f"leave-one-capture-out over {len(scores)} row captures: mean RMS "
-                   f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max {np.max([s['max_mm'] for s in scores]):.2f} mm")
+                   f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max "
+                   f"{np.max([s['max_mm'] for s in scores]):.2f} mm")
     print(f"fitting on {sum(map(len, fit.values()))} captures of {len(fit)} benches ...", file=sys.stderr)
     parameters, cost = fit_mechanics(benches, fit, grid)
     for bench in benches:
@@ -170,7 +171,8 @@ def cmd_validate(args) -> int:
     print(f"over the {summary['held_out']} captures not used for fitting:")
     for key in ("model", "paper_baseline", "mean_baseline"):
         if summary[key]:
-            print(f"{key:<15} mean RMS {summary[key]['mean_rms_mm']:.2f} mm, worst max {summary[key]['worst_max_mm']:.2f} mm")
+            print(f"{key:<15} mean RMS {summary[key]['mean_rms_mm']:.2f} mm, worst max "
+                  f"{summary[key]['worst_max_mm']:.2f} mm")
     return 0
 
 

@@ -44,6 +44,8 @@ GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
 #: A small grid for quick checks (tests).
 SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "dead_band_deg": (0.0, 8.0), "log_gravity": (-5.0,),
               "clamp_start_deg": (26.0, 30.0)}
+#: A fold: what was held out, the parameters fitted without it, its scores.
+Fold = tuple[str, MechanicsParameters, Validation]
 #: Cost of a case whose equilibrium cannot be found, mm.
 FAILED_MM = 1e3
 
@@ -146,7 +148,8 @@ def row_bench(directory: str | Path, cells: int = 11, rows: int = ROW_BENCH_ROWS
 
 def strand_bench(table: str | Path, cells: int = 12) -> Bench:
     """A strand table as a bench (the captures.yaml beside it, else the state names)."""
-    profiles = {name.removesuffix(".csv"): strand_profile(name, markers) for name, markers in read_markerxyz(table).items()}
+    profiles = {name.removesuffix(".csv"): strand_profile(name, markers)
+                for name, markers in read_markerxyz(table).items()}
     configurations = strand_configurations(table, list(profiles), cells)
     return Bench(Path(table).stem, "strand", profiles, {n: c.locks_deg for n, c in configurations.items()}, cells)
 
@@ -219,7 +222,7 @@ def _bench_fit(fit: dict[str, Sequence[str]], without_bench: str = "", without: 
 
 
 def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
-                        start: Optional[MechanicsParameters] = None) -> list[tuple[str, MechanicsParameters, Validation]]:
+                        start: Optional[MechanicsParameters] = None) -> list[Fold]:
     """Per bench with fitting captures: fitted on the others, every capture of it scored."""
     folds = []
     for bench in benches:
@@ -233,7 +236,7 @@ def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]],
 
 
 def leave_one_capture_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], held: Sequence[tuple[str, str]],
-                          grid: dict = GRID, start: Optional[MechanicsParameters] = None) -> list[tuple[str, MechanicsParameters, Validation]]:
+                          grid: dict = GRID, start: Optional[MechanicsParameters] = None) -> list[Fold]:
     """Per (bench, capture) in ``held``: fitted on every other fitting capture, that capture scored."""
     by_name = {b.name: b for b in benches}
     folds = []
@@ -241,5 +244,6 @@ def leave_one_capture_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]
         bench = by_name[bench_name]
         fold_fit = {b: [n for n in names if not (b == bench_name and n == name)] for b, names in fit.items()}
         parameters, _cost = fit_mechanics(benches, fold_fit, grid, start)
-        folds.append((f"{bench_name}/{name}", parameters, bench.score(parameters, [name], fold_fit.get(bench_name, []))))
+        report = bench.score(parameters, [name], fold_fit.get(bench_name, []))
+        folds.append((f"{bench_name}/{name}", parameters, report))
     return folds

@@ -3,9 +3,10 @@
 Cell angles come from the backlash play operator along the strand (the locks pinned at
 their crown angle, every other cell starting at 0 deg), so a lock also opens its
 neighbours within the die-off distance.  Pitch per cell: the pitch law of
-``params/mechanics_v1.yaml`` (``StrandParameters.from_mechanics``), the strand one row wide.  The shape is a chain through the cell-centre markers,
-its end cells held where the bench holds them (the measured end markers: a boundary
-condition, not a fitted value) and free to rotate there, under its weight, on the table
+``params/mechanics_v1.yaml`` (``StrandParameters.from_mechanics``; the strand is one row
+wide).  The shape is a chain through the cell-centre markers, its end cells held where
+the bench holds them (the measured end markers: a boundary condition, not a fitted
+value) and free to rotate there, under its weight, on the table
 (never below the lower end).  Several starts (a bump at five positions, two widths) give
 the distinct equilibria, lowest energy first: the predicted stable states.  A measured
 state is scored against the nearest predicted state.
