@@ -118,3 +118,27 @@ def test_heavy_rows_sag_below_light_ones():
     light = predict(RowParameters.from_mechanics(dataclasses.replace(BASE, gravity_per_mm=0.0), 11), locks, 390.0)
     heavy = predict(RowParameters.from_mechanics(dataclasses.replace(BASE, gravity_per_mm=1e-2), 11), locks, 390.0)
     assert heavy.y_mm.mean() < light.y_mm.mean() - 1.0
+
+
+def test_a_manifest_gives_the_rows_of_the_lattice(tmp_path):
+    import shutil
+
+    from rads_model.joint_fit import row_bench
+    from rads_model.manifest import ManifestError, load_row_manifest
+
+    march = DATA / "optitrack" / "march_2024"
+    for name in ("flat_20240319.csv", "lock45_column4_20240319.csv"):
+        shutil.copy(march / name, tmp_path / name)
+    manifest = tmp_path / "captures.yaml"
+    entry = "captures:\n  - {file: lock45_column4_20240319.csv, locks: {4: 45}}\n"
+    manifest.write_text("lattice: {cells: 11, rows: 0}\n" + entry)
+    with pytest.raises(ManifestError, match=r"captures.yaml: lattice.rows: must be >= 1, got 0"):
+        load_row_manifest(manifest)
+    assert row_bench(march).rows == 8  # the authors' row benches by default
+    manifest.write_text("lattice: {cells: 11, rows: 1}\nflat: flat_20240319.csv\n" + entry)
+    narrow = row_bench(tmp_path)
+    assert narrow.rows == 1 and narrow.flat == "flat_20240319"
+    wide = row_bench(march)
+    # one row: the lock's neighbours open fully; in 8 rows the column mean is smaller
+    lock = "lock45_column4_20240319"
+    assert narrow.angle_sum_deg(BASE, lock) > 2 * wide.angle_sum_deg(BASE, lock)
