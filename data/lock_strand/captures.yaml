@@ -1,4 +1,4 @@
-# What each state of markerxyz_public.csv is (read by rads validate --strand / rads fit-strand).
+# What each state of markerxyz_public.csv is (read by rads validate --strand / rads fit-mechanics).
 # Source: the RADs authors' public repository TransformativeRoboticsLab/Auxetic-Backlash-Model
 # (Northeastern University, Transformative Robotics Lab); see ../README.md.
 # locks: the crowns that held, cell (counted from 1 along the strand) -> crown angle, deg.

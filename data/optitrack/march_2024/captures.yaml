@@ -1,4 +1,4 @@
-# What each capture of this folder is (read by rads validate --captures / rads fit-row).
+# What each capture of this folder is (read by rads validate --captures / rads fit-mechanics).
 # Source: the RADs authors' public repository TransformativeRoboticsLab/Auxetic-Backlash-Model
 # (Northeastern University, Transformative Robotics Lab), recorded 2024-03-19; see ../../README.md.
 # The same kind of lattice as multiform, an earlier session: chord along Z, span along X, Y up.

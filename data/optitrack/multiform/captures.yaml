@@ -1,4 +1,4 @@
-# What each capture of this folder is (read by rads validate --captures / rads fit-row).
+# What each capture of this folder is (read by rads validate --captures / rads fit-mechanics).
 # Source: the RADs authors' public repository TransformativeRoboticsLab/Auxetic-Backlash-Model
 # (Northeastern University, Transformative Robotics Lab), recorded 2024-04-14; see ../../README.md.
 # An 8x11 lattice on a table, its ends held; the chord markers sit on the cell centres of one middle
