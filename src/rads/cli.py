@@ -273,8 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
-    launch.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
-                        help="the model node's surface level (default: geometric)")
+    launch.add_argument("--fidelity", choices=("auto",) + FIDELITIES, default="auto",
+                        help="the model node's surface level (default auto: net_coarse for a scene with a ball, "
+                             "else geometric)")
     cameras = launch.add_mutually_exclusive_group()
     cameras.add_argument("--camera", metavar="DEVICE|VIDEO",
                          help="the tracker reads this camera (index or /dev/videoN) or video file itself, instead "

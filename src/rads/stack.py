@@ -70,7 +70,7 @@ class StackOptions:
     port: Optional[str] = None
     model_rate_hz: float = 100.0
     sequencer: bool = True
-    fidelity: str = "geometric"  # the model node's surface level
+    fidelity: str = "auto"  # the model node's surface level (auto: a net level for a scene with a ball)
     tracking: bool = True  # camera and tracker nodes when the scene has camera and ball sections
     camera: Optional[str] = None  # a camera device or video file the tracker reads (no synthetic camera)
     calibration: Optional[Path] = None  # the tracker's calibration (default: calibrate the simulated camera)
@@ -141,7 +141,10 @@ def _tracking_specs(scene: Scene, options: StackOptions, scene_file: str) -> tup
 
 
 def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
+    from rads_model.surface import surface_level
+
     scene_file = str(options.scene_path.resolve())
+    fidelity = surface_level(scene, options.fidelity)
     specs = []
     command_subscribers = 1  # the plant-mode model, or the driver
     if options.driver:
@@ -153,11 +156,11 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
         specs.append(NodeSpec("rads_driver", "rads_driver.node", driver))
         specs.append(NodeSpec("rads_model", "rads_model.node",
                               {"scene": scene_file, "mode": "predictor", "rate_hz": options.model_rate_hz,
-                               "fidelity": options.fidelity}))
+                               "fidelity": fidelity}))
     else:
         specs.append(NodeSpec("rads_model", "rads_model.node",
                               {"scene": scene_file, "mode": "plant", "rate_hz": options.model_rate_hz,
-                               "fidelity": options.fidelity}))
+                               "fidelity": fidelity}))
     tracking, notes, tracking_info = _tracking_specs(scene, options, scene_file)
     specs += tracking
     if options.record_images and not tracking:
@@ -167,7 +170,7 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
 
         command_subscribers += 1
         run_info = {"mode": "driver" if options.driver else "sim", "scene_name": scene.name,
-                    "fidelity": options.fidelity,
+                    "fidelity": fidelity,
                     "model_rate_hz": options.model_rate_hz, "host": os.uname().nodename}
         if tracking_info:
             run_info["tracking"] = tracking_info

@@ -2,12 +2,26 @@
 
 Plant mode subscribes ``/rads/servo/command`` and publishes ``/rads/servo/state``
 with the driver's contract, plus ``/rads/model/surface``.  Predictor mode
-subscribes the measured ``/rads/servo/state`` and publishes the surface only.
+subscribes the measured ``/rads/servo/state`` and publishes the surface.
+
+A scene with a ball section also gets the ball (``rads_model.ball_model``): each
+solved surface is fed to it and the ball is advanced to the surface's time on
+the surface thread, then published on ``/rads/model/ball`` (geometry_msgs/
+PointStamped, ``rads_lattice``, metres, the ball's centre) at ``ball_rate_hz``
+samples a second, each stamped with its own time (so a burst per surface, up to
+one surface period behind the clock).  In plant mode that ball is the truth the
+synthetic camera renders; in predictor mode it is a prediction, re-anchored on
+the tracker's ``/rads/ball/position`` (and ``/rads/ball/velocity``) whenever a
+fix newer than the last one is at most ``anchor_max_age_s`` old.  A scene without
+a ball has no ball model, no ball publisher and no tracking subscriptions.
 
 Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
 ``rate_hz`` (model step and state rate, default 100), ``surface_rate_hz``
-(default 10), ``fidelity`` (geometric | net_coarse | net: the surface level, see
-``rads_model.surface``; the net levels solve the lattice net, warm-started).
+(default 10), ``fidelity`` (auto | geometric | net_coarse | net: the surface
+level, see ``rads_model.surface``; the net levels solve the lattice net,
+warm-started; auto, the default: net_coarse for a scene with a ball, whose ball
+never moves on the flat geometric layout, else geometric), ``ball_rate_hz``
+(100), ``ball_dt_s`` (the ball's RK4 step, 0.005), ``anchor_max_age_s`` (0.5).
 With ``use_sim_time:=true`` the stamps, the timers and the plant's step lengths
 follow ``/clock`` (``rads bag play --clock``).
 """
@@ -17,20 +31,33 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import JointState, PointCloud2
+
+from .ball import MODE_NAMES, BallError
+from .ball_model import ball_predictor
 
 from .commands import CommandRejected, CommandValidator
 from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
 from .plant import ServoPlant
 from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, LatestWorker,
-                          declare, joint_state, node_main, point_cloud, positive, step_clock)
+                          declare, joint_state, node_main, point_cloud, positive, stamp_ns, step_clock)
 from .scene import load_scene
 from .net_solver import NetSolverError
-from .surface import FIDELITIES, SurfaceModel
+from .surface import AUTO, FIDELITIES, SurfaceModel, surface_level
 
 MODES = ("plant", "predictor")
+BALL_TOPIC = "/rads/model/ball"
+TRACKED_TOPIC = "/rads/ball/position"
+TRACKED_VELOCITY_TOPIC = "/rads/ball/velocity"
+#: The ball's fixed RK4 step in the node (s): a single ball costs about the same per step at any step
+#: length, and 5 ms keeps the ball within 0.05 mm of 2 ms steps on the bench's wave (see the README).
+BALL_DT_S = 0.005
 
 
 class ModelNode(Node):
@@ -41,9 +68,15 @@ class ModelNode(Node):
                             lambda v: v in MODES, f"must be one of {MODES}")
         rate_hz = declare(self, "rate_hz", 100.0, "model step / state publish rate [Hz]", positive, "must be > 0")
         surface_hz = declare(self, "surface_rate_hz", 10.0, "surface publish rate [Hz]", positive, "must be > 0")
-        fidelity = declare(self, "fidelity", "geometric", "surface fidelity level", lambda v: v in FIDELITIES,
-                           f"must be one of {FIDELITIES}")
+        fidelity = declare(self, "fidelity", AUTO, "surface fidelity level", lambda v: v in (AUTO,) + FIDELITIES,
+                           f"must be {AUTO} or one of {FIDELITIES}")
+        ball_hz = declare(self, "ball_rate_hz", 100.0, "ball samples published per second [Hz]", positive,
+                          "must be > 0")
+        self.ball_dt_s = declare(self, "ball_dt_s", BALL_DT_S, "the ball's RK4 step [s]", positive, "must be > 0")
+        self.anchor_max_age_s = declare(self, "anchor_max_age_s", 0.5, "oldest tracked fix the predictor "
+                                        "re-anchors on [s]", positive, "must be > 0")
         self.scene = load_scene(scene_path)
+        fidelity = surface_level(self.scene, fidelity)
         self.surface = SurfaceModel(self.scene, fidelity)
         self.unsolved = 0
         self.model = LatticeModel(self.scene)
@@ -59,11 +92,43 @@ class ModelNode(Node):
             self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, RELIABLE_QOS)
         else:
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
+        self._setup_ball(1.0 / ball_hz)
         self.create_timer(1.0 / rate_hz, self.on_tick)
         self.surface_worker = LatestWorker(self._publish_surface, "surface")
         self.create_timer(1.0 / surface_hz, self.on_surface_tick)
+        ball = "no ball" if self.ball is None else f"ball on {BALL_TOPIC}" + (
+            f", re-anchored on {TRACKED_TOPIC}" if self.mode == "predictor" else "")
         self.get_logger().info(f"scene {self.scene.name}: {self.mode} mode, {rate_hz:g} Hz, "
-                               f"{len(self.plant.names)} joints")
+                               f"{len(self.plant.names)} joints, {fidelity} surface, {ball}")
+
+    def _setup_ball(self, record_dt: float) -> None:
+        """The scene's ball, if it has one: its model, publisher and (predictor mode) tracking inputs."""
+        self.ball = self._new_ball()
+        self.ball_record_dt = record_dt
+        self.ball_origin_ns = None  # the ball's time 0 (its first surface), kept small for the integrator
+        self.ball_failures = 0
+        self.anchor_jumps: list[float] = []
+        self._fix = self._fix_velocity = None
+        self._fix_used_ns = -1
+        self._ball_gone = False
+        if self.ball is None:
+            return
+        if self.surface.fidelity == "geometric":
+            self.get_logger().warning("geometric surface: the layout is flat, so the ball stays where it starts "
+                                      "(fidelity:=auto or a net level solves the skin it rolls on)")
+        self.ball_pub = self.create_publisher(PointStamped, BALL_TOPIC, RELIABLE_QOS)
+        if self.mode == "predictor":
+            self.create_subscription(PointStamped, TRACKED_TOPIC, self.on_fix, RELIABLE_QOS)
+            self.create_subscription(Vector3Stamped, TRACKED_VELOCITY_TOPIC, self.on_fix_velocity, RELIABLE_QOS)
+
+    def _new_ball(self):
+        return ball_predictor(self.scene, integrator="fixed", dt=self.ball_dt_s)
+
+    def on_fix(self, message: PointStamped) -> None:
+        self._fix = (stamp_ns(message.header.stamp), message.point.x, message.point.y)
+
+    def on_fix_velocity(self, message: Vector3Stamped) -> None:
+        self._fix_velocity = (stamp_ns(message.header.stamp), message.vector.x, message.vector.y)
 
     def on_command(self, message: JointState) -> None:
         try:
@@ -129,15 +194,74 @@ class ModelNode(Node):
             "x": centres[..., 0], "y": centres[..., 1], "z": centres[..., 2], "angle": angles, "alpha": dilation})
         try:
             self.surface_pub.publish(cloud)
+            if self.ball is not None:
+                self._advance_ball(stamp_ns(stamp), centres)
         except Exception:  # noqa: BLE001 - the context went away under a solve that finished during shutdown
             if not self.surface_worker.stopping:
                 raise
+
+    def _advance_ball(self, now_ns: int, centres) -> None:
+        """Feed the ball this surface, advance it to the surface's time, re-anchor it, publish its way there."""
+        if self.ball_origin_ns is not None:
+            t = (now_ns - self.ball_origin_ns) * 1e-9
+            if t <= self.ball.state.t:  # /clock paused (the same time again), or looped back: start over
+                if t == self.ball.state.t:
+                    return
+                self.get_logger().warning("time went back: the ball starts again from the scene's start")
+                self.ball, self._ball_gone, self.ball_origin_ns = self._new_ball(), False, None
+        if self.ball_origin_ns is None:
+            self.ball_origin_ns = now_ns
+        t = (now_ns - self.ball_origin_ns) * 1e-9
+        try:
+            self.ball.add_surface(t, centres)
+            self.ball.advance(t, self.ball_record_dt)
+            if self.mode == "predictor":
+                self._anchor(now_ns, t)
+        except BallError as error:
+            self.ball_failures += 1
+            self.get_logger().warning(f"ball not advanced ({self.ball_failures} times): {error}",
+                                      throttle_duration_sec=1.0)
+            return
+        if not self.ball.on_frame:
+            if not self._ball_gone:
+                self._ball_gone = True
+                self.get_logger().info(f"the ball is {MODE_NAMES[self.ball.mode]} at t = {t:.2f} s: no more "
+                                       f"{BALL_TOPIC}")
+            return
+        times, centres_m = self.ball.samples
+        for ts, centre in zip(times, centres_m):
+            message = PointStamped()
+            message.header.stamp = Time(nanoseconds=self.ball_origin_ns + int(round(ts * 1e9))).to_msg()
+            message.header.frame_id = LATTICE_FRAME
+            message.point.x, message.point.y, message.point.z = (float(v) for v in centre)
+            self.ball_pub.publish(message)
+
+    def _anchor(self, now_ns: int, t: float) -> None:
+        """Predictor: put the ball where the newest tracked fix saw it (moved on by its velocity to t)."""
+        fix, velocity = self._fix, self._fix_velocity
+        if fix is None or fix[0] <= self._fix_used_ns or (now_ns - fix[0]) * 1e-9 > self.anchor_max_age_s:
+            return
+        self._fix_used_ns = fix[0]
+        v = (0.0, 0.0)
+        if velocity is not None and abs(velocity[0] - fix[0]) * 1e-9 <= self.anchor_max_age_s:
+            v = velocity[1:]
+        ahead = (now_ns - fix[0]) * 1e-9
+        self.anchor_jumps.append(self.ball.anchor(t, (fix[1] + v[0] * ahead, fix[2] + v[1] * ahead), v))
+        self._ball_gone = False
 
     def close(self, logger) -> None:
         self.surface_worker.stop()
         logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
                     f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
                     f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}")
+        if self.ball is not None:
+            where = "none" if self.ball.position is None else \
+                f"({self.ball.position[0] * 1e3:.1f}, {self.ball.position[1] * 1e3:.1f}) mm, {MODE_NAMES[self.ball.mode]}"
+            jumps = ""
+            if self.anchor_jumps:
+                jumps = f", re-anchored {len(self.anchor_jumps)} times (median jump " \
+                        f"{np.median(self.anchor_jumps) * 1e3:.2f} mm, max {max(self.anchor_jumps) * 1e3:.2f} mm)"
+            logger.info(f"ball at {where}, {self.ball.steps} integration steps, failures {self.ball_failures}{jumps}")
 
 
 def main(argv: list[str] | None = None) -> int:

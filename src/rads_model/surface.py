@@ -34,8 +34,23 @@ def cell_centres_m(scene: Scene, cell_angles_rad: np.ndarray, stage_heights_m: d
 #: force tolerance, and the net solved tight.
 FIDELITIES = ("geometric", "net_coarse", "net")
 NET_TOLERANCE = {"net_coarse": 1e-4, "net": 1e-8}
+#: The default level of the model node and the launcher: ``surface_level`` picks one for the scene.
+AUTO = "auto"
+#: The level ``auto`` gives a scene with a ball: the geometric layout is flat (only linear stages
+#: lift cells), so a ball on it never moves.
+BALL_FIDELITY = "net_coarse"
 #: Height of the dome a net on a table starts from when it starts cold, mm.
 TABLE_START_MM = 20.0
+
+
+def surface_level(scene: Scene, fidelity: str = AUTO) -> str:
+    """The fidelity level to run: ``fidelity`` itself, or for ``auto`` the net (``BALL_FIDELITY``) when
+    the scene has a ball and the geometric layout otherwise."""
+    if fidelity == AUTO:
+        return BALL_FIDELITY if scene.ball is not None else "geometric"
+    if fidelity not in FIDELITIES:
+        raise ValueError(f"fidelity must be {AUTO} or one of {FIDELITIES}, got {fidelity!r}")
+    return fidelity
 
 
 def pitch_mm(scene: Scene, cell_angles_rad: np.ndarray) -> np.ndarray:
