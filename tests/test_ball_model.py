@@ -52,3 +52,39 @@ def test_a_tilting_surface_sets_the_ball_rolling_downhill(integrator):
         predictor.advance(0.6)
     with pytest.raises(BallError, match="increase"):
         predictor.add_surface(0.5, lattice(lambda x, y: 0 * x))
+
+
+def test_advance_keeps_the_samples_of_the_way_and_anchor_puts_the_ball_where_it_was_seen():
+    predictor = BallPredictor(BallParameters(0.03, 0.008, rolling_resistance=0.01), spacing=0.02,
+                              start_xy=(0.2, 0.2), integrator="fixed", dt=0.005)
+    for k in range(3):
+        predictor.add_surface(0.1 * k, lattice(lambda x, y, k=k: 0.02 * k * (x - 0.2)))
+    predictor.advance(0.2, record_dt=0.01)
+    times, centres = predictor.samples
+    np.testing.assert_allclose(times, np.arange(1, 21) * 0.01, atol=1e-9)  # after the start, up to the end
+    assert np.all(np.diff(centres[:, 0]) <= 0) and centres[-1, 0] < 0.2  # downhill, sample by sample
+    np.testing.assert_allclose(centres[-1], predictor.position)
+    # a fix 10 mm up the slope, at rest there: the ball is put there, on the skin, and rolls down from it
+    seen = (predictor.position[0] + 0.01, 0.21)
+    jump = predictor.anchor(0.2, seen)
+    assert abs(jump - np.hypot(0.01, 0.01)) < 1e-9
+    np.testing.assert_allclose(predictor.position[:2], seen, atol=1e-12)
+    assert predictor.position[2] > 0.03  # the slope lifts it above its height on a flat skin
+    predictor.add_surface(0.3, lattice(lambda x, y: 0.04 * (x - 0.2)))
+    predictor.advance(0.3)
+    assert predictor.position[0] < seen[0] and abs(predictor.position[1] - 0.21) < 1e-6
+    with pytest.raises(BallError, match="off the surface"):
+        predictor.anchor(0.3, (5.0, 0.2))
+    with pytest.raises(BallError, match="ball is at"):
+        predictor.anchor(0.25, seen)
+
+
+def test_the_surface_level_auto_solves_the_net_for_a_ball_and_lays_out_cells_without_one():
+    from rads_model.surface import surface_level
+
+    bench = load_scene(SCENES / "lattice_11x15_ball.yaml")
+    assert surface_level(bench) == "net_coarse"
+    assert surface_level(dataclasses.replace(bench, ball=None)) == "geometric"
+    assert surface_level(bench, "net") == "net"
+    with pytest.raises(ValueError, match="fidelity"):
+        surface_level(bench, "finest")

@@ -21,7 +21,7 @@ def rads(*args, check=True):
 
 
 @pytest.mark.parametrize("command", [[], ["scene"], ["scene", "check"], ["predict"], ["bench"], ["launch"],
-                                     ["record"], ["bag"], ["bag", "info"], ["bag", "plot"], ["emulate"]])
+                                     ["record"], ["bag"], ["bag", "info"], ["bag", "plot"], ["bag", "report"], ["emulate"]])
 def test_every_subcommand_has_help(command):
     result = rads(*command, "--help")
     assert result.stdout.startswith("usage: rads")

@@ -99,6 +99,22 @@ def joint_series(path: Path, topic: str) -> tuple[list[str], np.ndarray, np.ndar
     return names, np.array(stamps), np.array(rows)
 
 
+def point_series(path: Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps s, points (n, 3)) of a PointStamped topic, by header stamp; empty arrays without messages."""
+    reader = _open(path)
+    stamps, points = [], []
+    connections = [c for c in reader.connections if c.topic == topic]
+    try:
+        for connection, _t, raw in reader.messages(connections) if connections else ():
+            message = reader.deserialize(raw, connection.msgtype)
+            stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+            points.append((message.point.x, message.point.y, message.point.z))
+    finally:
+        reader.close()
+    order = np.argsort(stamps, kind="stable")
+    return np.array(stamps)[order], np.array(points, dtype=float).reshape(-1, 3)[order]
+
+
 def surface_series(path: Path, topic: str = "/rads/model/surface") -> tuple[np.ndarray, np.ndarray]:
     """(stamps s, fields (n, points, k)) of the float32 surface clouds; fields ordered as in the cloud."""
     reader = _open(path)

@@ -183,6 +183,18 @@ def cmd_bag_info(args) -> int:
     return 0
 
 
+def cmd_bag_report(args) -> int:
+    from .bag_report import report
+
+    result = report(Path(args.bag), Path(args.out))
+    for note in result.notes:
+        print(f"note: {note}")
+    print(result.errors.describe() if result.errors else "no error statistics: nothing to compare")
+    for path in result.files:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_bag_plot(args) -> int:
     from .bag_tools import plot
 
@@ -384,6 +396,13 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("bag", help="bag directory")
     plot.add_argument("--out", required=True, help="PNG file to write")
     plot.set_defaults(handler=cmd_bag_plot)
+    bag_report = bag_commands.add_parser(
+        "report", help="tracked ball vs the model's, the servo schedule, the surface; error statistics",
+        description="For a recorded run: plot the tracked ball against the model's, the servo schedule and the "
+                    "surface at a few instants as height maps, and print the error statistics.")
+    bag_report.add_argument("bag", help="bag directory")
+    bag_report.add_argument("--out", required=True, metavar="DIR", help="directory for the pictures and errors.json")
+    bag_report.set_defaults(handler=cmd_bag_report)
     add_play_parser(bag_commands)
     add_tracking_commands(commands)
     add_topic_commands(commands)

@@ -86,6 +86,7 @@ class ModelNode(Node):
         self.steps = 0
         self._step_clock = step_clock(self)  # /clock under use_sim_time
         self._last_step = self._step_clock()
+        self._model_stamp = None
         self.surface_pub = self.create_publisher(PointCloud2, SURFACE_TOPIC, RELIABLE_QOS)
         if self.mode == "plant":
             self.state_pub = self.create_publisher(JointState, STATE_TOPIC, RELIABLE_QOS)
@@ -94,7 +95,9 @@ class ModelNode(Node):
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
         self._setup_ball(1.0 / ball_hz)
         self.create_timer(1.0 / rate_hz, self.on_tick)
-        self.surface_worker = LatestWorker(self._publish_surface, "surface")
+        # a ball needs every surface: a dropped one would change how it rolls, so it lags instead
+        self.surface_worker = LatestWorker(self._publish_surface, "surface", keep_all=self.ball is not None)
+        self.surface_rate_hz = surface_hz
         self.create_timer(1.0 / surface_hz, self.on_surface_tick)
         ball = "no ball" if self.ball is None else f"ball on {BALL_TOPIC}" + (
             f", re-anchored on {TRACKED_TOPIC}" if self.mode == "predictor" else "")
@@ -161,15 +164,20 @@ class ModelNode(Node):
         if self.mode == "plant":
             self.plant.advance(dt)
         self._step_model()
-        stamp = self.get_clock().now().to_msg()
+        stamp = self._model_stamp = self.get_clock().now().to_msg()
         if self.mode == "plant":
             self.state_pub.publish(joint_state(stamp, self.plant.names, self.plant.positions, self.plant.velocities))
         self.steps += 1
 
     def on_surface_tick(self) -> None:
         """Snapshot the lattice for the surface worker (the solve runs off the executor thread)."""
+        if self.surface_worker.backlog > self.surface_rate_hz:
+            self.get_logger().warning(f"the surface solves (and the ball) are {self.surface_worker.backlog} surfaces "
+                                      f"behind the clock", throttle_duration_sec=5.0)
         stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
-        self.surface_worker.submit((self.get_clock().now().to_msg(), self.model.cell_angles_rad.copy(),
+        # stamped with the model step the lattice is at (the ball rolls on it at that time)
+        stamp = self._model_stamp if self._model_stamp is not None else self.get_clock().now().to_msg()
+        self.surface_worker.submit((stamp, self.model.cell_angles_rad.copy(),
                                     self.model.dilation(), stages))
 
     def _step_model(self) -> None:
@@ -212,6 +220,7 @@ class ModelNode(Node):
         if self.ball_origin_ns is None:
             self.ball_origin_ns = now_ns
         t = (now_ns - self.ball_origin_ns) * 1e-9
+        placed = self.ball.state is None
         try:
             self.ball.add_surface(t, centres)
             self.ball.advance(t, self.ball_record_dt)
@@ -228,7 +237,7 @@ class ModelNode(Node):
                 self.get_logger().info(f"the ball is {MODE_NAMES[self.ball.mode]} at t = {t:.2f} s: no more "
                                        f"{BALL_TOPIC}")
             return
-        times, centres_m = self.ball.samples
+        times, centres_m = ([t], [self.ball.position]) if placed else self.ball.samples
         for ts, centre in zip(times, centres_m):
             message = PointStamped()
             message.header.stamp = Time(nanoseconds=self.ball_origin_ns + int(round(ts * 1e9))).to_msg()
@@ -253,7 +262,8 @@ class ModelNode(Node):
         self.surface_worker.stop()
         logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
                     f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
-                    f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}")
+                    f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}, "
+                    f"most surfaces waiting {self.surface_worker.max_backlog}")
         if self.ball is not None:
             where = "none" if self.ball.position is None else \
                 f"({self.ball.position[0] * 1e3:.1f}, {self.ball.position[1] * 1e3:.1f}) mm, {MODE_NAMES[self.ball.mode]}"

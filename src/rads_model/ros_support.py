@@ -8,6 +8,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from collections import deque
 from typing import Callable, Sequence
 
 import numpy as np
@@ -112,15 +113,19 @@ class LatestWorker:
     """A thread that runs ``job(item)`` on the latest submitted item; older unstarted items are dropped.
 
     Keeps slow work (a surface solve) off the executor thread so the fixed-rate callbacks keep
-    their rate; ``dropped`` counts items replaced before they started.
+    their rate; ``dropped`` counts items replaced before they started.  With ``keep_all`` it drops
+    nothing: every item runs, in order (a stream whose every item matters, such as the surfaces a
+    simulated ball rolls on), and ``backlog`` / ``max_backlog`` say how far behind it is / was.
     """
 
-    def __init__(self, job: Callable[[object], None], name: str):
+    def __init__(self, job: Callable[[object], None], name: str, keep_all: bool = False):
         self._job = job
-        self._item = None
+        self._items: deque = deque()
+        self._keep_all = keep_all
         self._stopping = False
         self._ready = threading.Condition()
         self.dropped = 0
+        self.max_backlog = 0
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
@@ -128,21 +133,28 @@ class LatestWorker:
     def stopping(self) -> bool:
         return self._stopping
 
+    @property
+    def backlog(self) -> int:
+        """Items waiting to start."""
+        return len(self._items)
+
     def submit(self, item) -> None:
         with self._ready:
-            if self._item is not None:
-                self.dropped += 1
-            self._item = item
+            if self._items and not self._keep_all:
+                self.dropped += len(self._items)
+                self._items.clear()
+            self._items.append(item)
+            self.max_backlog = max(self.max_backlog, len(self._items))
             self._ready.notify()
 
     def _loop(self) -> None:
         while True:
             with self._ready:
-                while self._item is None and not self._stopping:
+                while not self._items and not self._stopping:
                     self._ready.wait()
                 if self._stopping:
                     return
-                item, self._item = self._item, None
+                item = self._items.popleft()
             self._job(item)
 
     def stop(self, timeout_s: float = 5.0) -> None:

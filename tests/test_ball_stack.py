@@ -1,0 +1,140 @@
+"""The ball in the running stack: the model node's /rads/model/ball against the headless run of the same
+schedule, no ball model for a scene without a ball, and `rads bag report` on a recorded run."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from conftest import SCENES
+from ros_helpers import (Peer, flushed_messages, fresh_domain_id, interrupt, node_process, rads_process, ros_env,
+                         wait_until)
+from rads.bag_report import ball_errors
+from rads.bag_tools import joint_series, point_series
+from rads.bagfile import TYPESTORE
+from rads_model.ros_support import RELIABLE_QOS
+from rads_model.scene import load_scene
+from rads_model.schedule_run import ScheduleRunSettings, schedule_start, simulate_schedule
+
+#: Seconds of the wave the stack and the headless run are compared over, after the schedule starts.
+#: The wave amplifies timing differences: headless runs whose schedules start 10 ms apart (the
+#: stack's commands come up to about that late: the sequencer's p99 send lateness and the model's
+#: 10 ms step) stay within 0.05 mm for 1.5 s, then part by 5-7 mm at 2 s and 50-140 mm at 3 s,
+#: so a trajectory tolerance holds only over the first second or so of the wave.
+WINDOW_S = 1.25
+#: The stack against headless over that window: the regime classifier's static threshold (3 mm), so
+#: over the window no difference between them could change a regime; measured 0.8-1.5 mm.
+TOLERANCE_MM = 3.0
+
+
+def bench_scene(tmp_path: Path) -> Path:
+    """The 11x15 bench with the camera at 10 fps (fewer frames to render)."""
+    text = (SCENES / "lattice_11x15_ball.yaml").read_text().replace("fps: 30.0", "fps: 10.0")
+    path = tmp_path / "bench.yaml"
+    path.write_text(text)
+    return path
+
+
+def stamps(flushed, topic: str) -> np.ndarray:
+    messages = [TYPESTORE.deserialize_cdr(data, msgtype) for _, data, msgtype in flushed.get(topic, ())]
+    return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages])
+
+
+def enough(bag: Path) -> bool:
+    """The bag holds the ball past the compared window, and some tracked positions."""
+    flushed = flushed_messages(bag)
+    ball, commands = stamps(flushed, "/rads/model/ball"), stamps(flushed, "/rads/servo/command")
+    return (len(ball) and len(commands) and ball.max() > commands.min() + WINDOW_S + 0.2
+            and len(flushed.get("/rads/ball/position", ())) >= 20)
+
+
+def test_the_stack_rolls_the_ball_as_the_headless_run_and_bag_report_compares_it(tmp_path):
+    scene_path = bench_scene(tmp_path)
+    env = ros_env(tmp_path, fresh_domain_id())
+    bag = tmp_path / "bag"
+    run = rads_process(["launch", str(scene_path), "--sim", "--record", str(bag)], env)
+    wait_until(lambda: run.popen.poll() is not None or enough(bag), 150, "the ball past the window in the bag",
+               poll_s=0.5, detail=run.output)
+    assert run.popen.poll() is None, "the launch ended by itself:\n" + run.output()
+    assert interrupt(run) == 0, run.output()
+    assert "net_coarse surface, ball on /rads/model/ball" in run.output()
+    assert "surfaces dropped 0" in run.output()  # every surface reached the ball
+
+    t_ball, ball = point_series(bag, "/rads/model/ball")
+    names, t_command, command = joint_series(bag, "/rads/servo/command")
+    origin = t_ball[0]  # the ball placed at rest on the model's first surface
+    scene = load_scene(scene_path)
+    np.testing.assert_allclose(ball[0, :2] * 1e3, scene.ball.initial_xy_mm, atol=1e-6)
+    assert np.all(np.diff(t_ball) > 0)
+    delay = schedule_start(scene, names, t_command, command) - origin  # the first command may be late
+    headless = simulate_schedule(scene, ScheduleRunSettings(duration_s=delay + WINDOW_S, start_delay_s=delay))
+    t, xy = headless.trajectory.t, headless.trajectory.y[:, :2, 0]
+    inside = t_ball - origin <= delay + WINDOW_S
+    at = t_ball[inside] - origin
+    error_mm = np.hypot(np.interp(at, t, xy[:, 0]) - ball[inside, 0], np.interp(at, t, xy[:, 1]) - ball[inside, 1]) * 1e3
+    moved_mm = np.hypot(*(ball[inside, :2] - ball[0, :2]).T).max() * 1e3
+    print(f"\nstack vs headless over {WINDOW_S} s of wave: ball moved {moved_mm:.1f} mm, max error "
+          f"{error_mm.max():.3f} mm, median {np.median(error_mm):.3f} mm")
+    assert moved_mm > 2.0  # the window holds motion, not only a ball at rest
+    assert error_mm.max() <= TOLERANCE_MM
+
+    out = tmp_path / "report"
+    report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)
+    assert report.finish(timeout=120) == 0, report.output()
+    for name in ("ball.png", "servos.png", "surface.png"):
+        image = cv2.imread(str(out / name))
+        assert image is not None and image.shape[0] > 200 and image.shape[1] > 400, name
+        assert image.std() > 10  # a picture, not a blank page
+    errors = json.loads((out / "errors.json").read_text())["errors"]
+    # recomputed here another way: the model's sample nearest each tracked stamp
+    t_tracked, tracked = point_series(bag, "/rads/ball/position")
+    nearest = np.abs(t_ball[None, :] - t_tracked[:, None]).argmin(axis=1)
+    close = np.abs(t_ball[nearest] - t_tracked) < 0.02
+    distance_mm = np.hypot(*(tracked[close, :2] - ball[nearest[close], :2]).T) * 1e3
+    assert errors["compared"] >= close.sum() > 10
+    assert abs(errors["median_mm"] - np.median(distance_mm)) < 1.0
+    assert f"median {errors['median_mm']:.2f} mm" in report.output()
+
+
+def test_ball_errors_interpolate_the_model_and_leave_out_what_it_does_not_span():
+    t_model = np.array([0.0, 0.1, 0.2, 0.3, 1.0, 1.1])  # a 0.7 s gap
+    model = np.stack([t_model, 2 * t_model, 0 * t_model], axis=1)  # x = t, y = 2 t (m)
+    t_tracked = np.array([-0.05, 0.05, 0.15, 0.25, 0.6, 1.05, 1.2])
+    tracked = np.stack([t_tracked + 0.003, 2 * t_tracked + 0.004, 0 * t_tracked], axis=1)  # 3, 4 mm off: 5 mm
+    errors = ball_errors(t_tracked, tracked, t_model, model)
+    assert (errors.compared, errors.left_out) == (4, 3)  # before, in the gap, after
+    for value in (errors.median_mm, errors.p95_mm, errors.max_mm, errors.rms_mm):
+        assert abs(value - 5.0) < 1e-9
+    np.testing.assert_allclose(errors.bias_mm, (3.0, 4.0), atol=1e-9)
+    assert ball_errors(t_tracked, tracked, t_model[:1], model[:1]) is None
+
+
+def test_the_model_node_runs_no_ball_for_a_scene_without_one(tmp_path):
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import PointCloud2
+
+    domain_id = fresh_domain_id()
+    env = ros_env(tmp_path, domain_id)
+    airfoil = str(SCENES / "lattice_8x11_airfoil.yaml")
+    model = node_process("rads_model.node", env, f"scene:={airfoil}", "mode:=predictor")
+    peer = Peer(domain_id)
+    clouds, balls = [], []
+    try:
+        peer.node.create_subscription(PointCloud2, "/rads/model/surface", clouds.append, RELIABLE_QOS)
+        peer.node.create_subscription(PointStamped, "/rads/model/ball", balls.append, RELIABLE_QOS)
+        peer.spin_until(lambda: len(clouds) >= 5, 60, "the model's surfaces")
+        # a tracked ball does not make one: the node does not listen for it
+        tracked = peer.node.create_publisher(PointStamped, "/rads/ball/position", RELIABLE_QOS)
+        peer.spin_until(lambda: len(clouds) >= 10, 30, "more surfaces")
+        assert peer.node.count_publishers("/rads/model/ball") == 0
+        assert tracked.get_subscription_count() == 0
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    assert not balls
+    assert "geometric surface, no ball" in model.output()
+    assert "ball at" not in model.output()
