@@ -21,13 +21,13 @@ from rads_model.scene import load_scene
 from rads_model.schedule_run import ScheduleRunSettings, schedule_start, simulate_schedule
 
 #: Seconds of the wave the stack and the headless run are compared over, after the schedule starts.
-#: The wave amplifies timing differences: headless runs whose schedules start 10 ms apart (the
-#: stack's commands come up to about that late: the sequencer's p99 send lateness and the model's
-#: 10 ms step) stay within 0.05 mm for 1.5 s, then part by 5-7 mm at 2 s and 50-140 mm at 3 s,
-#: so a trajectory tolerance holds only over the first second or so of the wave.
+#: The wave amplifies timing differences: a headless run whose schedule starts 10 ms later (about
+#: how late the stack's commands can come: the sequencer's send lateness and the model's 10 ms step)
+#: is 0.3 mm off after 1 s of wave, 10 mm after 1.5 s and 59 mm after 2 s
+#: (benchmarks/bench_ball_stack.py), so a trajectory tolerance holds over the first second or so only.
 WINDOW_S = 1.25
 #: The stack against headless over that window: the regime classifier's static threshold (3 mm), so
-#: over the window no difference between them could change a regime; measured 0.8-1.5 mm.
+#: over the window no difference between them could change a regime; measured 0.6 mm.
 TOLERANCE_MM = 3.0
 
 
