@@ -8,8 +8,11 @@ A scene with a ball section also gets the ball (``rads_model.ball_model``): each
 solved surface is fed to it and the ball is advanced to the surface's time on
 the surface thread, then published on ``/rads/model/ball`` (geometry_msgs/
 PointStamped, ``rads_lattice``, metres, the ball's centre) at ``ball_rate_hz``
-samples a second, each stamped with its own time (so a burst per surface, up to
-one surface period behind the clock).  In plant mode that ball is the truth the
+samples a second, each stamped with its own time (a burst per surface, a surface
+period or more behind the clock).  With a ball no surface is dropped: a dropped
+surface changes how the ball rolls, so on a machine too slow to solve them at
+``surface_rate_hz`` the surfaces and the ball fall behind the clock instead (a
+warning says by how much); their stamps stay the times they belong to.  In plant mode that ball is the truth the
 synthetic camera renders; in predictor mode it is a prediction, re-anchored on
 the tracker's ``/rads/ball/position`` (and ``/rads/ball/velocity``) whenever a
 fix newer than the last one is at most ``anchor_max_age_s`` old.  A scene without
@@ -40,7 +43,6 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from .ball import MODE_NAMES, BallError
 from .ball_model import ball_predictor
-
 from .commands import CommandRejected, CommandValidator
 from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
@@ -55,8 +57,8 @@ MODES = ("plant", "predictor")
 BALL_TOPIC = "/rads/model/ball"
 TRACKED_TOPIC = "/rads/ball/position"
 TRACKED_VELOCITY_TOPIC = "/rads/ball/velocity"
-#: The ball's fixed RK4 step in the node (s): a single ball costs about the same per step at any step
-#: length, and 5 ms keeps the ball within 0.05 mm of 2 ms steps on the bench's wave (see the README).
+#: The ball's fixed RK4 step in the node (s): on the bench's wave 5 ms stays within 0.06 mm of 2 ms
+#: steps at 55 % of their cost (benchmarks/bench_ball_stack.py).
 BALL_DT_S = 0.005
 
 
