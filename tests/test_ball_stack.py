@@ -138,3 +138,40 @@ def test_the_model_node_runs_no_ball_for_a_scene_without_one(tmp_path):
     assert not balls
     assert "geometric surface, no ball" in model.output()
     assert "ball at" not in model.output()
+
+
+def test_the_predictor_re_anchors_its_ball_on_a_fresh_tracked_fix_only(tmp_path):
+    from geometry_msgs.msg import PointStamped
+
+    domain_id = fresh_domain_id()
+    env = ros_env(tmp_path, domain_id)
+    model = node_process("rads_model.node", env, f"scene:={SCENES / 'lattice_11x15_ball.yaml'}", "mode:=predictor")
+    peer = Peer(domain_id)
+    balls: list = []
+
+    def fix(x: float, y: float, age_s: float) -> PointStamped:
+        message = PointStamped()
+        now = peer.node.get_clock().now().nanoseconds - int(age_s * 1e9)
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        message.header.frame_id = "rads_lattice"
+        message.point.x, message.point.y, message.point.z = x, y, 0.03
+        return message
+
+    def latest_xy() -> np.ndarray:
+        return np.array([balls[-1].point.x, balls[-1].point.y])
+    try:
+        peer.node.create_subscription(PointStamped, "/rads/model/ball", balls.append, RELIABLE_QOS)
+        tracked = peer.node.create_publisher(PointStamped, "/rads/ball/position", RELIABLE_QOS)
+        peer.spin_until(lambda: balls and tracked.get_subscription_count() >= 1, 60, "the predicted ball")
+        np.testing.assert_allclose(latest_xy(), (0.2625, 0.1925), atol=1e-9)  # the scene's start, at rest
+        tracked.publish(fix(0.10, 0.30, age_s=2.0))  # too old to anchor on
+        seen = len(balls)
+        peer.spin_until(lambda: len(balls) >= seen + 30, 30, "the ball's next samples")
+        np.testing.assert_allclose(latest_xy(), (0.2625, 0.1925), atol=1e-9)
+        tracked.publish(fix(0.15, 0.12, age_s=0.0))
+        peer.spin_until(lambda: np.hypot(*(latest_xy() - (0.15, 0.12))) < 0.005, 30, "the ball at the fix")
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    assert all(np.hypot(m.point.x - 0.10, m.point.y - 0.30) > 0.05 for m in balls)  # never at the stale fix
+    assert "re-anchored 1 times" in model.output()
