@@ -110,6 +110,14 @@ def test_ball_errors_interpolate_the_model_and_leave_out_what_it_does_not_span()
     for value in (errors.median_mm, errors.p95_mm, errors.max_mm, errors.rms_mm):
         assert abs(value - 5.0) < 1e-9
     np.testing.assert_allclose(errors.bias_mm, (3.0, 4.0), atol=1e-9)
+    assert errors.lag_s == 0.0
+    # a tracked ball 0.3 s behind a model moving at 1 m/s: 300 mm off, and 0.3 s of lag
+    t_model = np.arange(0.0, 2.0, 0.01)
+    model = np.stack([t_model, 0 * t_model, 0 * t_model], axis=1)
+    t_tracked = np.arange(0.5, 1.5, 0.1)
+    behind = ball_errors(t_tracked, np.stack([t_tracked - 0.3, 0 * t_tracked, 0 * t_tracked], axis=1), t_model, model)
+    assert abs(behind.median_mm - 300.0) < 1e-6
+    assert behind.lag_s == 0.3 and behind.lagged_rms_mm < 1e-6
     assert ball_errors(t_tracked, tracked, t_model[:1], model[:1]) is None
 
 

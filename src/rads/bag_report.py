@@ -28,13 +28,17 @@ TRACKED_TOPIC = "/rads/ball/position"
 MODEL_TOPIC = "/rads/model/ball"
 #: Model samples further apart than this (s) do not bracket a tracked sample.
 MAX_GAP_S = 0.25
+#: Time shifts (s) searched for the lag of the tracked ball behind the model's.
+LAGS_S = np.round(np.arange(-1.0, 1.0 + 1e-9, 0.01), 2)
 #: Height maps drawn.
 INSTANTS = 4
 
 
 @dataclass(frozen=True)
 class BallErrors:
-    """Distances in the lattice plane between tracked and model ball, mm; ``bias`` = mean of tracked - model."""
+    """Distances in the lattice plane between tracked and model ball, mm; ``bias`` = mean of tracked - model;
+    ``lag_s``: the delay of the model's ball (within +/- 1 s) that brings it closest (rms) to the tracked one,
+    and ``lagged_rms_mm`` that rms (a tracked ball behind the model's by a camera's latency has lag_s > 0)."""
 
     compared: int
     left_out: int
@@ -43,11 +47,14 @@ class BallErrors:
     max_mm: float
     rms_mm: float
     bias_mm: tuple[float, float]
+    lag_s: float
+    lagged_rms_mm: float
 
     def describe(self) -> str:
         return (f"tracked vs model ball: {self.compared} samples compared ({self.left_out} left out), planar error "
                 f"median {self.median_mm:.2f} mm, p95 {self.p95_mm:.2f} mm, max {self.max_mm:.2f} mm, "
-                f"rms {self.rms_mm:.2f} mm, bias ({self.bias_mm[0]:+.2f}, {self.bias_mm[1]:+.2f}) mm")
+                f"rms {self.rms_mm:.2f} mm, bias ({self.bias_mm[0]:+.2f}, {self.bias_mm[1]:+.2f}) mm; the tracked ball "
+                f"follows the model's best {self.lag_s:+.2f} s later (rms {self.lagged_rms_mm:.2f} mm)")
 
 
 def ball_errors(t_tracked: np.ndarray, tracked_m: np.ndarray, t_model: np.ndarray, model_m: np.ndarray,
@@ -67,9 +74,26 @@ def ball_errors(t_tracked: np.ndarray, tracked_m: np.ndarray, t_model: np.ndarra
     model = np.stack([np.interp(at, t_model, model_m[:, k]) for k in (0, 1)], axis=1)
     difference = (np.asarray(tracked_m, float)[inside, :2] - model) * 1e3
     distance = np.hypot(difference[:, 0], difference[:, 1])
+    lag, lagged = _lag(t_tracked, np.asarray(tracked_m, float), t_model, model_m)
     return BallErrors(int(inside.sum()), int((~inside).sum()), float(np.median(distance)),
                       float(np.percentile(distance, 95)), float(distance.max()),
-                      float(np.sqrt(np.mean(distance ** 2))), tuple(float(v) for v in difference.mean(axis=0)))
+                      float(np.sqrt(np.mean(distance ** 2))), tuple(float(v) for v in difference.mean(axis=0)),
+                      lag, lagged)
+
+
+def _lag(t_tracked, tracked_m, t_model, model_m) -> tuple[float, float]:
+    """(shift s, rms mm) of the model's ball, delayed by each of ``LAGS_S``, against the tracked samples it spans."""
+    best = (0.0, math.inf)
+    for lag in LAGS_S:
+        at = t_tracked - lag
+        inside = (at >= t_model[0]) & (at <= t_model[-1])
+        if inside.sum() < 3:
+            continue
+        model = np.stack([np.interp(at[inside], t_model, model_m[:, k]) for k in (0, 1)], axis=1)
+        rms = float(np.sqrt(np.mean(np.sum((tracked_m[inside, :2] - model) ** 2, axis=1)))) * 1e3
+        if rms < best[1] - 1e-9:
+            best = (float(lag), rms)
+    return best
 
 
 @dataclass

@@ -60,6 +60,8 @@ TRACKED_VELOCITY_TOPIC = "/rads/ball/velocity"
 #: The ball's fixed RK4 step in the node (s): on the bench's wave 5 ms stays within 0.06 mm of 2 ms
 #: steps at 55 % of their cost (benchmarks/bench_ball_stack.py).
 BALL_DT_S = 0.005
+#: A clock jump (s) between surfaces past which the ball starts over rather than roll through it.
+MAX_BALL_GAP_S = 5.0
 
 
 class ModelNode(Node):
@@ -100,6 +102,11 @@ class ModelNode(Node):
         # a ball needs every surface: a dropped one would change how it rolls, so it lags instead
         self.surface_worker = LatestWorker(self._publish_surface, "surface", keep_all=self.ball is not None)
         self.surface_rate_hz = surface_hz
+        # the first solve starts the net cold: at the lattice's rest state, before any command moved it, so
+        # the net starts from the same shape every run (started cold later, it may settle on another of the
+        # compressed net's buckled shapes) and warm-starts from there
+        if self.get_clock().now().nanoseconds > 0:  # on sim time before the first /clock: at its first tick
+            self.on_surface_tick()
         self.create_timer(1.0 / surface_hz, self.on_surface_tick)
         ball = "no ball" if self.ball is None else f"ball on {BALL_TOPIC}" + (
             f", re-anchored on {TRACKED_TOPIC}" if self.mode == "predictor" else "")
@@ -214,10 +221,11 @@ class ModelNode(Node):
         """Feed the ball this surface, advance it to the surface's time, re-anchor it, publish its way there."""
         if self.ball_origin_ns is not None:
             t = (now_ns - self.ball_origin_ns) * 1e-9
-            if t <= self.ball.state.t:  # /clock paused (the same time again), or looped back: start over
-                if t == self.ball.state.t:
+            if t <= self.ball.state.t or t > self.ball.state.t + MAX_BALL_GAP_S:
+                if t == self.ball.state.t:  # /clock paused: the same time again
                     return
-                self.get_logger().warning("time went back: the ball starts again from the scene's start")
+                self.get_logger().warning(f"time jumped by {t - self.ball.state.t:+.1f} s: the ball starts again "
+                                          f"from the scene's start")
                 self.ball, self._ball_gone, self.ball_origin_ns = self._new_ball(), False, None
         if self.ball_origin_ns is None:
             self.ball_origin_ns = now_ns

@@ -91,7 +91,7 @@ def schedule_start(scene: Scene, names, times_s: np.ndarray, positions: np.ndarr
                    sequence: Sequence | None = None) -> float:
     """The time (s, on the commands' clock) the schedule started, fitted to recorded commands: the one
     that makes the schedule's targets closest (least squares) to the commands sent over the first
-    period, searched up to ``START_SEARCH_S`` before the first command's stamp (late by its send lateness)."""
+    period, searched from 10 ms after the first command's stamp to ``START_SEARCH_S`` before it."""
     schedule = _schedule(scene, sequence)
     times_s = np.asarray(times_s, dtype=float)
     if len(times_s) < 2:
@@ -104,7 +104,7 @@ def schedule_start(scene: Scene, names, times_s: np.ndarray, positions: np.ndarr
         return float(sum(np.sum((schedule.targets_array(t - start) - row) ** 2)
                          for t, row in zip(times_s[first], sent)))
 
-    coarse = times_s[0] - np.arange(0.0, START_SEARCH_S + 1e-9, 1e-3)  # 1 ms grid, then 0.05 ms around the best
+    coarse = times_s[0] - np.arange(-0.01, START_SEARCH_S + 1e-9, 1e-3)  # 1 ms grid, then 0.05 ms around the best
     best = coarse[int(np.argmin([misfit(t) for t in coarse]))]
     fine = best + np.arange(-2e-3, 2e-3 + 1e-9, 5e-5)
     return float(fine[int(np.argmin([misfit(t) for t in fine]))])
@@ -126,6 +126,8 @@ def schedule_surfaces(scene: Scene, settings: ScheduleRunSettings, sequence: Seq
     times, centres, infeasible = [], [], 0
     steps = int(math.floor(settings.duration_s * settings.model_rate_hz + 1e-9))
     first = min(0, int(math.floor(delay * settings.model_rate_hz)))
+    if first < 0:  # the net starts cold at the rest state, as the node's does (its shape then warm-starts on)
+        surface.centres_m(model.cell_angles_rad, {name: plant.position(name) for name in stages})
     for k in range(first, steps + 1):
         t = k * step_s
         if k > first:  # the servos move toward the targets sent so far, then the lattice follows them
