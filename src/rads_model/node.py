@@ -102,16 +102,16 @@ class ModelNode(Node):
         # a ball needs every surface: a dropped one would change how it rolls, so it lags instead
         self.surface_worker = LatestWorker(self._publish_surface, "surface", keep_all=self.ball is not None)
         self.surface_rate_hz = surface_hz
-        # the first solve starts the net cold: at the lattice's rest state, before any command moved it, so
-        # the net starts from the same shape every run (started cold later, it may settle on another of the
-        # compressed net's buckled shapes) and warm-starts from there
-        if self.get_clock().now().nanoseconds > 0:  # on sim time before the first /clock: at its first tick
-            self.on_surface_tick()
         self.create_timer(1.0 / surface_hz, self.on_surface_tick)
         ball = "no ball" if self.ball is None else f"ball on {BALL_TOPIC}" + (
             f", re-anchored on {TRACKED_TOPIC}" if self.mode == "predictor" else "")
         self.get_logger().info(f"scene {self.scene.name}: {self.mode} mode, {rate_hz:g} Hz, "
                                f"{len(self.plant.names)} joints, {fidelity} surface, {ball}")
+        # the first solve starts the net cold: at the lattice's rest state, before any command moved it, so
+        # the net starts from the same shape every run (started cold later, it may settle on another of the
+        # compressed net's buckled shapes) and warm-starts from there
+        if self.get_clock().now().nanoseconds > 0:  # on sim time before the first /clock: at its first tick
+            self.on_surface_tick()
 
     def _setup_ball(self, record_dt: float) -> None:
         """The scene's ball, if it has one: its model, publisher and (predictor mode) tracking inputs."""
