@@ -8,8 +8,8 @@ through them (linear through two).
 ``advance(t)`` integrates the ball up to t with the event-driven integrator (or the fixed step);
 it cannot run past the latest surface; with ``record_dt`` it also keeps the samples of the way
 (``samples``: times and centres).  ``anchor(t, xy, velocity)`` puts the ball where a measurement
-saw it (on the skin, riding it), for a predictor corrected by tracking.  A surface that stops changing (a static scene, a wave that
-stopped) is static: a ball at rest on it is not stepped at all.
+saw it (on the skin, riding it), for a predictor corrected by tracking.  A surface that stops
+changing (a static scene, a wave that stopped) is static: a ball at rest on it is not stepped at all.
 """
 
 from __future__ import annotations

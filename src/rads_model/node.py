@@ -275,8 +275,8 @@ class ModelNode(Node):
                     f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}, "
                     f"most surfaces waiting {self.surface_worker.max_backlog}")
         if self.ball is not None:
-            where = "none" if self.ball.position is None else \
-                f"({self.ball.position[0] * 1e3:.1f}, {self.ball.position[1] * 1e3:.1f}) mm, {MODE_NAMES[self.ball.mode]}"
+            at = self.ball.position
+            where = "none" if at is None else f"({at[0] * 1e3:.1f}, {at[1] * 1e3:.1f}) mm, {MODE_NAMES[self.ball.mode]}"
             jumps = ""
             if self.anchor_jumps:
                 jumps = f", re-anchored {len(self.anchor_jumps)} times (median jump " \

@@ -150,11 +150,21 @@ def simulate_schedule(scene: Scene, settings: ScheduleRunSettings = ScheduleRunS
     if scene.ball is None:
         raise ScheduleRunError(f"scene {scene.name!r} has no ball")
     times, centres, infeasible = schedule_surfaces(scene, settings, sequence)
+    return ScheduleRun(times, centres, ball_on_surfaces(scene, times, centres, settings), infeasible)
+
+
+def ball_on_surfaces(scene: Scene, times: np.ndarray, centres_m: np.ndarray,
+                     settings: ScheduleRunSettings = ScheduleRunSettings()) -> Trajectory:
+    """The scene's ball, placed at rest at its start at ``times[0]``, on these surfaces (cell centres
+    (n, rows, cols, 3) m at ``times`` s, cubic in time through all of them) up to ``times[-1]``:
+    the sweep's integrator (batched fixed-step RK4 at ``settings.dt_s``)."""
+    if scene.ball is None:
+        raise ScheduleRunError(f"scene {scene.name!r} has no ball")
     radius = scene.ball.radius_m
-    grid = skin_grid(centres[0], settings.spacing_m)
-    data = np.stack([centre_node_data(c, grid, radius) for c in centres])
-    surface = CentreSurface.from_node_data(grid, times, data, radius)
+    grid = skin_grid(centres_m[0], settings.spacing_m)
+    data = np.stack([centre_node_data(c, grid, radius) for c in centres_m])
+    surface = CentreSurface.from_node_data(grid, np.asarray(times, dtype=float), data, radius)
     ball = BallParameters.from_scene(scene.ball)
-    start = start_at_rest(ball, surface, [tuple(v * 1e-3 for v in scene.ball.initial_xy_mm)], 0.0)
-    run = simulate_fixed(ball, surface, start, float(times[-1]), settings.dt_s, record_dt=settings.record_dt_s)
-    return ScheduleRun(times, centres, run, infeasible)
+    start = start_at_rest(ball, surface, [tuple(v * 1e-3 for v in scene.ball.initial_xy_mm)], float(times[0]))
+    return simulate_fixed(ball, surface, start, float(times[-1] - times[0]), settings.dt_s,
+                          record_dt=settings.record_dt_s)
