@@ -187,6 +187,18 @@ def cmd_bag_info(args) -> int:
     return 0
 
 
+def cmd_bag_report(args) -> int:
+    from .bag_report import report
+
+    result = report(Path(args.bag), Path(args.out))
+    for note in result.notes:
+        print(f"note: {note}")
+    print(result.errors.describe() if result.errors else "no error statistics: nothing to compare")
+    for path in result.files:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_bag_plot(args) -> int:
     from .bag_tools import plot
 
@@ -278,8 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
-    launch.add_argument("--fidelity", choices=FIDELITIES, default="geometric",
-                        help="the model node's surface level (default: geometric)")
+    launch.add_argument("--fidelity", choices=("auto",) + FIDELITIES, default="auto",
+                        help="the model node's surface level (default auto: net_coarse for a scene with a ball, "
+                             "else geometric)")
     cameras = launch.add_mutually_exclusive_group()
     cameras.add_argument("--camera", metavar="DEVICE|VIDEO",
                          help="the tracker reads this camera (index or /dev/videoN) or video file itself, instead "
@@ -386,6 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("bag", help="bag directory")
     plot.add_argument("--out", required=True, help="PNG file to write")
     plot.set_defaults(handler=cmd_bag_plot)
+    bag_report = bag_commands.add_parser(
+        "report", help="tracked ball vs the model's, the servo schedule, the surface; error statistics",
+        description="For a recorded run: plot the tracked ball against the model's, the servo schedule and the "
+                    "surface at a few instants as height maps, and print the error statistics.")
+    bag_report.add_argument("bag", help="bag directory")
+    bag_report.add_argument("--out", required=True, metavar="DIR", help="directory for the pictures and errors.json")
+    bag_report.set_defaults(handler=cmd_bag_report)
     add_play_parser(bag_commands)
     add_tracking_commands(commands)
     add_topic_commands(commands)

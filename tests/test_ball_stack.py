@@ -1,0 +1,209 @@
+"""The ball in the running stack: the model node's /rads/model/ball (measured against the headless run of
+the same schedule), the predictor's re-anchoring, no ball model for a scene without a ball, and
+`rads bag report` on a recorded run."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from conftest import SCENES
+from ros_helpers import (Peer, flushed_messages, fresh_domain_id, interrupt, node_process, rads_process, ros_env,
+                         wait_until)
+from rads.bag_report import ball_errors
+from rads.bag_tools import joint_series, point_series, surface_series
+from rads.bagfile import TYPESTORE
+from rads_model.ros_support import RELIABLE_QOS
+from rads_model.scene import load_scene
+from rads_model.schedule_run import ScheduleRunSettings, ball_on_surfaces, schedule_start, simulate_schedule
+
+#: Seconds of the wave the stack and the headless run are compared over, after the schedule starts.
+#: No trajectory tolerance holds between them, not even over this second: the wave amplifies timing
+#: differences (a headless run whose schedule starts 10 ms later is 0.3 mm off after 1 s of wave,
+#: 10 mm after 1.5 s, 59 mm after 2 s: benchmarks/bench_ball_stack.py), the compressed net, flat at
+#: rest, buckles one way or another as the servos start (the stack's surfaces were 2-22 mm off the
+#: headless ones), and the ball's release from rest is as sensitive.  So the test prints the
+#: distances (stack vs headless schedule; the ball on the stack's own surfaces through the sweep's
+#: integration) and asserts what does not depend on them.
+WINDOW_S = 1.0
+#: The ball on the stack's own surfaces (the sweep's integration) is compared over this much wave.
+REPLAY_S = 1.5
+
+
+def bench_scene(tmp_path: Path) -> Path:
+    """The 11x15 bench with the camera at 10 fps (fewer frames to render)."""
+    text = (SCENES / "lattice_11x15_ball.yaml").read_text().replace("fps: 30.0", "fps: 10.0")
+    path = tmp_path / "bench.yaml"
+    path.write_text(text)
+    return path
+
+
+def stamps(flushed, topic: str) -> np.ndarray:
+    messages = [TYPESTORE.deserialize_cdr(data, msgtype) for _, data, msgtype in flushed.get(topic, ())]
+    return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages])
+
+
+def enough(bag: Path) -> bool:
+    """The bag holds the ball past the compared window, and some tracked positions."""
+    flushed = flushed_messages(bag)
+    ball, commands = stamps(flushed, "/rads/model/ball"), stamps(flushed, "/rads/servo/command")
+    return (len(ball) and len(commands) and ball.max() > commands.min() + WINDOW_S + 0.2
+            and len(flushed.get("/rads/ball/position", ())) >= 20)
+
+
+def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_path):
+    scene_path = bench_scene(tmp_path)
+    env = ros_env(tmp_path, fresh_domain_id())
+    bag = tmp_path / "bag"
+    run = rads_process(["launch", str(scene_path), "--sim", "--record", str(bag)], env)
+    wait_until(lambda: run.popen.poll() is not None or enough(bag), 150, "the ball past the window in the bag",
+               poll_s=0.5, detail=run.output)
+    assert run.popen.poll() is None, "the launch ended by itself:\n" + run.output()
+    assert interrupt(run) == 0, run.output()
+    assert "net_coarse surface, ball on /rads/model/ball" in run.output()
+    assert "surfaces dropped 0" in run.output()  # every surface reached the ball
+
+    t_ball, ball = point_series(bag, "/rads/model/ball")
+    names, t_command, command = joint_series(bag, "/rads/servo/command")
+    t_surface, clouds = surface_series(bag)
+    # the ball is placed on the model's first surface, published as the node starts, perhaps before the
+    # recorder has matched its topics: the first one recorded serves as time 0 (the ball rests where it
+    # was placed until the wave moves it, so the headless run from there is the same)
+    origin = min(t_ball[0], t_surface[0])
+    t_surface -= origin
+    scene = load_scene(scene_path)
+    assert np.all(np.diff(t_ball) > 0)
+    delay = schedule_start(scene, names, t_command, command) - origin  # the first command may be late
+    # recorded before the wave moved it (it takes 0.7 s or more): the ball still where it was placed
+    np.testing.assert_allclose(ball[0, :2] * 1e3, scene.ball.initial_xy_mm, atol=1e-6)
+    centres = clouds[:, :, :3].astype(float).reshape(-1, scene.lattice.rows, scene.lattice.cols, 3)
+
+    def off_mm(times, xy, until):  # the stack's ball against a trajectory, up to ``until`` s
+        inside = t_ball - origin <= until
+        at = t_ball[inside] - origin
+        return np.hypot(np.interp(at, times, xy[:, 0]) - ball[inside, 0],
+                        np.interp(at, times, xy[:, 1]) - ball[inside, 1]) * 1e3
+
+    replayed = (t_surface >= -1e-9) & (t_surface <= delay + REPLAY_S)
+    replay = ball_on_surfaces(scene, t_surface[replayed], centres[replayed])
+    replay_mm = off_mm(replay.t, replay.y[:, :2, 0], t_surface[replayed][-1])
+    headless = simulate_schedule(scene, ScheduleRunSettings(duration_s=delay + WINDOW_S, start_delay_s=delay))
+    t, xy = headless.trajectory.t, headless.trajectory.y[:, :2, 0]
+    compared = (t_surface >= -1e-9) & (t_surface <= headless.surface_times[-1])
+    flat = headless.centres_m.reshape(len(headless.surface_times), -1)
+    interpolated = np.stack([np.interp(t_surface[compared], headless.surface_times, column) for column in flat.T], 1)
+    net_mm = np.abs(centres[compared].reshape(compared.sum(), -1) - interpolated).max() * 1e3
+    error_mm = off_mm(t, xy, delay + WINDOW_S)
+    inside = t_ball - origin <= delay + WINDOW_S
+    moved_mm = np.hypot(*(ball[inside, :2] - ball[0, :2]).T).max() * 1e3
+    print(f"\nstack vs headless over {WINDOW_S} s of wave: ball moved {moved_mm:.1f} mm, max error "
+          f"{error_mm.max():.3f} mm; surfaces up to {net_mm:.2f} mm apart; the ball on the stack's surfaces "
+          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s")
+    assert moved_mm > 1.0  # the wave moved the ball within the window
+    assert np.isfinite(ball).all() and np.isfinite(replay_mm).all() and np.isfinite(error_mm).all()
+
+    out = tmp_path / "report"
+    report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)
+    assert report.finish(timeout=120) == 0, report.output()
+    for name in ("ball.png", "servos.png", "surface.png"):
+        image = cv2.imread(str(out / name))
+        assert image is not None and image.shape[0] > 200 and image.shape[1] > 400, name
+        assert image.std() > 10  # a picture, not a blank page
+    errors = json.loads((out / "errors.json").read_text())["errors"]
+    # recomputed here another way: the model's sample nearest each tracked stamp
+    t_tracked, tracked = point_series(bag, "/rads/ball/position")
+    nearest = np.abs(t_ball[None, :] - t_tracked[:, None]).argmin(axis=1)
+    close = (np.abs(t_ball[nearest] - t_tracked) < 0.02) & (t_tracked >= t_ball[0]) & (t_tracked <= t_ball[-1])
+    distance_mm = np.hypot(*(tracked[close, :2] - ball[nearest[close], :2]).T) * 1e3
+    assert errors["compared"] >= close.sum() > 10
+    assert abs(errors["median_mm"] - np.median(distance_mm)) < 1.0
+    assert f"median {errors['median_mm']:.2f} mm" in report.output()
+
+
+def test_ball_errors_interpolate_the_model_and_leave_out_what_it_does_not_span():
+    t_model = np.array([0.0, 0.1, 0.2, 0.3, 1.0, 1.1])  # a 0.7 s gap
+    model = np.stack([t_model, 2 * t_model, 0 * t_model], axis=1)  # x = t, y = 2 t (m)
+    t_tracked = np.array([-0.05, 0.05, 0.15, 0.25, 0.6, 1.05, 1.2])
+    tracked = np.stack([t_tracked + 0.003, 2 * t_tracked + 0.004, 0 * t_tracked], axis=1)  # 3, 4 mm off: 5 mm
+    errors = ball_errors(t_tracked, tracked, t_model, model)
+    assert (errors.compared, errors.left_out) == (4, 3)  # before, in the gap, after
+    for value in (errors.median_mm, errors.p95_mm, errors.max_mm, errors.rms_mm):
+        assert abs(value - 5.0) < 1e-9
+    np.testing.assert_allclose(errors.bias_mm, (3.0, 4.0), atol=1e-9)
+    assert errors.lag_s == 0.0
+    # a tracked ball 0.3 s behind a model moving at 1 m/s: 300 mm off, and 0.3 s of lag
+    t_model = np.arange(0.0, 2.0, 0.01)
+    model = np.stack([t_model, 0 * t_model, 0 * t_model], axis=1)
+    t_tracked = np.arange(0.5, 1.5, 0.1)
+    behind = ball_errors(t_tracked, np.stack([t_tracked - 0.3, 0 * t_tracked, 0 * t_tracked], axis=1), t_model, model)
+    assert abs(behind.median_mm - 300.0) < 1e-6
+    assert behind.lag_s == 0.3 and behind.lagged_rms_mm < 1e-6
+    assert ball_errors(t_tracked, tracked, t_model[:1], model[:1]) is None
+
+
+def test_the_model_node_runs_no_ball_for_a_scene_without_one(tmp_path):
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import PointCloud2
+
+    domain_id = fresh_domain_id()
+    env = ros_env(tmp_path, domain_id)
+    airfoil = str(SCENES / "lattice_8x11_airfoil.yaml")
+    model = node_process("rads_model.node", env, f"scene:={airfoil}", "mode:=predictor")
+    peer = Peer(domain_id)
+    clouds, balls = [], []
+    try:
+        peer.node.create_subscription(PointCloud2, "/rads/model/surface", clouds.append, RELIABLE_QOS)
+        peer.node.create_subscription(PointStamped, "/rads/model/ball", balls.append, RELIABLE_QOS)
+        peer.spin_until(lambda: len(clouds) >= 5, 60, "the model's surfaces")
+        # a tracked ball does not make one: the node does not listen for it
+        tracked = peer.node.create_publisher(PointStamped, "/rads/ball/position", RELIABLE_QOS)
+        peer.spin_until(lambda: len(clouds) >= 10, 30, "more surfaces")
+        assert peer.node.count_publishers("/rads/model/ball") == 0
+        assert tracked.get_subscription_count() == 0
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    assert not balls
+    assert "geometric surface, no ball" in model.output()
+    assert "ball at" not in model.output()
+
+
+def test_the_predictor_re_anchors_its_ball_on_a_fresh_tracked_fix_only(tmp_path):
+    from geometry_msgs.msg import PointStamped
+
+    domain_id = fresh_domain_id()
+    env = ros_env(tmp_path, domain_id)
+    model = node_process("rads_model.node", env, f"scene:={SCENES / 'lattice_11x15_ball.yaml'}", "mode:=predictor")
+    peer = Peer(domain_id)
+    balls: list = []
+
+    def fix(x: float, y: float, age_s: float) -> PointStamped:
+        message = PointStamped()
+        now = peer.node.get_clock().now().nanoseconds - int(age_s * 1e9)
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        message.header.frame_id = "rads_lattice"
+        message.point.x, message.point.y, message.point.z = x, y, 0.03
+        return message
+
+    def latest_xy() -> np.ndarray:
+        return np.array([balls[-1].point.x, balls[-1].point.y])
+    try:
+        peer.node.create_subscription(PointStamped, "/rads/model/ball", balls.append, RELIABLE_QOS)
+        tracked = peer.node.create_publisher(PointStamped, "/rads/ball/position", RELIABLE_QOS)
+        peer.spin_until(lambda: balls and tracked.get_subscription_count() >= 1, 60, "the predicted ball")
+        np.testing.assert_allclose(latest_xy(), (0.2625, 0.1925), atol=1e-9)  # the scene's start, at rest
+        tracked.publish(fix(0.10, 0.30, age_s=2.0))  # too old to anchor on
+        seen = len(balls)
+        peer.spin_until(lambda: len(balls) >= seen + 30, 30, "the ball's next samples")
+        np.testing.assert_allclose(latest_xy(), (0.2625, 0.1925), atol=1e-9)
+        tracked.publish(fix(0.15, 0.12, age_s=0.0))
+        peer.spin_until(lambda: np.hypot(*(latest_xy() - (0.15, 0.12))) < 0.005, 30, "the ball at the fix")
+    finally:
+        peer.close()
+    assert model.finish(sig=signal.SIGINT) == 0, model.output()
+    assert all(np.hypot(m.point.x - 0.10, m.point.y - 0.30) > 0.05 for m in balls)  # never at the stale fix
+    assert "re-anchored 1 times" in model.output()
