@@ -16,7 +16,7 @@ from pathlib import Path
 
 from rads_model.scene import Lock, load_scene
 
-from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
+from .cli_common import DEFAULT_ROW_PARAMETERS, DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float
 from .mechanics_commands import cmd_design, cmd_fit_row, cmd_fit_strand, cmd_validate
 from .play_commands import add_play_parser
 from .record_options import add_record_options
@@ -150,7 +150,8 @@ def cmd_launch(args) -> int:
         options = StackOptions(Path(args.scene), driver=args.driver, record_dir=record, port=args.port,
                                fidelity=args.fidelity, tracking=not args.no_camera, camera=args.camera,
                                calibration=Path(args.calibration) if args.calibration else None,
-                               record_images=args.record_images, work_dir=Path(work_dir))
+                               record_images=args.record_images, work_dir=Path(work_dir),
+                               targets_mm=tuple(args.target or ()))
         plan = plan_stack(scene, options)
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
@@ -286,6 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "synthetic camera from a rendered frame of the scene's markers at start")
     launch.add_argument("--record-images", action="store_true",
                         help="also record /camera/image_raw (0.9 MB a frame at 640x480)")
+    launch.add_argument("--target", action="append", type=point_mm, metavar="X_MM,Y_MM",
+                        help="closed loop: the sequencer rolls the ball to this lattice-frame point "
+                             "(repeatable: successive targets, each held 2 s)")
     launch.set_defaults(handler=cmd_launch)
 
     record = commands.add_parser("record", help="record topics to a rosbag2 (MCAP) bag",

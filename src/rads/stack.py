@@ -76,6 +76,7 @@ class StackOptions:
     calibration: Optional[Path] = None  # the tracker's calibration (default: calibrate the simulated camera)
     record_images: bool = False  # also record /camera/image_raw
     work_dir: Optional[Path] = None  # generated files (default: a temporary directory removed at exit)
+    targets_mm: tuple = ()  # closed-loop ball positioning: successive (x, y) targets, mm (needs tracking)
 
 
 @dataclass
@@ -176,9 +177,16 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
             recorder["topics"] = DEFAULT_TOPICS + [IMAGE_TOPIC]
             notes.append(f"recording {IMAGE_TOPIC} too")
         specs.append(NodeSpec("rads_recorder", "rads.recorder", recorder, stops_last=True))
+    sequencer = {"scene": scene_file, "wait_for_subscribers": command_subscribers}
+    if options.targets_mm:
+        if not tracking or not options.sequencer or scene.sequence is None:
+            raise ValueError(f"{options.scene_path}: --target needs the sequencer and ball tracking "
+                             "(camera and ball sections, no --no-camera)")
+        sequencer.update(closed_loop=True, target_mm=[float(v) for xy in options.targets_mm for v in xy])
+        notes.append("closed loop: the sequencer positions the ball at " +
+                     ", then ".join(f"({x:g}, {y:g}) mm" for x, y in options.targets_mm))
     if options.sequencer and scene.sequence is not None:
-        specs.append(NodeSpec("rads_sequencer", "rads_control.node",
-                              {"scene": scene_file, "wait_for_subscribers": command_subscribers}))
+        specs.append(NodeSpec("rads_sequencer", "rads_control.node", sequencer))
     return StackPlan(specs, notes)
 
 

@@ -12,6 +12,15 @@ travelling_forward and travelling_backward).
 Other parameters: ``scene`` (path, required), ``autostart`` (true),
 ``wait_for_subscribers`` (start only once this many subscribers matched, 0),
 ``rate_hz`` (command rate, default from the sequence).
+
+Closed-loop mode (``closed_loop:=true``, ``rads_control.positioning_ros``): the wave is chosen
+by the positioner from the tracked ball (``/rads/ball/position``) to reach the targets of
+``target_mm`` ([x1, y1, x2, y2, ...] mm, changeable at run time) or ``/rads/ball/target``
+(geometry_msgs/PointStamped, metres); between waves every servo rests at its centre angle.
+Its status goes to ``/diagnostics`` and the log.  Further parameters: ``regime_map`` (CSV of
+``rads sweep``; default ``<scene stem>.regimes.csv`` beside the scene), ``tolerance_mm`` (8),
+``hold_s`` (2), ``control_rate_hz`` (10).  ``pattern``, ``frequency_hz``, ``amplitude_deg`` and
+``order`` are then the positioner's, not changeable.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ from std_srvs.srv import Trigger
 from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
 from rads_model.scene import load_scene
 
-from .sequence import Schedule, SequenceError, validated
+from .sequence import Schedule, SequenceError, travelling_wave, validated
 from .timing import DeadlineLoop
 
 RUNTIME = ("pattern", "frequency_hz", "amplitude_deg", "order")
@@ -60,11 +69,18 @@ class SequencerNode(Node):
         self.create_service(Trigger, "~/stop", self.on_stop)
         self.create_service(Trigger, "~/reverse", self.on_reverse)
         self.published = 0
+        self.resting = False  # closed loop between waves: every servo at rest
         self._lock = threading.Lock()
         self._running = threading.Event()
         if declare(self, "autostart", True, "start the sequence at once"):
             self._running.set()
         self._t0 = None
+        self.closed_loop = None
+        if declare(self, "closed_loop", False, "choose the wave from the tracked ball to reach targets"):
+            from .positioning_ros import PositioningLink
+
+            self.resting = True
+            self.closed_loop = PositioningLink(self, self.scene, scene_path, self.apply)
         self.add_on_set_parameters_callback(self.on_set_parameters)  # after declaring: run-time changes only
         self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
         self.loop.start()
@@ -86,15 +102,27 @@ class SequencerNode(Node):
             if self._t0 is None:
                 self._t0 = deadline_monotonic
             t = deadline_monotonic - self._t0
-            if self.schedule.finished(t):
+            if not self.resting and self.schedule.finished(t):
                 self._running.clear()
                 self.get_logger().info(f"sequence finished after {t:.2f} s")
                 return
             stamp = self.get_clock().now().to_msg()
-            self.publisher.publish(joint_state(stamp, self.schedule.names, self.schedule.targets_array(t)))
+            targets = self.schedule.rest_array() if self.resting else self.schedule.targets_array(t)
+            self.publisher.publish(joint_state(stamp, self.schedule.names, targets))
             self.published += 1
 
+    def apply(self, setting) -> None:
+        """Closed loop: run this travelling wave from its start (``positioning.Setting``), or rest (None)."""
+        schedule = None if setting is None else travelling_wave(self.scene, setting.order, setting.frequency_hz,
+                                                                 setting.amplitude_deg)
+        with self._lock:
+            if schedule is not None:
+                self.schedule, self._t0 = schedule, None
+            self.resting = schedule is None
+
     def on_set_parameters(self, parameters) -> SetParametersResult:
+        if self.closed_loop is not None:
+            return self._closed_loop_parameters(parameters)
         changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
         frozen = [p.name for p in parameters if p.name not in RUNTIME]
         if frozen:
@@ -112,6 +140,18 @@ class SequencerNode(Node):
             self.schedule = schedule
             self._t0 = None  # the new schedule starts from its beginning
         self.get_logger().info(f"sequence changed: {changes}")
+        return SetParametersResult(successful=True)
+
+    def _closed_loop_parameters(self, parameters) -> SetParametersResult:
+        refused = [p.name for p in parameters if p.name != "target_mm"]
+        if refused:
+            return SetParametersResult(successful=False, reason=f"{', '.join(refused)}: the closed loop chooses "
+                                                                "the wave (only target_mm changes at run time)")
+        try:
+            for p in parameters:
+                self.closed_loop.set_targets_mm(p.value or [])
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     def on_start(self, _request, response):
@@ -137,6 +177,9 @@ class SequencerNode(Node):
 
     def close(self, logger) -> None:
         self.loop.stop()
+        if self.closed_loop is not None:
+            logger.info(f"positioning: {self.closed_loop.describe()}; {self.closed_loop.reached} times reached, "
+                        f"{self.closed_loop.positioner.chosen} windows")
         lateness = self.loop.lateness_s()
         if len(lateness):
             p50, p99 = np.percentile(lateness, [50, 99]) * 1e3

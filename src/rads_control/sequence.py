@@ -48,6 +48,14 @@ def validated(scene: Scene, sequence: Sequence, **changes) -> Sequence:
     return candidate
 
 
+def travelling_wave(scene: Scene, order, frequency_hz: float, amplitude_deg: float) -> "Schedule":
+    """The scene's sequence as a travelling wave with this row order, frequency and amplitude, running
+    until changed (raises ``SequenceError`` for a setting the scene does not allow)."""
+    return Schedule(scene, validated(scene, scene.sequence, pattern="travelling_forward", order=tuple(order),
+                                     frequency_hz=float(frequency_hz), amplitude_deg=float(amplitude_deg),
+                                     cycles=0))
+
+
 class Schedule:
     """Evaluates a sequence for a scene: ``targets(t)`` -> {actuator name: angle rad or height m}, every actuator."""
 
@@ -97,6 +105,10 @@ class Schedule:
 
     def finished(self, t_s: float) -> bool:
         return t_s >= self.end_s
+
+    def rest_array(self) -> np.ndarray:
+        """Every actuator at rest (expanding servos at the centre angle, linear stages at their lower limit)."""
+        return self._rest.copy()
 
     def targets_array(self, t_s: float) -> np.ndarray:
         """Targets (rad for expanding servos, m for linear stages) in ``self.names`` order at ``t_s`` s after start."""

@@ -1,0 +1,166 @@
+"""Closed-loop positioning core: the positioner's choices on constructed plants, and the regime map it reads."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rads_control.positioning import (LOST, MOVING, REACHED, STALLED, Candidate, Positioner, PositionerConfig,
+                                      PositioningError, Setting, default_candidates)
+from rads_control.regime_map import RegimeMapError, load_regime_map, map_beside
+
+SLOW, FAST = 0.004, 0.02  # m/s
+
+
+def compass(speeds=(SLOW, FAST)):
+    """Settings that each push the ball one way at one speed (8 directions); nothing known of them."""
+    candidates, velocity = [], {}
+    for k in range(8):
+        for speed in speeds:
+            setting = Setting((k % 3, (k + 1) % 3, (k + 2) % 3), 0.5 + 0.1 * k, speed * 1000)
+            candidates.append(Candidate(setting))
+            angle = k * math.pi / 4
+            velocity[setting] = speed * np.array([math.cos(angle), math.sin(angle)])
+    return candidates, velocity
+
+
+def drive(positioner, velocity, start, targets, duration_s, dt=0.1, lose=None, drift=None):
+    """A constructed plant: the chosen setting moves the ball at its velocity (no momentum); ``lose``
+    (t0, t1): no fixes then; ``drift(t)``: an extra push (m/s).  Returns per-tick records."""
+    xy = np.array(start, dtype=float)
+    positioner.set_target(0.0, targets[0])
+    index, records, t = 0, [], 0.0
+    while t < duration_s:
+        if lose is None or not lose[0] <= t < lose[1]:
+            positioner.fix(t, xy)
+        decision = positioner.update(t)
+        records.append((t, xy.copy(), decision.status, decision.setting, index))
+        if decision.status == REACHED and index + 1 < len(targets):
+            index += 1
+            positioner.set_target(t, targets[index])
+        if decision.setting is not None:
+            xy = xy + velocity[decision.setting] * dt
+        if drift is not None:
+            xy = xy + drift(t) * dt
+        t += dt
+    return records
+
+
+def test_reaches_successive_targets_learning_what_each_setting_does():
+    candidates, velocity = compass()
+    positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3))
+    targets = [(0.30, 0.20), (0.22, 0.26)]
+    records = drive(positioner, velocity, (0.25, 0.19), targets, 200.0)
+    reached = [next((r for r in records if r[4] == i and r[2] == REACHED), None) for i in range(2)]
+    assert all(reached), "a target was never reached"
+    for i, record in enumerate(reached):
+        assert np.hypot(*(record[1] - targets[i])) <= 0.008
+    final = records[-1]
+    assert final[2] == REACHED and final[3] is None  # holds at rest
+    assert np.hypot(*(final[1] - targets[1])) <= 0.008
+
+
+def test_the_regime_map_prior_aims_the_first_choice_and_it_slows_near_the_target():
+    candidates, velocity = compass()
+    informed = [Candidate(c.setting, tuple(velocity[c.setting])) for c in candidates]
+    positioner = Positioner(informed, PositionerConfig(coast_decel=1e3, exploration_m=0.0))
+    positioner.set_target(0.0, (0.40, 0.20))
+    positioner.fix(0.0, (0.20, 0.20))
+    first = positioner.update(0.0).setting
+    assert np.allclose(velocity[first], (FAST, 0.0))  # far: the fast setting straight at the target
+    positioner = Positioner(informed, PositionerConfig(coast_decel=1e3, exploration_m=0.0))
+    positioner.set_target(0.0, (0.215, 0.20))  # 15 mm short: the fast one would overshoot by 25 mm
+    positioner.fix(0.0, (0.20, 0.20))
+    near = positioner.update(0.0).setting
+    assert np.allclose(velocity[near], (SLOW, 0.0))  # near: the slow one in the same direction
+
+
+def test_it_holds_within_release_and_moves_again_past_it():
+    candidates, velocity = compass()
+    config = PositionerConfig(coast_decel=1e3, tolerance_m=0.008, release_m=0.012)
+    positioner = Positioner(candidates, config)
+    positioner.set_target(0.0, (0.2, 0.2))
+    positioner.fix(0.0, (0.205, 0.2))
+    assert positioner.update(0.0) == (None, REACHED, False)
+    positioner.fix(1.0, (0.21, 0.2))  # 10 mm: inside release
+    assert positioner.update(1.0).status == REACHED
+    positioner.fix(2.0, (0.215, 0.2))  # 15 mm: out
+    decision = positioner.update(2.0)
+    assert decision.status == MOVING and decision.setting is not None and decision.changed
+
+
+def test_stalled_when_nothing_moves_the_ball_and_it_keeps_trying():
+    candidates, _ = compass()
+    still = {c.setting: np.zeros(2) for c in candidates}
+    positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3, stall_s=8.0))
+    records = drive(positioner, still, (0.2, 0.2), [(0.3, 0.2)], 20.0)
+    statuses = [r[2] for r in records]
+    assert statuses[0] == MOVING
+    first_stall = next(r[0] for r in records if r[2] == STALLED)
+    assert 8.0 < first_stall <= 8.0 + 0.2
+    tried = {r[3] for r in records if r[3] is not None}
+    assert len(tried) >= 5  # it goes on trying other settings
+
+
+def test_ball_lost_rests_and_it_resumes_when_seen_again():
+    candidates, velocity = compass()
+    positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3, lost_after_s=1.0))
+    records = drive(positioner, velocity, (0.2, 0.2), [(0.35, 0.2)], 12.0, lose=(3.0, 6.0))
+    during = [r for r in records if 4.05 <= r[0] < 6.0]
+    assert during and all(r[2] == LOST and r[3] is None for r in during)
+    assert all(r[2] != LOST for r in records if r[0] < 3.85)  # last fix at 2.9 or 3.0 s
+    after = [r for r in records if r[0] >= 6.0]
+    assert after[0][2] in (MOVING, REACHED) and any(r[3] is not None for r in after)
+
+
+def test_it_brakes_a_coasting_ball_by_resting():
+    candidates, _ = compass()
+    config = PositionerConfig(coast_decel=0.14, release_m=0.012)
+    positioner = Positioner(candidates, config)
+    positioner.set_target(0.0, (0.30, 0.20))
+    # rolling at 60 mm/s towards the target, 40 mm short: it coasts 12.9 mm ... not enough, keep going
+    for k in range(5):
+        positioner.fix(k * 0.1, (0.26 - 0.006 * (4 - k), 0.20))
+    assert positioner.update(0.4).setting is not None
+    # 13 mm short at 60 mm/s: it coasts 12.9 mm, to 0.1 mm of the target: rest and let it roll in
+    positioner2 = Positioner(candidates, config)
+    positioner2.set_target(0.0, (0.30, 0.20))
+    for k in range(5):
+        positioner2.fix(k * 0.1, (0.287 - 0.006 * (4 - k), 0.20))
+    decision = positioner2.update(0.4)
+    assert decision.setting is None and decision.status == MOVING
+    assert positioner2.velocity == pytest.approx([0.06, 0.0])
+
+
+def test_invalid_configuration_and_targets_are_refused_by_name():
+    with pytest.raises(PositioningError, match="release_m"):
+        PositionerConfig(tolerance_m=0.01, release_m=0.005)
+    with pytest.raises(PositioningError, match="kernel_m"):
+        PositionerConfig(kernel_m=0.0)
+    with pytest.raises(PositioningError, match="no candidate"):
+        Positioner([])
+    positioner = Positioner(default_candidates(3, 0.5, 15.0))
+    assert len(positioner.candidates) == 6
+    with pytest.raises(PositioningError, match="target"):
+        positioner.set_target(0.0, (math.nan, 0.1))
+
+
+def test_regime_map_from_a_sweep_csv(tmp_path):
+    path = tmp_path / "bench.regimes.csv"
+    path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s,where_x_mm\n"
+                    "012,15,0.5,static,-3.03,-2.54,232.6\n"
+                    "021,20,1,rolls_back,6.35,-17.07,328.4\n"
+                    "102,20,2,leaves,50,0,0\n")
+    candidates = load_regime_map(path, rows=3)
+    assert [c.setting for c in candidates] == [Setting((0, 1, 2), 0.5, 15.0), Setting((0, 2, 1), 1.0, 20.0)]
+    assert candidates[1].prior_velocity == pytest.approx((0.00635, -0.01707))
+    assert candidates[0].regime == "static"
+    assert map_beside(tmp_path / "bench.yaml") == path
+    path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s\n0123,15,0.5,static,1,1\n")
+    with pytest.raises(RegimeMapError, match=r":2: order '0123'"):
+        load_regime_map(path, rows=3)
+    path.write_text("order,frequency_hz\n012,1\n")
+    with pytest.raises(RegimeMapError, match="no column amplitude_deg"):
+        load_regime_map(path, rows=3)
+    with pytest.raises(RegimeMapError, match="cannot read"):
+        load_regime_map(tmp_path / "missing.csv", rows=3)
