@@ -69,25 +69,27 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
         moving = next(s for s in status_since(start) if s.values[0].value == "moving")
         assert moving.level == bytes([0]) and "target (200.0, 150.0) mm" in moving.message
 
-        # at the target: it rests, every servo at its centre angle
+        # at the target: it stops, repeating its last wave command (the servos hold still)
         where["xy"] = (0.2005, 0.1502)
         reached_at = wait_status("reached", moving_at)
-        peer.spin_until(lambda: len([c for t, c in commands if t > reached_at + 0.3]) > 50, 20, "rest commands")
-        rest = np.array([c for t, c in commands if t > reached_at + 0.3])
-        np.testing.assert_allclose(rest, CENTRE, atol=1e-12)
+        peer.spin_until(lambda: len([c for t, c in commands if t > reached_at + 0.3]) > 50, 20, "held commands")
+        held = np.array([c for t, c in commands if t > reached_at + 0.3])
+        assert np.ptp(held, axis=0).max() == 0.0
+        assert np.abs(held[0] - CENTRE).max() > 0  # held where the wave was, not sent back to the centre
+        assert any(np.array_equal(c, held[0]) for t, c in commands if moving_at < t < reached_at)
 
         # a new target on /rads/ball/target: moving again
         targets.publish(point(0.25, 0.15, node))
         new_target_at = wait_status("moving", reached_at)
         assert any("target (250.0, 150.0) mm" in s.message for s in status_since(new_target_at - 1.0))
 
-        # no more fixes: the ball is lost (ERROR), the servos rest
+        # no more fixes: the ball is lost (ERROR), the servos hold still
         feeding["on"] = False
         lost_at = wait_status("lost", new_target_at)
         lost = next(s for s in status_since(new_target_at) if s.values[0].value == "lost")
         assert lost.level == bytes([2])
         peer.spin_until(lambda: len([c for t, c in commands if t > lost_at + 0.3]) > 30, 20, "commands when lost")
-        np.testing.assert_allclose(np.array([c for t, c in commands if t > lost_at + 0.3]), CENTRE, atol=1e-12)
+        assert np.ptp(np.array([c for t, c in commands if t > lost_at + 0.3]), axis=0).max() == 0.0
 
         # run-time parameters: the wave is the closed loop's; targets may change
         set_parameters = node.create_client(SetParameters, "/rads_sequencer/set_parameters")

@@ -1,7 +1,7 @@
 """The positioner in closed loop with the ROS-free bench: what the stack does in simulation, headless.
 
 ``HeadlessBench`` is the model node's plant without ROS, stepped on simulated time: the
-sequencer's schedule (or rest) drives the rate-limited servos (``ServoPlant``) at ``rate_hz``,
+sequencer's schedule (or the last command, held: the stop) drives the rate-limited servos (``ServoPlant``) at ``rate_hz``,
 the lattice follows (``LatticeModel``), the skin is solved at ``surface_rate_hz``
 (``SurfaceModel``) and the ball rolls on it (``BallPredictor``), as in ``rads_model.node``.
 ``run_closed_loop`` feeds the ball's position to a ``Positioner`` after every surface (the fix a
@@ -45,7 +45,6 @@ class HeadlessBench:
         self.ball = ball_predictor(scene, integrator=integrator)
         if ball_start_m is not None:
             self.ball._start_xy = tuple(float(v) for v in ball_start_m)
-        self._rest = Schedule(scene, scene.sequence)
         self.schedule: Optional[Schedule] = None
         self._t0 = 0.0
         self.t = 0.0
@@ -54,7 +53,8 @@ class HeadlessBench:
         self._surface_tick()
 
     def run(self, setting: Optional[Setting]) -> None:
-        """Run ``setting`` from now on (None: rest); the same setting again keeps its schedule going."""
+        """Run ``setting`` from now on (None: stop, holding the last command); the same setting again keeps
+        its schedule going."""
         if setting is None:
             self.schedule = None
         elif self.schedule is None or self._setting != setting:
@@ -64,9 +64,8 @@ class HeadlessBench:
     def advance_surface(self) -> np.ndarray:
         """Step the servos and lattice up to the next surface, solve it, roll the ball; its centre (m)."""
         for _ in range(self.steps_per_surface):
-            schedule = self.schedule or self._rest
-            targets = schedule.targets_array(self.t - self._t0) if self.schedule else schedule.rest_array()
-            self.plant.set_targets(dict(zip(schedule.names, targets)))
+            if self.schedule is not None:
+                self.plant.set_targets(dict(zip(self.schedule.names, self.schedule.targets_array(self.t - self._t0))))
             self.plant.advance(self.dt)
             self.t += self.dt
             self._steps += 1
@@ -117,7 +116,7 @@ def run_closed_loop(bench: HeadlessBench, positioner: Positioner, targets_m: Seq
         positioner.fix(bench.t, xy + (rng.normal(0.0, noise_m, 2) if noise_m else 0.0))
         decision = positioner.update(bench.t)
         trace.t.append(bench.t), trace.xy.append(xy.copy()), trace.status.append(decision.status)
-        trace.setting.append(str(decision.setting) if decision.setting else "rest"), trace.target.append(index)
+        trace.setting.append(str(decision.setting) if decision.setting else "stop"), trace.target.append(index)
         if decision.status == REACHED:
             if math.isnan(held_since):
                 held_since = bench.t

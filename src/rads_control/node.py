@@ -16,7 +16,8 @@ Other parameters: ``scene`` (path, required), ``autostart`` (true),
 Closed-loop mode (``closed_loop:=true``, ``rads_control.positioning_ros``): the wave is chosen
 by the positioner from the tracked ball (``/rads/ball/position``) to reach the targets of
 ``target_mm`` ([x1, y1, x2, y2, ...] mm, changeable at run time) or ``/rads/ball/target``
-(geometry_msgs/PointStamped, metres); between waves every servo rests at its centre angle.
+(geometry_msgs/PointStamped, metres); between waves (the stop) it repeats its last command, so
+the servos hold still and the skin with them (before the first wave: every servo at its centre).
 Its status goes to ``/diagnostics`` and the log.  Further parameters: ``regime_map`` (CSV of
 ``rads sweep``; default ``<scene stem>.regimes.csv`` beside the scene), ``tolerance_mm`` (8),
 ``hold_s`` (2), ``control_rate_hz`` (10).  ``pattern``, ``frequency_hz``, ``amplitude_deg`` and
@@ -69,7 +70,8 @@ class SequencerNode(Node):
         self.create_service(Trigger, "~/stop", self.on_stop)
         self.create_service(Trigger, "~/reverse", self.on_reverse)
         self.published = 0
-        self.resting = False  # closed loop between waves: every servo at rest
+        self._last = self.schedule.rest_array()  # the last command sent
+        self.holding = None  # closed loop between waves: the command repeated (targets array)
         self._lock = threading.Lock()
         self._running = threading.Event()
         if declare(self, "autostart", True, "start the sequence at once"):
@@ -79,7 +81,7 @@ class SequencerNode(Node):
         if declare(self, "closed_loop", False, "choose the wave from the tracked ball to reach targets"):
             from .positioning_ros import PositioningLink
 
-            self.resting = True
+            self.holding = self.schedule.rest_array()
             self.closed_loop = PositioningLink(self, self.scene, scene_path, self.apply)
         self.add_on_set_parameters_callback(self.on_set_parameters)  # after declaring: run-time changes only
         self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
@@ -102,23 +104,26 @@ class SequencerNode(Node):
             if self._t0 is None:
                 self._t0 = deadline_monotonic
             t = deadline_monotonic - self._t0
-            if not self.resting and self.schedule.finished(t):
+            if self.holding is None and self.schedule.finished(t):
                 self._running.clear()
                 self.get_logger().info(f"sequence finished after {t:.2f} s")
                 return
             stamp = self.get_clock().now().to_msg()
-            targets = self.schedule.rest_array() if self.resting else self.schedule.targets_array(t)
+            targets = self.holding if self.holding is not None else self.schedule.targets_array(t)
             self.publisher.publish(joint_state(stamp, self.schedule.names, targets))
+            self._last = targets
             self.published += 1
 
     def apply(self, setting) -> None:
-        """Closed loop: run this travelling wave from its start (``positioning.Setting``), or rest (None)."""
+        """Closed loop: run this travelling wave from its start (``positioning.Setting``), or stop (None):
+        repeat the last command."""
         schedule = None if setting is None else travelling_wave(self.scene, setting.order, setting.frequency_hz,
                                                                  setting.amplitude_deg)
         with self._lock:
             if schedule is not None:
-                self.schedule, self._t0 = schedule, None
-            self.resting = schedule is None
+                self.schedule, self._t0, self.holding = schedule, None, None
+            elif self.holding is None:
+                self.holding = self._last
 
     def on_set_parameters(self, parameters) -> SetParametersResult:
         if self.closed_loop is not None:

@@ -1,28 +1,33 @@
-"""Closed-loop ball positioning (ROS-free): tracked ball positions in, a travelling wave or rest out.
+"""Closed-loop ball positioning (ROS-free): tracked ball positions in, a travelling wave or a stop out.
 
 The positioner drives the ball to a target with the sequencer's travelling waves.  Its actions
 are candidate settings (row order, frequency, amplitude), each held for a decision window of at
-least one wave period, and rest (every servo at its centre angle).  What a setting does to the
-ball depends on where the ball is, so the positioner predicts a setting's displacement over a
-window at the ball's position from what that setting did in earlier windows near there (a
-Gaussian kernel of width ``kernel_m`` in position), blended with the regime map's mean velocity
-for that setting (``rads_control.regime_map``), which stands alone where the setting has not been
-seen yet.  It picks the setting whose predicted end point lies nearest the target, so that near
-the target it prefers the settings that move the ball less (it slows down), less a bonus of up
-to ``exploration_m`` for a setting not yet tried near the ball (so a wrong prior is found out).
-It rests once the ball is within ``tolerance_m`` and moves again only when the ball drifts out
-past ``release_m`` (it holds).
+least one wave period, and the stop (None): the servos hold still where the wave left them, so
+the skin stands still and a ball at rest on it stays there, held by stiction (sending every
+servo back to its centre angle would reshape the skin and roll the ball away).
 
-The ball keeps rolling after a wave stops: on a level skin it coasts |v|^2 / (2 a) further, with
-a = ``coast_decel`` (the rolling resistance's deceleration, c_rr g / (1 + k) for a ball of inertia
-factor k).  So the positioner judges from where the ball would come to rest (its velocity is a
-line fit through the fixes of the last ``velocity_s``): it chooses the next setting from that
-point, and while the ball rolls (faster than ``rolling_speed``) it cuts a window short and rests
-as soon as the ball would coast to within ``tolerance_m`` of the target (its brake).
+What a setting does to the ball depends on where the ball is, so the positioner predicts a
+setting's displacement over a window at the ball's position from what that setting did in
+earlier windows near there (a Gaussian kernel of width ``kernel_m`` in position), blended with
+the regime map's mean velocity for that setting (``rads_control.regime_map``), which stands
+alone where the setting has not been seen yet.  It picks the setting whose predicted end point
+lies nearest the target, so that near the target it prefers the settings that move the ball
+less (it slows down), less a bonus of up to ``exploration_m`` for a setting not yet tried near
+the ball (so a wrong prior is found out); among equal scores the gentlest (smallest amplitude,
+then frequency) wins.  It stops once the ball is within ``tolerance_m`` and moves again only
+when the ball drifts out past ``release_m`` (it holds).
 
-Status: ``reached`` (within tolerance, resting), ``moving``, ``stalled`` (moving, but the
+The ball keeps rolling after the wave stops: on a level skin it coasts |v|^2 / (2 a) further,
+with a = ``coast_decel`` (the rolling resistance's deceleration, c_rr g / (1 + k) for a ball of
+inertia factor k).  So the positioner judges from where the ball would come to rest (its
+velocity is a line fit through the fixes of the last ``velocity_s``): it chooses the next
+setting from that point, and while the ball rolls (faster than ``rolling_speed``) it cuts a
+window short and stops as soon as the ball would coast to within ``tolerance_m`` of the target
+(its brake).
+
+Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
-fix for ``lost_after_s``: it rests until the ball is seen again), ``idle`` (no target yet).
+fix for ``lost_after_s``: it stops until the ball is seen again), ``idle`` (no target yet).
 Times in seconds on any monotonic clock, positions in metres in the lattice frame.
 """
 
@@ -95,7 +100,7 @@ class PositionerConfig:
 
 
 class Decision(NamedTuple):
-    """What to run now (None: rest) and the status; ``changed``: the setting differs from the last decision."""
+    """What to run now (None: stop, the servos hold still) and the status; ``changed``: the setting differs from the last decision."""
 
     setting: Optional[Setting]
     status: str
@@ -119,7 +124,7 @@ class Positioner:
                 raise PositioningError(f"candidate {c.setting}: frequency must be > 0")
             if not np.isfinite(c.prior_velocity).all():
                 raise PositioningError(f"candidate {c.setting}: prior velocity must be finite")
-        self.candidates = list(candidates)
+        self.candidates = sorted(candidates, key=lambda c: (c.setting.amplitude_deg, c.setting.frequency_hz))
         self.config = config
         self.windows = np.array([max(config.min_window_s, config.window_periods / c.setting.frequency_hz)
                                  for c in self.candidates])
@@ -212,7 +217,7 @@ class Positioner:
             return
         coast = self.coast_point()
         rolling = np.hypot(*self.velocity) > c.rolling_speed
-        if rolling and np.hypot(*(self.target - coast)) <= c.tolerance_m:  # it rolls in by itself: rest (the brake)
+        if rolling and np.hypot(*(self.target - coast)) <= c.tolerance_m:  # it rolls in by itself: stop (the brake)
             self._close_window(t)
             self.active = None
             self._update_moving_status(t)

@@ -129,14 +129,14 @@ class PositioningLink:
         aim = "" if target is None else f", target ({target[0] * 1e3:.1f}, {target[1] * 1e3:.1f}) mm"
         off = "" if math.isnan(d) else f", {d * 1e3:.1f} mm off"
         setting = self.positioner.setting
-        return f"{self.status}: {where}{aim}{off}, {setting or 'rest'}"
+        return f"{self.status}: {where}{aim}{off}, {setting or 'stopped'}"
 
     def publish_status(self) -> None:
         p, target = self.positioner.position, self.positioner.target
         values = {"status": self.status, "distance_mm": f"{self.positioner.distance * 1e3:.1f}",
                   "position_mm": "-" if p is None else f"{p[0] * 1e3:.1f},{p[1] * 1e3:.1f}",
                   "target_mm": "-" if target is None else f"{target[0] * 1e3:.1f},{target[1] * 1e3:.1f}",
-                  "setting": str(self.positioner.setting or "rest"), "windows": self.positioner.chosen,
+                  "setting": str(self.positioner.setting or "stopped"), "windows": self.positioner.chosen,
                   "targets_left": len(self.queue)}
         status = DiagnosticStatus(level=bytes([LEVELS.get(self.status, OK)]), name="rads_sequencer: positioning",
                                   message=self.describe(), hardware_id="rads_sequencer",
