@@ -5,9 +5,13 @@ import math
 import numpy as np
 import pytest
 
+from conftest import SCENES
 from rads_control.positioning import (LOST, MOVING, REACHED, STALLED, Candidate, Positioner, PositionerConfig,
                                       PositioningError, Setting, default_candidates)
 from rads_control.regime_map import RegimeMapError, load_regime_map, map_beside
+from rads_model.scene import load_scene
+
+SCENE = load_scene(SCENES / "lattice_11x15_ball.yaml")
 
 SLOW, FAST = 0.004, 0.02  # m/s
 
@@ -148,19 +152,23 @@ def test_invalid_configuration_and_targets_are_refused_by_name():
 def test_regime_map_from_a_sweep_csv(tmp_path):
     path = tmp_path / "bench.regimes.csv"
     path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s,where_x_mm\n"
-                    "012,15,0.5,static,-3.03,-2.54,232.6\n"
+                    "012,15,0.5,static,-3.0,-2.5,232.6\n"
                     "021,20,1,rolls_back,6.35,-17.07,328.4\n"
-                    "102,20,2,leaves,50,0,0\n")
-    candidates = load_regime_map(path, rows=3)
-    assert [c.setting for c in candidates] == [Setting((0, 1, 2), 0.5, 15.0), Setting((0, 2, 1), 1.0, 20.0)]
+                    "102,20,2,leaves,50,0,0\n"
+                    "120,15,0.5,back_and_forth,-5.0,-3.5,230.0\n"   # 012's wave a third of a period later
+                    "120,15,1,static,1.0,1.0,230.0\n")
+    candidates = load_regime_map(path, SCENE)
+    assert [c.setting for c in candidates] == [Setting((0, 1, 2), 0.5, 15.0), Setting((0, 2, 1), 1.0, 20.0),
+                                               Setting((1, 2, 0), 1.0, 15.0)]
+    assert candidates[0].prior_velocity == pytest.approx((-0.004, -0.003))  # the mean of 012 and 120
+    assert candidates[0].regime == "static/back_and_forth"
     assert candidates[1].prior_velocity == pytest.approx((0.00635, -0.01707))
-    assert candidates[0].regime == "static"
     assert map_beside(tmp_path / "bench.yaml") == path
     path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s\n0123,15,0.5,static,1,1\n")
     with pytest.raises(RegimeMapError, match=r":2: order '0123'"):
-        load_regime_map(path, rows=3)
+        load_regime_map(path, SCENE)
     path.write_text("order,frequency_hz\n012,1\n")
     with pytest.raises(RegimeMapError, match="no column amplitude_deg"):
-        load_regime_map(path, rows=3)
+        load_regime_map(path, SCENE)
     with pytest.raises(RegimeMapError, match="cannot read"):
-        load_regime_map(tmp_path / "missing.csv", rows=3)
+        load_regime_map(tmp_path / "missing.csv", SCENE)

@@ -52,7 +52,7 @@ class PositioningLink:
         stored = map_beside(Path(scene_path))
         if map_path or stored.exists():
             path = Path(map_path or stored)
-            candidates = load_regime_map(path, len(sequence.rows))
+            candidates = load_regime_map(path, scene)
             where = f"regime map {path} ({len(candidates)} settings)"
         else:
             candidates = default_candidates(len(sequence.rows), sequence.frequency_hz, sequence.amplitude_deg)

@@ -2,7 +2,10 @@
 
 Each row of the map is a setting (order, amplitude, frequency) and what the ball did under it
 headless: its regime and mean velocity.  Settings under which the ball left the surface are left
-out; the rest become ``Candidate``s whose prior velocity is the map's mean velocity.  A map is
+out; the rest become ``Candidate``s whose prior velocity is the map's mean velocity.  Orders that
+fire the rows with the same lags up to a shift (012, 120 and 201 with the 120 deg step) make the
+same wave started at another phase: they become one candidate (the first order of the map), its
+prior the mean of theirs, so the positioner does not explore one wave three times.  A map is
 stored with its scene as ``<scene stem>.regimes.csv`` beside the scene file (``map_beside``), or
 given by path.
 """
@@ -11,6 +14,10 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+
+import numpy as np
+
+from rads_model.scene import Scene
 
 from .positioning import Candidate, Setting
 
@@ -27,9 +34,12 @@ def map_beside(scene_path: Path) -> Path:
     return scene_path.with_name(f"{scene_path.stem}.regimes.csv")
 
 
-def load_regime_map(path: Path, rows: int) -> list[Candidate]:
-    """Candidates from a sweep's CSV for a scene with ``rows`` rows of servos (see the module docstring)."""
+def load_regime_map(path: Path, scene: Scene) -> list[Candidate]:
+    """Candidates from a sweep's CSV for ``scene`` (see the module docstring)."""
+    from rads_model.sweep import phase_shift
+
     path = Path(path)
+    rows = len(scene.sequence.rows)
     try:
         handle = open(path, newline="")
     except OSError as error:
@@ -53,4 +63,11 @@ def load_regime_map(path: Path, rows: int) -> list[Candidate]:
                 candidates.append(Candidate(setting, velocity, row["regime"]))
     if not candidates:
         raise RegimeMapError(f"{path}: no setting in the map keeps the ball on the surface")
-    return candidates
+    waves: dict[Setting, list[Candidate]] = {}
+    for c in candidates:
+        same = next((s for s in waves if (s.frequency_hz, s.amplitude_deg) == (c.setting.frequency_hz,
+                     c.setting.amplitude_deg) and phase_shift(scene, c.setting.order, s.order) is not None), None)
+        waves.setdefault(same or c.setting, []).append(c)
+    return [Candidate(setting, tuple(np.mean([c.prior_velocity for c in group], axis=0)),
+                      "/".join(dict.fromkeys(c.regime for c in group)))
+            for setting, group in waves.items()]
