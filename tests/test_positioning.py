@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import SCENES
+from rads_control.closed_loop import HeadlessBench
 from rads_control.positioning import (LOST, MOVING, REACHED, STALLED, Candidate, Positioner, PositionerConfig,
                                       PositioningError, Setting, default_candidates)
 from rads_control.regime_map import RegimeMapError, load_regime_map, map_beside
@@ -172,3 +173,22 @@ def test_regime_map_from_a_sweep_csv(tmp_path):
         load_regime_map(path, SCENE)
     with pytest.raises(RegimeMapError, match="cannot read"):
         load_regime_map(tmp_path / "missing.csv", SCENE)
+
+
+def test_the_headless_bench_waves_and_its_stop_holds_the_skin_and_a_resting_ball_still():
+    bench = HeadlessBench(SCENE, surface_rate_hz=5.0)
+    start = bench.ball.position
+    assert start[:2] == pytest.approx(np.array(SCENE.ball.initial_xy_mm) * 1e-3)
+    bench.run(Setting((0, 1, 2), 0.5, 11.0))  # gentle: the skin swings, the ball stays near its start
+    heights = [bench.advance_surface() is not None and bench.centres[..., 2].copy() for _ in range(5)]
+    assert np.ptp(np.array(heights), axis=0).max() > 1e-3  # the wave moved the skin by more than 1 mm
+    commanded = bench.plant.targets.copy()
+    bench.run(None)
+    bench.advance_surface()  # the servos catch up with their last targets within one surface
+    held = [(bench.advance_surface().copy(), bench.centres.copy()) for _ in range(3)]
+    np.testing.assert_array_equal(bench.plant.targets, commanded)
+    np.testing.assert_allclose(bench.plant.positions, commanded, atol=1e-12)
+    assert bench.ball.mode == 0  # at rest (rads_model.ball.STUCK)
+    for ball, centres in held[1:]:
+        np.testing.assert_array_equal(centres, held[0][1])  # the skin stands still
+        np.testing.assert_allclose(ball, held[0][0], rtol=0, atol=1e-9)  # and the ball on it, within a nanometre

@@ -77,7 +77,8 @@ class HeadlessBench:
 
     def _surface_tick(self) -> np.ndarray:
         stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
-        self.ball.add_surface(self.t, self.surface.centres_m(self.model.cell_angles_rad, stages))
+        self.centres = self.surface.centres_m(self.model.cell_angles_rad, stages)
+        self.ball.add_surface(self.t, self.centres)
         self.ball.advance(self.t)
         return self.ball.position
 
