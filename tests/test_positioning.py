@@ -192,3 +192,16 @@ def test_the_headless_bench_waves_and_its_stop_holds_the_skin_and_a_resting_ball
     for ball, centres in held[1:]:
         np.testing.assert_array_equal(centres, held[0][1])  # the skin stands still
         np.testing.assert_allclose(ball, held[0][0], rtol=0, atol=1e-9)  # and the ball on it, within a nanometre
+
+
+def test_launch_targets_put_the_sequencer_in_closed_loop_and_need_tracking(tmp_path):
+    from rads.stack import StackOptions, plan_stack
+
+    path = SCENES / "lattice_11x15_ball.yaml"
+    plan = plan_stack(SCENE, StackOptions(path, targets_mm=((245.0, 180.0), (275.0, 200.0)), work_dir=tmp_path))
+    sequencer = next(s for s in plan.specs if s.name == "rads_sequencer")
+    assert sequencer.parameters["closed_loop"] is True
+    assert sequencer.parameters["target_mm"] == [245.0, 180.0, 275.0, 200.0]
+    assert {"rads_camera", "rads_tracker"} <= {s.name for s in plan.specs}
+    with pytest.raises(ValueError, match="--target needs the sequencer and ball tracking"):
+        plan_stack(SCENE, StackOptions(path, targets_mm=((245.0, 180.0),), tracking=False))
