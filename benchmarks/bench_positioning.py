@@ -19,9 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import numpy as np  # noqa: E402
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # set before numpy loads
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table  # noqa: E402
