@@ -101,11 +101,15 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[1.0, 2.0, 3.0]))
         result = peer.call(set_parameters, SetParameters.Request(parameters=[odd])).results[0]
         assert not result.successful and "pairs" in result.reason
+        good = ParameterMsg(name="target_mm", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[260.0, 170.0]))
+        assert peer.call(set_parameters, SetParameters.Request(parameters=[good])).results[0].successful
     finally:
         peer.close()
     assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
     output = sequencer.output()
-    assert "closed loop: no regime map: every order at 0.5 Hz, 15 deg" in output
+    assert re.search(r"closed loop: regime map \S+/scenes/lattice_11x15_ball\.regimes\.csv \(16 settings\)", output)
     assert re.search(r"positioning: reached: ball \(200\.5, 150\.2\) mm, target \(200\.0, 150\.0\) mm, 0\.5 mm off",
                      output), output
     assert "positioning: lost" in output
+    assert "positioning: target (260.0, 170.0) mm" in output

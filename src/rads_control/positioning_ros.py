@@ -65,6 +65,8 @@ class PositioningLink:
             tolerance_m=tolerance_mm * 1e-3, release_m=max(1.5 * tolerance_mm, tolerance_mm + 2.0) * 1e-3))
         targets = node.declare_parameter("target_mm", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
             description="successive targets [x1, y1, x2, y2, ...] in mm (lattice frame)")).value
+        if targets is None:  # typed and empty, so that it can be set at run time like any other
+            node.set_parameters([Parameter("target_mm", Parameter.Type.DOUBLE_ARRAY, [])])
         self.queue = targets_from_mm(targets or [])
         self.status, self._held_since, self.reached = IDLE, math.nan, 0
         node.create_subscription(PointStamped, POSITION_TOPIC, self.on_fix, 10)
