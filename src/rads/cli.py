@@ -17,7 +17,7 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .foxglove_options import add_foxglove_options, foxglove_port
-from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, positive_float
+from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float
 from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate
@@ -154,7 +154,8 @@ def cmd_launch(args) -> int:
                                fidelity=args.fidelity, tracking=not args.no_camera, camera=args.camera,
                                calibration=Path(args.calibration) if args.calibration else None,
                                record_images=args.record_images, work_dir=Path(work_dir),
-                               foxglove_port=foxglove_port(args), **multihost_options(args))
+                               foxglove_port=foxglove_port(args), targets_mm=tuple(args.target or ()),
+                               **multihost_options(args))
         plan = plan_stack(scene, options)
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
@@ -304,6 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "synthetic camera from a rendered frame of the scene's markers at start")
     launch.add_argument("--record-images", action="store_true",
                         help="also record /camera/image_raw (0.9 MB a frame at 640x480)")
+    launch.add_argument("--target", action="append", type=point_mm, metavar="X_MM,Y_MM",
+                        help="closed loop: the sequencer rolls the ball to this lattice-frame point "
+                             "(repeatable: successive targets, each held 2 s)")
     add_foxglove_options(launch)
     add_multihost_options(launch)
     add_split_options(launch)
