@@ -1,6 +1,9 @@
 """The regime sweep: rate limits and shared surface periods, units of work, and the rads sweep command."""
 
+import contextlib
 import csv
+import io
+import json
 import dataclasses
 import math
 import pickle
@@ -14,7 +17,7 @@ from rads.sweep_commands import parse_orders, parse_values
 from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
 from rads_model.scene import load_scene
-from rads_model.sweep import SweepSettings, SweepUnit, phase_shift, plan, run_unit
+from rads_model.sweep import SweepError, SweepSettings, SweepUnit, phase_shift, plan, run_sweep, run_unit
 from rads_model.wave_surface import (PeriodSettings, WaveSurfaceError, is_rate_limited, servo_waveform,
                                      surface_period, wave_sequence)
 
@@ -102,17 +105,59 @@ def test_lists_and_ranges_on_the_command_line():
         parse_values("1:2:0", "--frequencies")
 
 
-def test_rads_sweep_writes_the_csv_and_the_heat_map(tmp_path, capsys):
-    out = tmp_path / "sweep"
-    status = main(["sweep", str(BENCH), "--orders", "012,021", "--frequencies", "0.5", "--amplitudes", "15",
-                   "--duration", "0.5", "--phases", "8", "--workers", "1", "--out", str(out)])
+#: A small grid for the command: two orders (two units), one setting each, half a second.
+SMALL = ["--orders", "012,021", "--frequencies", "0.5", "--amplitudes", "15", "--duration", "0.5", "--phases", "4"]
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path) as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    """The small grid through ``rads sweep`` on one local worker process: (status, out folder, stdout)."""
+    out = tmp_path_factory.mktemp("local") / "sweep"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        status = main(["sweep", str(BENCH), *SMALL, "--workers", "1", "--out", str(out)])
+    return status, out, printed.getvalue()
+
+
+def test_rads_sweep_writes_the_csv_and_the_heat_map(local_sweep, tmp_path, capsys):
+    status, out, printed = local_sweep
     assert status == 0
-    with open(out / "regimes.csv") as handle:
-        rows = list(csv.DictReader(handle))
+    rows = _rows(out / "regimes.csv")
     assert [(r["order"], r["frequency_hz"], r["amplitude_deg"]) for r in rows] == [("012", "0.5", "15"),
                                                                                    ("021", "0.5", "15")]
     assert all(r["regime"] in REGIMES for r in rows)
     assert (out / "regimes.png").stat().st_size > 1000
-    assert "amplitude 15 deg" in capsys.readouterr().out
+    assert "amplitude 15 deg" in printed
     assert main(["sweep", str(BENCH), "--orders", "013", "--out", str(tmp_path / "x")]) == 2
     assert "not an order" in capsys.readouterr().err
+
+
+def test_rads_sweep_on_a_dask_cluster_gives_the_local_results(local_sweep, tmp_path, capsys):
+    from distributed import LocalCluster
+
+    _, local_out, _ = local_sweep
+    out = tmp_path / "cluster"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        status = main(["sweep", str(BENCH), *SMALL, "--scheduler", cluster.scheduler_address, "--json",
+                       "--out", str(out)])
+        computed = cluster.scheduler.task_prefixes["run_unit"].all_durations["compute"]
+    assert status == 0
+    assert computed > 0  # the units ran on the cluster's worker
+    report = json.loads(capsys.readouterr().out)  # --json: one object on stdout, nothing else
+    assert report["csv"] == str((out / "regimes.csv").resolve())
+    local = _rows(local_out / "regimes.csv")
+    assert _rows(out / "regimes.csv") == local  # the same runs, wherever they ran
+    assert [(r["order"], r["regime"]) for r in report["results"]] == [(r["order"], r["regime"]) for r in local]
+    assert [r["where_y_mm"] for r in report["results"]] == pytest.approx([float(r["where_y_mm"]) for r in local],
+                                                                         abs=1e-3)
+
+
+def test_a_scheduler_out_of_reach_is_named(scene):
+    units = plan(scene, [(0, 1, 2)], [0.5], [15.0], SweepSettings(duration_s=0.5, period=QUICK))
+    with pytest.raises(SweepError, match="no Dask scheduler reachable at 'tcp://127.0.0.1:9'"):
+        run_sweep(units, scheduler="tcp://127.0.0.1:9", connect_timeout_s=1.0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -59,8 +60,8 @@ def _point_mm(spec: str) -> tuple[float, float]:
 
 def cmd_sweep(args) -> int:
     from rads_model.scene import load_scene
-    from rads_model.sweep import SweepSettings, plan, run_sweep
-    from rads_model.sweep_report import plot_map, text_map, write_csv
+    from rads_model.sweep import SweepError, SweepSettings, plan, run_sweep
+    from rads_model.sweep_report import plot_map, record, text_map, write_csv
     from rads_model.wave_surface import PeriodSettings
 
     scene = load_scene(args.scene)
@@ -85,24 +86,34 @@ def cmd_sweep(args) -> int:
     except ValueError as error:  # an amplitude the servos cannot make, a frequency out of range
         raise UsageError(str(error)) from None
     total = sum(u.count for u in units)
-    print(f"[sweep] {scene.name}: {len(orders)} orders x {len(frequencies)} frequencies x {len(amplitudes)} "
-          f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on "
-          f"{args.workers or 'all'} worker(s); {args.fidelity} surface, {args.phases} phases per period, "
-          f"RK4 {args.dt_ms:g} ms", file=sys.stderr, flush=True)
-
-    def progress(done: int, count: int, elapsed: float) -> None:
-        eta = elapsed / done * (count - done) if done else math.nan
-        print(f"\r[sweep] {done}/{count} settings, {elapsed:6.1f} s elapsed, about {eta:5.0f} s left ",
-              end="", file=sys.stderr, flush=True)
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local worker(s)"
+    if not args.json:
+        print(f"[sweep] {scene.name}: {len(orders)} orders x {len(frequencies)} frequencies x {len(amplitudes)} "
+              f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on {where}; "
+              f"{args.fidelity} surface, {args.phases} phases per period, RK4 {args.dt_ms:g} ms",
+              file=sys.stderr, flush=True)
+    from tqdm import tqdm
 
     began = time.monotonic()
-    results = run_sweep(units, args.workers, progress)
-    print(file=sys.stderr)
+    with tqdm(total=total, unit="setting", desc="[sweep]", file=sys.stderr, dynamic_ncols=True,
+              disable=args.json or not sys.stderr.isatty()) as bar:
+        def progress(done: int, count: int, elapsed: float) -> None:
+            bar.update(done - bar.n)
+
+        try:
+            results = run_sweep(units, args.workers, progress, scheduler=args.scheduler)
+        except SweepError as error:
+            raise UsageError(f"--scheduler: {error}") from None
+    wall = time.monotonic() - began
     out.mkdir(parents=True, exist_ok=True)
-    csv_path = write_csv(results, out / "regimes.csv")
-    png = plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {args.duration:g} s runs")
-    print(text_map(results))
-    print(f"\n{total} settings in {time.monotonic() - began:.1f} s\ncsv: {csv_path.resolve()}\npng: {png.resolve()}")
+    csv_path = write_csv(results, out / "regimes.csv").resolve()
+    png = plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {args.duration:g} s runs").resolve()
+    if args.json:
+        print(json.dumps({"scene": scene.name, "settings": total, "wall_s": round(wall, 3), "csv": str(csv_path),
+                          "png": str(png), "results": [record(r) for r in results]}))
+    else:
+        print(text_map(results))
+        print(f"\n{total} settings in {wall:.1f} s\ncsv: {csv_path}\npng: {png}")
     return 0
 
 
@@ -111,7 +122,7 @@ def register(commands) -> None:
     sweep = commands.add_parser(
         "sweep", help="the ball's regime map over row orders, frequencies and amplitudes",
         description="Run the headless ball simulation over a grid of travelling waves (row order, frequency, "
-                    "amplitude) in parallel, classify each run (follows the wave, back and forth, static at an "
+                    "amplitude) in parallel (local processes, or a Dask cluster), classify each run (follows the wave, back and forth, static at an "
                     "equilibrium, rolls back against the wave, leaves the surface) and write regimes.csv and a "
                     "heat map regimes.png.  Lists: a comma list or start:stop:step.")
     sweep.add_argument("scene", help="scene YAML file with a ball and a sequence section")
@@ -121,7 +132,13 @@ def register(commands) -> None:
     sweep.add_argument("--ball-start", metavar="X,Y", help="ball start in mm (default: the scene's)")
     sweep.add_argument("--duration", type=positive_float, default=10.0, help="seconds per run (default 10)")
     sweep.add_argument("--out", help="output folder (default runs/sweep_<time>)")
-    sweep.add_argument("--workers", type=int, help="processes (default: the local cores)")
+    sweep.add_argument("--workers", type=int, help="local processes (default: the local cores)")
+    sweep.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on the Dask distributed cluster at this scheduler address (tcp://host:port) "
+                            "instead of local processes; its workers need this package installed")
+    sweep.add_argument("--json", action="store_true",
+                       help="print one JSON object (the settings' rows, the file paths) instead of the text map; "
+                            "no progress bar")
     sweep.add_argument("--fidelity", choices=[f for f in FIDELITIES if f != "geometric"], default="net_coarse",
                        help="surface level (default net_coarse)")
     sweep.add_argument("--phases", type=int, default=32, help="surfaces per wave period (default 32)")

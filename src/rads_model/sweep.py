@@ -4,9 +4,10 @@ The work unit is a pure, picklable function of (scene, setting group): ``run_uni
 takes one row order's settings (amplitude, frequency), builds one period of surfaces per distinct
 servo motion (``wave_surface``: one per amplitude for every frequency the servos follow exactly,
 one per setting where their rate limit binds), stacks them, runs every setting's ball in one
-batched fixed-step integration on its own table, and classifies each run (``regimes``).  ``plan`` cuts a grid into units, ``run_sweep`` runs them on local
-processes (``concurrent.futures``); any other executor that maps ``run_unit`` over ``plan``'s units
-gives the same results.
+batched fixed-step integration on its own table, and classifies each run (``regimes``).
+``plan`` cuts a grid into units; ``run_sweep`` runs them on local processes (``concurrent.futures``)
+or, given a scheduler's address, on an existing Dask distributed cluster whose workers can import
+``rads_model``.  Both give the same results: a unit's run depends on nothing but the unit.
 """
 
 from __future__ import annotations
@@ -28,6 +29,10 @@ from .regimes import Thresholds, classify, wave_direction
 from .scene import Scene
 from .surface import SurfaceModel
 from .wave_surface import PeriodSettings, WaveSurfaceError, is_rate_limited, surface_period, wave_sequence
+
+
+class SweepError(RuntimeError):
+    """A sweep that could not run where it was sent (a cluster out of reach); the message says why."""
 
 
 @dataclass(frozen=True)
@@ -210,27 +215,53 @@ def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterab
 
 
 def run_sweep(units: list[SweepUnit], workers: int | None = None,
-              progress: Callable[[int, int, float], None] | None = None) -> list[SettingResult]:
-    """Run units on ``workers`` local processes (default: the cores); ``progress(done, total, elapsed_s)``
-    after each unit.  Results in the order of the units."""
-    workers = workers or os.cpu_count() or 1
+              progress: Callable[[int, int, float], None] | None = None, scheduler: str | None = None,
+              connect_timeout_s: float = 10.0) -> list[SettingResult]:
+    """Run units on ``workers`` local processes (default: the cores), or on the Dask distributed
+    cluster whose scheduler listens at ``scheduler`` (``tcp://host:port``; its workers decide how
+    many run at once); ``progress(done, total, elapsed_s)`` after each unit.  Results in the order
+    of the units."""
     total = sum(u.count for u in units)
     started = time.monotonic()
-    done, results = 0, [None] * len(units)
+    results: list = [None] * len(units)
+    done = 0
+    run = _on_cluster(units, scheduler, connect_timeout_s) if scheduler else _on_processes(units, workers)
+    for k, unit_results in run:
+        results[k] = unit_results
+        done += units[k].count
+        if progress is not None:
+            progress(done, total, time.monotonic() - started)
+    return [r for unit_results in results for r in unit_results]
+
+
+def _on_processes(units: list[SweepUnit], workers: int | None):
+    """(unit index, results) as local worker processes finish them."""
     previous = os.environ.get("OPENBLAS_NUM_THREADS")
     os.environ["OPENBLAS_NUM_THREADS"] = "1"  # one BLAS thread per worker: the workers fill the cores
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=get_context("spawn")) as pool:
             futures = {pool.submit(run_unit, unit): k for k, unit in enumerate(units)}
             for future in as_completed(futures):
-                k = futures[future]
-                results[k] = future.result()
-                done += units[k].count
-                if progress is not None:
-                    progress(done, total, time.monotonic() - started)
+                yield futures[future], future.result()
     finally:
         if previous is None:
             os.environ.pop("OPENBLAS_NUM_THREADS", None)
         else:
             os.environ["OPENBLAS_NUM_THREADS"] = previous
-    return [r for unit_results in results for r in unit_results]
+
+
+def _on_cluster(units: list[SweepUnit], scheduler: str, connect_timeout_s: float):
+    """(unit index, results) as the Dask cluster at ``scheduler`` finishes them."""
+    from distributed import Client
+    from distributed import as_completed as cluster_completed
+
+    try:
+        client = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise SweepError(f"no Dask scheduler reachable at {scheduler!r} within {connect_timeout_s:g} s: "
+                         f"{error}") from None
+    with client:
+        futures = client.map(run_unit, units, pure=False)
+        index = {future.key: k for k, future in enumerate(futures)}
+        for future in cluster_completed(futures, loop=client.loop):
+            yield index[future.key], future.result()

@@ -23,8 +23,17 @@ COLOURS = {"follows": "#2ca02c", "back_and_forth": "#1f77b4", "static": "#bbbbbb
            "leaves": "#ff7f0e"}
 
 
-def _mm(value: float) -> str:
-    return "" if math.isnan(value) else f"{value * 1e3:.2f}"
+def record(r: SettingResult) -> dict:
+    """One setting as a row of ``COLUMNS``: numbers (mm, s), None where there is none (not left)."""
+
+    def mm(value: float):
+        return None if math.isnan(value) else round(value * 1e3, 3)
+
+    return dict(zip(COLUMNS, (r.order_text, r.amplitude_deg, r.frequency_hz, r.regime, mm(r.mean_velocity[0]),
+                              mm(r.mean_velocity[1]), mm(r.displacement[0]), mm(r.displacement[1]),
+                              mm(r.along_wave), mm(r.amplitude), mm(r.where[0]), mm(r.where[1]),
+                              None if math.isnan(r.left_at) else round(r.left_at, 3), int(r.rate_limited),
+                              r.infeasible_steps, r.flights, r.net_periods, round(r.closure_mm, 4))))
 
 
 def write_csv(results: Sequence[SettingResult], path: Path) -> Path:
@@ -32,12 +41,8 @@ def write_csv(results: Sequence[SettingResult], path: Path) -> Path:
         writer = csv.writer(handle)
         writer.writerow(COLUMNS)
         for r in results:
-            writer.writerow([r.order_text, f"{r.amplitude_deg:g}", f"{r.frequency_hz:g}", r.regime,
-                             _mm(r.mean_velocity[0]), _mm(r.mean_velocity[1]), _mm(r.displacement[0]),
-                             _mm(r.displacement[1]), _mm(r.along_wave), _mm(r.amplitude), _mm(r.where[0]),
-                             _mm(r.where[1]), "" if math.isnan(r.left_at) else f"{r.left_at:.3f}",
-                             int(r.rate_limited), r.infeasible_steps, r.flights, r.net_periods,
-                             f"{r.closure_mm:.4f}"])
+            writer.writerow(["" if v is None else f"{v:g}" if isinstance(v, float) else v
+                             for v in record(r).values()])
     return path
 
 
