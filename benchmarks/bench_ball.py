@@ -1,21 +1,26 @@
 #!/usr/bin/env python3
 """Speed and accuracy of the ball on the 11x15 bench, and what modelling only what a scene needs saves.
 
-Run: ``.venv/bin/python benchmarks/bench_ball.py`` (one BLAS thread, as the sweep's workers run).
+Run: ``.venv/bin/python benchmarks/bench_ball.py [--cache DIR]`` (one BLAS thread, as the sweep's
+workers run).  ``--cache`` keeps the reference trajectories there (``reference.npz``) for later runs.
 
 Accuracy: four settings of the bench (order, amplitude, frequency), 10 s each, the ball from the
 scene's start at rest.  Reference: the tight net (``net``), 64 phases per period, a 2.5 mm
-centre-surface grid, RK4 at 0.5 ms (checked against RK4 at 0.25 ms).  Each
-row changes the settings named in it; error = largest distance from the reference trajectory over
-the first 2 s and over the whole 10 s (the runs are sensitive: a ball that leaves a dip a moment
-earlier ends elsewhere), "regimes": runs classified as the reference's.  CPU per simulated second
-is the ball integration of one ball alone (process time); the batch row divides a batch of 150.
+centre-surface grid, RK4 at 0.5 ms (checked against RK4 at 0.25 ms).  Each row changes the settings
+named in it; error = largest distance from the reference trajectory over the first 2 s and over the
+whole 10 s (the runs are sensitive: a ball that leaves a dip a moment earlier ends elsewhere),
+"regimes": runs classified as the reference's.  "surfaces" is the surface update rate: phases per
+period x the wave's frequency (32 phases: 6.4 Hz at 0.2 Hz, 96 Hz at 3 Hz); the predictor row
+streams surfaces at the model node's 10 Hz (``surface_rate_hz``) whatever the frequency.  CPU per
+simulated second: RK4 rows integrate the four settings as one batch (as a sweep does) and divide
+by the balls; event-driven rows integrate one ball at a time (as the predictor does).
 
 Savings: no ball in a scene, a static scene, one period of surfaces for many frequencies, one servo.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import os
@@ -45,83 +50,131 @@ ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "scenes" / "lattice_11x15_ball.yaml"
 CASES = (((0, 1, 2), 15.0, 0.2), ((0, 1, 2), 15.0, 1.0), ((0, 1, 2), 15.0, 3.0), ((0, 2, 1), 10.0, 0.5))
 DURATION = 10.0
+RECORD = np.arange(0.0, DURATION + 1e-9, 0.02)
 REFERENCE = PeriodSettings(phases=64, fidelity="net", spacing_m=0.0025)
 SWEEP = SweepSettings()
+#: The model node's surface rate (Hz): the predictor gets surfaces this often, whatever the wave.
+PREDICTOR_SURFACE_HZ = 10.0
 
 
-def tables(scene, period: PeriodSettings):
-    """One period of surfaces per case, stacked; (surface, periods, build seconds per period)."""
+def streamed(period: PeriodSettings, frequency_hz: float) -> PeriodSettings:
+    """The phases per period a surface stream at ``PREDICTOR_SURFACE_HZ`` gives (at least 4)."""
+    return dataclasses.replace(period, phases=max(4, round(PREDICTOR_SURFACE_HZ / frequency_hz)))
+
+
+def tables(scene, period: PeriodSettings, per_case=None):
+    """One period of surfaces per case: (surfaces, periods, CPU seconds per period built); the
+    surfaces stacked into one when every case has the same phases.  ``per_case(period, f)`` gives a
+    case its own settings."""
     periods, grid, started = [], None, time.process_time()
     for order, amplitude, f in CASES:
-        built = surface_period(scene, wave_sequence(scene, order, amplitude, f), period, grid=grid)
+        settings = per_case(period, f) if per_case else period
+        built = surface_period(scene, wave_sequence(scene, order, amplitude, f), settings, grid=grid)
         grid = built.surface.grid
         periods.append(built)
-    return stack([p.surface for p in periods]), periods, (time.process_time() - started) / len(CASES)
+    surfaces = [p.surface for p in periods]
+    same = all(np.array_equal(s.knots, surfaces[0].knots) for s in surfaces)
+    return (stack(surfaces) if same else surfaces), periods, (time.process_time() - started) / len(CASES)
 
 
-def run(scene, surface, periods, integrator: str, step: float):
-    """Every case on its table: trajectories (n, B, 2), regimes, CPU per simulated second of one ball."""
+def _regime(scene, order, period, t, xy, events) -> str:
+    left = [e[1] for e in events if e[3] >= LEFT]
+    direction = direction_of(scene, order, period.centres_m.mean(axis=0))
+    return classify(t, xy, direction, left[0] if left else math.nan).regime
+
+
+def run(scene, surfaces, periods, integrator: str, step: float):
+    """Every case: trajectories (n, cases, 2) at RECORD, regimes, CPU per simulated second of one ball.
+    RK4: the cases as one batch on the stacked tables; events: one ball at a time."""
     ball = BallParameters.from_scene(scene.ball)
     start_xy = np.array(scene.ball.initial_xy_mm) * 1e-3
     rates = np.array([f for _, _, f in CASES])
-    record = np.arange(0.0, DURATION + 1e-9, 0.02)
-    xy, regimes, cpu = [], [], 0.0
-    for i, (order, _, f) in enumerate(CASES):
-        wave = Wave(rates[i:i + 1], np.zeros(1), np.array([i]))
-        state = start_at_rest(ball, surface, [start_xy], 0.0, wave)
+    count = len(CASES)
+    if integrator == "rk4":
+        if isinstance(surfaces, list):
+            raise ValueError("RK4 rows run the cases as one batch: they need one phase count for all")
+        wave = Wave(rates, np.zeros(count), np.arange(count))
+        state = start_at_rest(ball, surfaces, np.tile(start_xy, (count, 1)), 0.0, wave)
         began = time.process_time()
-        if integrator == "rk4":
-            trajectory = simulate_fixed(ball, surface, state, DURATION, step, wave, record_dt=0.02)
-        else:
+        trajectory = simulate_fixed(ball, surfaces, state, DURATION, step, wave, record_dt=0.02)
+        cpu = time.process_time() - began
+        runs = [(trajectory.t, trajectory.xy[:, i], [e for e in trajectory.events if e[0] == i]) for i in range(count)]
+    else:
+        runs, cpu = [], 0.0
+        for i in range(count):
+            surface = surfaces[i] if isinstance(surfaces, list) else surfaces
+            wave = Wave(rates[i:i + 1], np.zeros(1), np.array([0 if isinstance(surfaces, list) else i]))
+            state = start_at_rest(ball, surface, [start_xy], 0.0, wave)
+            began = time.process_time()
             trajectory = simulate_events(ball, surface, state, DURATION, wave, rtol=step, atol=step * 1e-3,
                                          record_dt=0.02)
-        cpu += time.process_time() - began
-        positions = np.array([np.interp(record, trajectory.t, trajectory.xy[:, 0, k]) for k in range(2)]).T
-        left = [e[1] for e in trajectory.events if e[3] >= LEFT]
-        direction = direction_of(scene, order, periods[i].centres_m.mean(axis=0))
-        regimes.append(classify(trajectory.t, trajectory.xy[:, 0], direction, left[0] if left else math.nan).regime)
-        xy.append(positions)
-    return np.stack(xy, axis=1), regimes, cpu / (len(CASES) * DURATION)
+            cpu += time.process_time() - began
+            runs.append((trajectory.t, trajectory.xy[:, 0], trajectory.events))
+    xy = [np.array([np.interp(RECORD, t, path[:, k]) for k in range(2)]).T for t, path, _ in runs]
+    regimes = [_regime(scene, CASES[i][0], periods[i], *runs[i]) for i in range(count)]
+    return np.stack(xy, axis=1), regimes, cpu / (count * DURATION)
 
 
-def accuracy(scene) -> None:
-    reference_surface, reference_periods, reference_build = tables(scene, REFERENCE)
-    reference, reference_regimes, reference_cpu = run(scene, reference_surface, reference_periods, "rk4", 0.0005)
+def reference_run(scene, cache: Path | None):
+    """The reference trajectories and regimes (from ``cache`` when it holds them), and their figures."""
+    path = cache / "reference.npz" if cache else None
+    if path and path.exists():
+        saved = np.load(path, allow_pickle=False)
+        return saved["xy"], [str(r) for r in saved["regimes"]], float(saved["cpu"]), float(saved["build"])
+    surfaces, periods, build = tables(scene, REFERENCE)
+    xy, regimes, cpu = run(scene, surfaces, periods, "rk4", 0.0005)
+    if path:
+        cache.mkdir(parents=True, exist_ok=True)
+        np.savez(path, xy=xy, regimes=np.array(regimes), cpu=cpu, build=build)
+    return xy, regimes, cpu, build
+
+
+def _updates(period: PeriodSettings, per_case) -> str:
+    rates = [(per_case(period, f) if per_case else period).phases * f for _, _, f in CASES]
+    return "10 Hz" if per_case else f"{min(rates):g}-{max(rates):g} Hz"
+
+
+def accuracy(scene, cache: Path | None) -> None:
+    reference, reference_regimes, reference_cpu, reference_build = reference_run(scene, cache)
     print("reference regimes:", ", ".join(f"{''.join(map(str, o))} {a:g} deg {f:g} Hz: {r}"
                                           for (o, a, f), r in zip(CASES, reference_regimes)), file=sys.stderr)
-    built = {REFERENCE: (reference_surface, reference_periods, reference_build)}
-    rows = []
-    variants = [
-        ("reference check", REFERENCE, "rk4", 0.00025),
-        ("sweep setting", SWEEP.period, "rk4", SWEEP.dt_s),
-        ("surface net_coarse", dataclasses.replace(REFERENCE, fidelity="net_coarse"), "rk4", 0.0005),
-        ("32 phases", dataclasses.replace(REFERENCE, phases=32), "rk4", 0.0005),
-        ("16 phases", dataclasses.replace(REFERENCE, phases=16), "rk4", 0.0005),
-        ("grid 5 mm", dataclasses.replace(REFERENCE, spacing_m=0.005), "rk4", 0.0005),
-        ("grid 10 mm", dataclasses.replace(REFERENCE, spacing_m=0.010), "rk4", 0.0005),
-        ("RK4 1 ms", REFERENCE, "rk4", 0.001),
-        ("RK4 2 ms", REFERENCE, "rk4", 0.002),
-        ("RK4 5 ms", REFERENCE, "rk4", 0.005),
-        ("events rtol 1e-6", REFERENCE, "events", 1e-6),
+    coarse = SWEEP.period
+    variants = [  # label, period settings, per-case settings, integrator, step or rtol
+        ("reference check", REFERENCE, None, "rk4", 0.00025),
+        ("sweep setting", coarse, None, "rk4", SWEEP.dt_s),
+        ("sweep, 16 phases", dataclasses.replace(coarse, phases=16), None, "rk4", SWEEP.dt_s),
+        ("predictor setting", coarse, streamed, "events", 1e-6),
+        ("surface net_coarse", dataclasses.replace(REFERENCE, fidelity="net_coarse"), None, "rk4", 0.0005),
+        ("32 phases", dataclasses.replace(REFERENCE, phases=32), None, "rk4", 0.0005),
+        ("16 phases", dataclasses.replace(REFERENCE, phases=16), None, "rk4", 0.0005),
+        ("grid 5 mm", dataclasses.replace(REFERENCE, spacing_m=0.005), None, "rk4", 0.0005),
+        ("grid 10 mm", dataclasses.replace(REFERENCE, spacing_m=0.010), None, "rk4", 0.0005),
+        ("RK4 1 ms", REFERENCE, None, "rk4", 0.001),
+        ("RK4 2 ms", REFERENCE, None, "rk4", 0.002),
+        ("RK4 5 ms", REFERENCE, None, "rk4", 0.005),
+        ("events rtol 1e-6", REFERENCE, None, "events", 1e-6),
     ]
-    for label, period, integrator, step in variants:
-        if period not in built:
-            built[period] = tables(scene, period)
-        surface, periods, build = built[period]
-        xy, regimes, cpu = run(scene, surface, periods, integrator, step)
+    built = {}
+    rows = [["reference", REFERENCE.fidelity, _updates(REFERENCE, None), f"{REFERENCE.spacing_m * 1e3:g} mm",
+             "RK4 0.5 ms", "-", "-",
+             f"{len(CASES)}/{len(CASES)}", f"{reference_cpu * 1e3:.0f} ms", f"{reference_build:.1f} s"]]
+    for label, period, per_case, integrator, step in variants:
+        key = (period, per_case)
+        if key not in built:
+            built[key] = tables(scene, period, per_case)
+        surfaces, periods, build = built[key]
+        xy, regimes, cpu = run(scene, surfaces, periods, integrator, step)
         error = np.hypot(*(xy - reference).transpose(2, 0, 1))  # (n, cases), m
         early = error[:101].max() * 1e3
         late = error.max(axis=0) * 1e3
         same = sum(a == b for a, b in zip(regimes, reference_regimes))
         method = f"RK4 {step * 1e3:g} ms" if integrator == "rk4" else f"DOP853 rtol {step:g}"
-        rows.append([label, period.fidelity, str(period.phases), f"{period.spacing_m * 1e3:g} mm", method,
+        rows.append([label, period.fidelity, _updates(period, per_case), f"{period.spacing_m * 1e3:g} mm", method,
                      f"{early:.3f} mm", f"{np.median(late):.1f} / {late.max():.1f} mm", f"{same}/{len(CASES)}",
-                     f"{cpu * 1e3:.0f} ms", f"{build:.1f} s"])
+                     f"{cpu * 1e3:.1f} ms", f"{build:.1f} s"])
         print(f"  {label} done", file=sys.stderr, flush=True)
-    rows.insert(0, ["reference", REFERENCE.fidelity, str(REFERENCE.phases), "2.5 mm", "RK4 0.5 ms", "-", "-",
-                    f"{len(CASES)}/{len(CASES)}", f"{reference_cpu * 1e3:.0f} ms", f"{reference_build:.1f} s"])
     print(f"\nBall trajectories on the 11x15 bench, {len(CASES)} settings x {DURATION:g} s, against the reference")
-    print_table(["setting", "surface", "phases", "grid", "integrator", "error 0-2 s (max)",
+    print_table(["setting", "surface", "surfaces", "grid", "integrator", "error 0-2 s (max)",
                  "error 0-10 s (median / max)", "regimes", "CPU per simulated s", "surface build per period"], rows)
 
 
@@ -207,10 +260,13 @@ def savings(scene) -> None:
 
 
 def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cache", type=Path, help="folder to keep the reference trajectories in (reference.npz)")
+    args = parser.parse_args()
     scene = load_scene(BENCH)
     savings(scene)
     batch_speed(scene)
-    accuracy(scene)
+    accuracy(scene, args.cache)
     return 0
 
 

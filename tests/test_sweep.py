@@ -2,22 +2,28 @@
 
 import contextlib
 import csv
+import dataclasses
+import fcntl
 import io
 import json
-import dataclasses
 import math
+import os
 import pickle
+import select
+import struct
+import termios
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rads.cli import main
-from rads.sweep_commands import parse_orders, parse_values
+from rads.sweep_commands import parse_orders, parse_values, progress_bar
 from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
 from rads_model.scene import load_scene
-from rads_model.sweep import SweepError, SweepSettings, SweepUnit, phase_shift, plan, run_sweep, run_unit
+from rads_model.sweep_report import frequency_bands, summary
+from rads_model.sweep import SettingResult, SweepError, SweepSettings, SweepUnit, phase_shift, plan, run_sweep, run_unit
 from rads_model.wave_surface import (PeriodSettings, WaveSurfaceError, is_rate_limited, servo_waveform,
                                      surface_period, wave_sequence)
 
@@ -93,6 +99,45 @@ def test_a_unit_runs_every_setting_and_classifies_each(scene):
     assert [(r.frequency_hz, r.regime, r.where) for r in back] == [(r.frequency_hz, r.regime, r.where) for r in results]
 
 
+def _result(order, amplitude, f, regime, where=(0.0, 0.0)):
+    nan = math.nan
+    return SettingResult(order, amplitude, f, regime, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, where, nan, False, 0, 0, 1,
+                         0.0)
+
+
+def test_the_summary_names_each_orders_frequency_bands_per_regime():
+    grid = [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert frequency_bands([0.1, 0.2, 0.4], grid) == "0.1-0.2, 0.4"
+    assert frequency_bands([0.5, 0.3], grid) == "0.3, 0.5"  # not neighbours on the grid
+    results = [_result((0, 1, 2), 15.0, f, "static" if f < 0.3 else "follows", (0.26 + f / 10, 0.19))
+               for f in grid] + [_result((0, 2, 1), 15.0, f, "rolls_back") for f in grid]
+    table = summary(results).splitlines()
+    assert table[0].startswith("Amplitude 15 deg")
+    row_012 = next(line for line in table if line.startswith("| 012 |")).split(" | ")
+    assert row_012[1] == "0.3-0.5"  # follows
+    assert row_012[3] == "0.1-0.2 (at 270..280, 190..190)"  # static, where it rests
+    row_021 = next(line for line in table if line.startswith("| 021 |")).split(" | ")
+    assert row_021[4] == "0.1-0.5" and row_021[1] == "-"
+
+
+def test_the_progress_bar_shows_on_a_terminal_only(tmp_path):
+    main_fd, terminal_fd = os.openpty()
+    fcntl.ioctl(terminal_fd, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a 100-column terminal
+    with os.fdopen(terminal_fd, "w") as terminal, open(tmp_path / "log", "w") as log:
+        with progress_bar(3, terminal, quiet=False) as bar:
+            bar.update(3)
+        assert progress_bar(3, terminal, quiet=True).disable  # --json
+        with progress_bar(3, log, quiet=False) as bar:  # not a terminal
+            assert bar.disable
+            bar.update(3)
+        shown = b""
+        while select.select([main_fd], [], [], 0.2)[0]:
+            shown += os.read(main_fd, 4096)
+    os.close(main_fd)
+    assert "3/3" in shown.decode() and "[sweep]" in shown.decode()
+    assert (tmp_path / "log").read_text() == ""
+
+
 def test_lists_and_ranges_on_the_command_line():
     assert parse_values("0.1:0.5:0.1", "f") == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])
     assert parse_values("10,15,20", "a") == [10.0, 15.0, 20.0]
@@ -132,6 +177,7 @@ def test_rads_sweep_writes_the_csv_and_the_heat_map(local_sweep, tmp_path, capsy
                                                                                    ("021", "0.5", "15")]
     assert all(r["regime"] in REGIMES for r in rows)
     assert (out / "regimes.png").stat().st_size > 1000
+    assert "| 021 |" in (out / "summary.md").read_text()
     assert "amplitude 15 deg" in printed
     assert main(["sweep", str(BENCH), "--orders", "013", "--out", str(tmp_path / "x")]) == 2
     assert "not an order" in capsys.readouterr().err

@@ -58,10 +58,18 @@ def _point_mm(spec: str) -> tuple[float, float]:
     return x, y
 
 
+def progress_bar(total: int, stream, quiet: bool):
+    """A tqdm bar over ``total`` settings on ``stream``; silent when ``quiet`` or ``stream`` is no terminal."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="setting", desc="[sweep]", file=stream, dynamic_ncols=True,
+                disable=quiet or not stream.isatty())
+
+
 def cmd_sweep(args) -> int:
     from rads_model.scene import load_scene
     from rads_model.sweep import SweepError, SweepSettings, plan, run_sweep
-    from rads_model.sweep_report import plot_map, record, text_map, write_csv
+    from rads_model.sweep_report import plot_map, record, summary, text_map, write_csv
     from rads_model.wave_surface import PeriodSettings
 
     scene = load_scene(args.scene)
@@ -92,11 +100,8 @@ def cmd_sweep(args) -> int:
               f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on {where}; "
               f"{args.fidelity} surface, {args.phases} phases per period, RK4 {args.dt_ms:g} ms",
               file=sys.stderr, flush=True)
-    from tqdm import tqdm
-
     began = time.monotonic()
-    with tqdm(total=total, unit="setting", desc="[sweep]", file=sys.stderr, dynamic_ncols=True,
-              disable=args.json or not sys.stderr.isatty()) as bar:
+    with progress_bar(total, sys.stderr, quiet=args.json) as bar:
         def progress(done: int, count: int, elapsed: float) -> None:
             bar.update(done - bar.n)
 
@@ -108,6 +113,7 @@ def cmd_sweep(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     csv_path = write_csv(results, out / "regimes.csv").resolve()
     png = plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {args.duration:g} s runs").resolve()
+    (out / "summary.md").write_text(summary(results))
     if args.json:
         print(json.dumps({"scene": scene.name, "settings": total, "wall_s": round(wall, 3), "csv": str(csv_path),
                           "png": str(png), "results": [record(r) for r in results]}))
@@ -122,9 +128,11 @@ def register(commands) -> None:
     sweep = commands.add_parser(
         "sweep", help="the ball's regime map over row orders, frequencies and amplitudes",
         description="Run the headless ball simulation over a grid of travelling waves (row order, frequency, "
-                    "amplitude) in parallel (local processes, or a Dask cluster), classify each run (follows the wave, back and forth, static at an "
-                    "equilibrium, rolls back against the wave, leaves the surface) and write regimes.csv and a "
-                    "heat map regimes.png.  Lists: a comma list or start:stop:step.")
+                    "amplitude) in parallel (local processes, or a Dask cluster), classify each run (follows the "
+                    "wave, back and forth, static at an equilibrium, rolls back against the wave, leaves the "
+                    "surface) and write regimes.csv, a heat map regimes.png and summary.md (each order's "
+                    "frequency bands per regime).  Lists: a comma list or start:stop:step.  A progress bar shows "
+                    "on a terminal (not with --json).")
     sweep.add_argument("scene", help="scene YAML file with a ball and a sequence section")
     sweep.add_argument("--orders", default=DEFAULT_ORDERS, help=f"row firing orders (default {DEFAULT_ORDERS})")
     sweep.add_argument("--frequencies", default="0.1:5:0.1", help="wave frequencies in Hz (default 0.1:5:0.1)")

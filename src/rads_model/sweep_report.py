@@ -1,5 +1,6 @@
-"""What a regime sweep writes: a CSV row per setting and a heat map (order x frequency, a panel per
-amplitude), plus a text map for the terminal."""
+"""What a regime sweep writes: a CSV row per setting, a heat map (order x frequency, a panel per
+amplitude), a markdown summary (each order's frequency bands per regime), and a text map for the
+terminal."""
 
 from __future__ import annotations
 
@@ -66,6 +67,43 @@ def text_map(results: Sequence[SettingResult]) -> str:
             lines.append(f"  {order:>6s}  {row}")
         counts = Counter(r.regime for r in results if r.amplitude_deg == amplitude)
         lines.append("          " + ", ".join(f"{REGIME_LABELS[k]} {counts[k]}" for k in REGIMES if counts[k]))
+    return "\n".join(lines)
+
+
+def frequency_bands(frequencies: Sequence[float], grid: Sequence[float]) -> str:
+    """Frequencies as runs of neighbours on the sweep's frequency grid: '0.1-0.4, 1.2, 2-2.3' (Hz)."""
+    position = {f: k for k, f in enumerate(sorted(grid))}
+    runs: list[list[float]] = []
+    for f in sorted(frequencies):
+        if runs and position[f] == position[runs[-1][-1]] + 1:
+            runs[-1].append(f)
+        else:
+            runs.append([f])
+    return ", ".join(f"{r[0]:g}" if len(r) == 1 else f"{r[0]:g}-{r[-1]:g}" for r in runs)
+
+
+def summary(results: Sequence[SettingResult]) -> str:
+    """Markdown: per amplitude, a row per order with its frequency bands (Hz) in each regime, and
+    where the static balls rest (the mean and range of their equilibria, mm)."""
+    orders, frequencies, amplitudes = _grid(results)
+    lines = []
+    for amplitude in amplitudes:
+        lines += [f"Amplitude {amplitude:g} deg (frequencies in Hz; static: where the ball rests, x, y in mm)", "",
+                  "| order | " + " | ".join(REGIME_LABELS[k] for k in REGIMES) + " |",
+                  "|---|" + "---|" * len(REGIMES)]
+        for order in orders:
+            here = [r for r in results if r.amplitude_deg == amplitude and r.order_text == order]
+            cells = []
+            for regime in REGIMES:
+                chosen = [r for r in here if r.regime == regime]
+                cell = frequency_bands([r.frequency_hz for r in chosen], frequencies) if chosen else "-"
+                if regime == "static" and chosen:
+                    where = np.array([r.where for r in chosen]) * 1e3
+                    low, high = where.min(axis=0), where.max(axis=0)
+                    cell += f" (at {low[0]:.0f}..{high[0]:.0f}, {low[1]:.0f}..{high[1]:.0f})"
+                cells.append(cell)
+            lines.append(f"| {order} | " + " | ".join(cells) + " |")
+        lines.append("")
     return "\n".join(lines)
 
 
