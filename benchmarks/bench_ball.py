@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Speed and accuracy of the ball on the 11x15 bench, and what modelling only what a scene needs saves.
 
-Run: ``.venv/bin/python benchmarks/bench_ball.py [--cache DIR]`` (one BLAS thread, as the sweep's
-workers run).  ``--cache`` keeps the reference trajectories there (``reference.npz``) for later runs.
+Run: ``.venv/bin/python benchmarks/bench_ball.py [--cache DIR] [--parts savings,speed,accuracy]``
+(one BLAS thread, as the sweep's workers run).  ``--cache`` keeps the reference trajectories there
+(``reference.npz``) for later runs.
 
 Accuracy: four settings of the bench (order, amplitude, frequency), 10 s each, the ball from the
 scene's start at rest.  Reference: the tight net (``net``), 64 phases per period, a 2.5 mm
@@ -139,20 +140,20 @@ def accuracy(scene, cache: Path | None) -> None:
     print("reference regimes:", ", ".join(f"{''.join(map(str, o))} {a:g} deg {f:g} Hz: {r}"
                                           for (o, a, f), r in zip(CASES, reference_regimes)), file=sys.stderr)
     coarse = SWEEP.period
-    variants = [  # label, period settings, per-case settings, integrator, step or rtol
-        ("reference check", REFERENCE, None, "rk4", 0.00025),
+    variants = [  # label, period settings, per-case settings, integrator, step or rtol (the settings in use first)
         ("sweep setting", coarse, None, "rk4", SWEEP.dt_s),
-        ("sweep, 16 phases", dataclasses.replace(coarse, phases=16), None, "rk4", SWEEP.dt_s),
         ("predictor setting", coarse, streamed, "events", 1e-6),
+        ("sweep, 16 phases", dataclasses.replace(coarse, phases=16), None, "rk4", SWEEP.dt_s),
+        ("RK4 1 ms", REFERENCE, None, "rk4", 0.001),
+        ("RK4 2 ms", REFERENCE, None, "rk4", 0.002),
+        ("RK4 5 ms", REFERENCE, None, "rk4", 0.005),
+        ("events rtol 1e-6", REFERENCE, None, "events", 1e-6),
         ("surface net_coarse", dataclasses.replace(REFERENCE, fidelity="net_coarse"), None, "rk4", 0.0005),
         ("32 phases", dataclasses.replace(REFERENCE, phases=32), None, "rk4", 0.0005),
         ("16 phases", dataclasses.replace(REFERENCE, phases=16), None, "rk4", 0.0005),
         ("grid 5 mm", dataclasses.replace(REFERENCE, spacing_m=0.005), None, "rk4", 0.0005),
         ("grid 10 mm", dataclasses.replace(REFERENCE, spacing_m=0.010), None, "rk4", 0.0005),
-        ("RK4 1 ms", REFERENCE, None, "rk4", 0.001),
-        ("RK4 2 ms", REFERENCE, None, "rk4", 0.002),
-        ("RK4 5 ms", REFERENCE, None, "rk4", 0.005),
-        ("events rtol 1e-6", REFERENCE, None, "events", 1e-6),
+        ("reference check", REFERENCE, None, "rk4", 0.00025),
     ]
     built = {}
     rows = [["reference", REFERENCE.fidelity, _updates(REFERENCE, None), f"{REFERENCE.spacing_m * 1e3:g} mm",
@@ -172,7 +173,7 @@ def accuracy(scene, cache: Path | None) -> None:
         rows.append([label, period.fidelity, _updates(period, per_case), f"{period.spacing_m * 1e3:g} mm", method,
                      f"{early:.3f} mm", f"{np.median(late):.1f} / {late.max():.1f} mm", f"{same}/{len(CASES)}",
                      f"{cpu * 1e3:.1f} ms", f"{build:.1f} s"])
-        print(f"  {label} done", file=sys.stderr, flush=True)
+        print("  " + " | ".join(rows[-1]), file=sys.stderr, flush=True)  # each row as it is measured
     print(f"\nBall trajectories on the 11x15 bench, {len(CASES)} settings x {DURATION:g} s, against the reference")
     print_table(["setting", "surface", "surfaces", "grid", "integrator", "error 0-2 s (max)",
                  "error 0-10 s (median / max)", "regimes", "CPU per simulated s", "surface build per period"], rows)
@@ -262,11 +263,20 @@ def savings(scene) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cache", type=Path, help="folder to keep the reference trajectories in (reference.npz)")
+    parser.add_argument("--parts", default="savings,speed,accuracy",
+                        help="which tables, comma separated (default savings,speed,accuracy)")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
+    unknown = parts - {"savings", "speed", "accuracy"}
+    if unknown:
+        parser.error(f"--parts: unknown {', '.join(sorted(unknown))}")
     scene = load_scene(BENCH)
-    savings(scene)
-    batch_speed(scene)
-    accuracy(scene, args.cache)
+    if "savings" in parts:
+        savings(scene)
+    if "speed" in parts:
+        batch_speed(scene)
+    if "accuracy" in parts:
+        accuracy(scene, args.cache)
     return 0
 
 

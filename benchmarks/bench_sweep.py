@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from collections import Counter
@@ -42,14 +43,17 @@ def main() -> int:
     settings = SweepSettings()
     units = plan(scene, ORDERS, FREQUENCIES, AMPLITUDES, settings)
     total = sum(u.count for u in units)
+    load_before = os.getloadavg()
     began = time.perf_counter()
-    cpu_before = time.process_time()
 
     def progress(done, count, elapsed):
         print(f"\r{done}/{count} settings, {elapsed:.0f} s", end="", file=sys.stderr, flush=True)
 
     results = run_sweep(units, args.workers, progress)
     wall = time.perf_counter() - began
+    load_after = os.getloadavg()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)  # the worker processes, reaped with their pool
+    cpu = children.ru_utime + children.ru_stime
     print(file=sys.stderr)
     limited = sum(r.rate_limited for r in results)
     counts = Counter(r.regime for r in results)
@@ -61,6 +65,10 @@ def main() -> int:
             ["rate-limited settings (own period of surfaces)", f"{limited} of {total}"],
             ["workers", str(args.workers)],
             ["wall time", f"{wall:.1f} s (target <= {TARGET_S:.0f} s: {'met' if wall <= TARGET_S else 'not met'})"],
+            ["CPU of the workers", f"{cpu:.0f} s ({cpu / (os.cpu_count() or 1):.0f} s on {os.cpu_count()} idle "
+                                   f"cores)"],
+            ["load average (1, 5, 15 min) before / after", " / ".join(", ".join(f"{v:.2f}" for v in load)
+                                                                      for load in (load_before, load_after))],
             ["simulated ball-seconds per wall second", f"{total * settings.duration_s / wall:.0f}"],
             ["regimes", ", ".join(f"{REGIME_LABELS[k]} {counts[k]}" for k in REGIMES)]]
     print_table(["figure", "measured"], rows)
@@ -72,7 +80,6 @@ def main() -> int:
         write_csv(results, out / "regimes.csv")
         plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {settings.duration_s:g} s runs")
         print(f"\nwrote {out / 'regimes.csv'} and {out / 'regimes.png'}")
-    del cpu_before
     return 0
 
 

@@ -84,7 +84,7 @@ def frequency_bands(frequencies: Sequence[float], grid: Sequence[float]) -> str:
 
 def summary(results: Sequence[SettingResult]) -> str:
     """Markdown: per amplitude, a row per order with its frequency bands (Hz) in each regime, and
-    where the static balls rest (the mean and range of their equilibria, mm)."""
+    where the static balls rest (the range of their equilibria, mm)."""
     orders, frequencies, amplitudes = _grid(results)
     lines = []
     for amplitude in amplitudes:
