@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Speed and accuracy of the ball on the 11x15 bench, and what modelling only what a scene needs saves.
 
-Run: ``.venv/bin/python benchmarks/bench_ball.py [--cache DIR] [--parts savings,speed,accuracy]``
-(one BLAS thread, as the sweep's workers run).  ``--cache`` keeps the reference trajectories there
+Run: ``.venv/bin/python benchmarks/bench_ball.py [--cache DIR] [--parts savings,speed,accuracy]
+[--rows LABEL,...]`` (one BLAS thread, as the sweep's workers run).  ``--cache`` keeps the reference trajectories there
 (``reference.npz``) for later runs.
 
 Accuracy: four settings of the bench (order, amplitude, frequency), 10 s each, the ball from the
@@ -135,7 +135,7 @@ def _updates(period: PeriodSettings, per_case) -> str:
     return "10 Hz" if per_case else f"{min(rates):g}-{max(rates):g} Hz"
 
 
-def accuracy(scene, cache: Path | None) -> None:
+def accuracy(scene, cache: Path | None, only: set[str] | None = None) -> None:
     reference, reference_regimes, reference_cpu, reference_build = reference_run(scene, cache)
     print("reference regimes:", ", ".join(f"{''.join(map(str, o))} {a:g} deg {f:g} Hz: {r}"
                                           for (o, a, f), r in zip(CASES, reference_regimes)), file=sys.stderr)
@@ -155,6 +155,8 @@ def accuracy(scene, cache: Path | None) -> None:
         ("grid 10 mm", dataclasses.replace(REFERENCE, spacing_m=0.010), None, "rk4", 0.0005),
         ("reference check", REFERENCE, None, "rk4", 0.00025),
     ]
+    if only:
+        variants = [v for v in variants if v[0] in only]
     built = {}
     rows = [["reference", REFERENCE.fidelity, _updates(REFERENCE, None), f"{REFERENCE.spacing_m * 1e3:g} mm",
              "RK4 0.5 ms", "-", "-",
@@ -263,6 +265,7 @@ def savings(scene) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cache", type=Path, help="folder to keep the reference trajectories in (reference.npz)")
+    parser.add_argument("--rows", help="accuracy rows to measure, comma separated labels (default: all)")
     parser.add_argument("--parts", default="savings,speed,accuracy",
                         help="which tables, comma separated (default savings,speed,accuracy)")
     args = parser.parse_args()
@@ -276,7 +279,7 @@ def main() -> int:
     if "speed" in parts:
         batch_speed(scene)
     if "accuracy" in parts:
-        accuracy(scene, args.cache)
+        accuracy(scene, args.cache, set(args.rows.split(",")) if args.rows else None)
     return 0
 
 

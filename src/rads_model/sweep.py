@@ -21,6 +21,7 @@ from multiprocessing import get_context
 from typing import Callable, Iterable, Optional
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .ball import FLIGHT, LEFT, BallParameters
 from .ball_sim import Wave, simulate_fixed, start_at_rest
@@ -130,6 +131,7 @@ def phase_shift(scene: Scene, order: tuple[int, ...], reference: tuple[int, ...]
     return c if np.all(np.abs(wrapped) < 1e-9) else None
 
 
+@threadpool_limits.wrap(limits=1)  # one BLAS thread: the units fill the cores, in this process or a worker
 def run_unit(unit: SweepUnit) -> list[SettingResult]:
     """Every setting of one unit: surfaces, one batched ball integration, regimes (in the unit's order)."""
     scene, settings = unit.scene, unit.settings
@@ -236,18 +238,10 @@ def run_sweep(units: list[SweepUnit], workers: int | None = None,
 
 def _on_processes(units: list[SweepUnit], workers: int | None):
     """(unit index, results) as local worker processes finish them."""
-    previous = os.environ.get("OPENBLAS_NUM_THREADS")
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # one BLAS thread per worker: the workers fill the cores
-    try:
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_unit, unit): k for k, unit in enumerate(units)}
-            for future in as_completed(futures):
-                yield futures[future], future.result()
-    finally:
-        if previous is None:
-            os.environ.pop("OPENBLAS_NUM_THREADS", None)
-        else:
-            os.environ["OPENBLAS_NUM_THREADS"] = previous
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(run_unit, unit): k for k, unit in enumerate(units)}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
 
 
 def _on_cluster(units: list[SweepUnit], scheduler: str, connect_timeout_s: float):

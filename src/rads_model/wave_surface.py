@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from rads_control.sequence import Schedule
 
@@ -137,6 +138,7 @@ def servo_waveform(scene: Scene, sequence: Sequence, samples: int) -> tuple[tupl
     return tuple(schedule.names), out
 
 
+@threadpool_limits.wrap(limits=1)  # small banded solves: BLAS threads only wait on each other (badly on a busy machine)
 def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = PeriodSettings(),
                    surface_model: SurfaceModel | None = None, grid: Grid | None = None) -> WavePeriod:
     """One settled period of surfaces at ``settings.phases`` phases; see the module docstring.
