@@ -143,7 +143,7 @@ def accuracy(scene, cache: Path | None, only: set[str] | None = None) -> None:
     variants = [  # label, period settings, per-case settings, integrator, step or rtol (the settings in use first)
         ("sweep setting", coarse, None, "rk4", SWEEP.dt_s),
         ("predictor setting", coarse, streamed, "events", 1e-6),
-        ("sweep, 16 phases", dataclasses.replace(coarse, phases=16), None, "rk4", SWEEP.dt_s),
+        ("sweep at 16 phases", dataclasses.replace(coarse, phases=16), None, "rk4", SWEEP.dt_s),
         ("RK4 1 ms", REFERENCE, None, "rk4", 0.001),
         ("RK4 2 ms", REFERENCE, None, "rk4", 0.002),
         ("RK4 5 ms", REFERENCE, None, "rk4", 0.005),
