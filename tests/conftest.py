@@ -1,3 +1,9 @@
+import os
+
+# one BLAS thread, as the launcher runs the nodes: the net's small factorizations run faster
+# single-threaded, and threads waiting on each other on a busy 2-core machine cost minutes
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from pathlib import Path
 
 import pytest

@@ -202,9 +202,18 @@ def test_live_scene_mesh_is_the_surface_cloud(live_run):
     scene = load_scene(BALL)
     clouds = {got.log_time_ns: got.message for got in session.received[SURFACE]}
     matched = 0
+    balls = 0
     for got in session.received[SCENE_TOPIC]:
-        (entity,) = got.message.entities
-        assert entity.id == "surface" and entity.frame_id == "rads_lattice"
+        entities = {entity.id: entity for entity in got.message.entities}
+        assert set(entities) <= {"surface", "ball_model", "ball_tracked"}, entities.keys()
+        if "ball_model" in entities:  # the model's ball, a sphere of the scene's radius
+            (sphere,) = entities["ball_model"].spheres
+            assert sphere.size.x == pytest.approx(2 * scene.ball.radius_mm * 1e-3)
+            balls += 1
+        if "surface" not in entities:
+            continue
+        entity = entities["surface"]
+        assert entity.frame_id == "rads_lattice"
         (mesh,) = entity.triangles
         assert len(mesh.points) == scene.lattice.rows * scene.lattice.cols == len(mesh.colors)
         assert len(mesh.indices) == 3 * 2 * (scene.lattice.rows - 1) * (scene.lattice.cols - 1)
@@ -216,6 +225,7 @@ def test_live_scene_mesh_is_the_surface_cloud(live_run):
         xyz = np.frombuffer(bytes(cloud.data), dtype="<f4").reshape(-1, step)[:, :3]
         np.testing.assert_array_equal(np.array([(p.x, p.y, p.z) for p in mesh.points]), xyz.astype(float))
     assert matched >= 1, "no scene update with the log time of a forwarded surface"
+    assert balls >= 1, "no scene update drew the model's ball"
 
 
 def test_recorded_bag_is_an_mcap_file_foxglove_opens_as_it_is(live_run):
