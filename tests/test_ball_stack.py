@@ -120,7 +120,10 @@ def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_
     close = (np.abs(t_ball[nearest] - t_tracked) < 0.02) & (t_tracked >= t_ball[0]) & (t_tracked <= t_ball[-1])
     distance_mm = np.hypot(*(tracked[close, :2] - ball[nearest[close], :2]).T) * 1e3
     assert errors["compared"] >= close.sum() > 10
-    assert abs(errors["median_mm"] - np.median(distance_mm)) < 1.0
+    # the nearest sample and the report's interpolation differ by at most one sample's step of the ball
+    step_mm = np.hypot(*np.diff(ball[:, :2], axis=0).T).max() * 1e3
+    assert errors["median_mm"] is not None, errors
+    assert abs(errors["median_mm"] - np.median(distance_mm)) <= step_mm + 0.1
     assert f"median {errors['median_mm']:.2f} mm" in report.output()
 
 

@@ -185,10 +185,14 @@ def test_the_headless_bench_waves_and_its_stop_holds_the_skin_and_a_resting_ball
     commanded = bench.plant.targets.copy()
     bench.run(None)
     bench.advance_surface()  # the servos catch up with their last targets within one surface
+    for _ in range(50):  # a ball still rolling on the standing skin comes to rest (within 10 s)
+        if bench.ball.mode == 0:  # at rest (rads_model.ball.STUCK)
+            break
+        bench.advance_surface()
+    assert bench.ball.mode == 0
     held = [(bench.advance_surface().copy(), bench.centres.copy()) for _ in range(3)]
     np.testing.assert_array_equal(bench.plant.targets, commanded)
     np.testing.assert_allclose(bench.plant.positions, commanded, atol=1e-12)
-    assert bench.ball.mode == 0  # at rest (rads_model.ball.STUCK)
     for ball, centres in held[1:]:
         np.testing.assert_array_equal(centres, held[0][1])  # the skin stands still
         np.testing.assert_allclose(ball, held[0][0], rtol=0, atol=1e-9)  # and the ball on it, within a nanometre
