@@ -11,17 +11,14 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from rosbags.highlevel import AnyReader
-from sensor_msgs.msg import JointState
 
 from conftest import SCENES
-from ros_helpers import Peer, Process, fresh_domain_id, rads_process, ros_env, started_pids
+from ros_helpers import Process, fresh_domain_id, rads_process, ros_env, started_pids
 from rads.netns import HostPair, ip
-from rads_model.ros_support import RELIABLE_QOS
 from test_stack import TYPESTORE
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")
@@ -116,7 +113,23 @@ def test_nodes_names_a_part_of_the_plan_and_rejects_what_the_plan_lacks(tmp_path
             raise AssertionError(f"{argv} was accepted")
 
 
-def test_nodes_find_each_other_through_a_discovery_server_and_not_without_it(tmp_path, monkeypatch):
+PUBLISHER = """
+import time, rclpy
+from sensor_msgs.msg import JointState
+from rads_model.ros_support import RELIABLE_QOS
+rclpy.init()
+node = rclpy.create_node("discovery_test_publisher")
+publisher = node.create_publisher(JointState, "/rads/servo/command", RELIABLE_QOS)
+try:
+    while True:
+        publisher.publish(JointState(name=["k"], position=[1.5]))
+        time.sleep(0.02)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+def test_nodes_find_each_other_through_a_discovery_server_and_not_without_it(tmp_path):
     domain_id = fresh_domain_id()
     env = ros_env(tmp_path, domain_id)
     port = 21000 + domain_id  # one per domain: test sessions running at the same time do not share a server
@@ -126,16 +139,13 @@ def test_nodes_find_each_other_through_a_discovery_server_and_not_without_it(tmp
     stray = rads_process(["topic", "echo", "/rads/servo/command", "--once", "--json", "--timeout", "2"],
                          dict(clients, ROS_DISCOVERY_SERVER=f"127.0.0.1:{port + 1}"))  # no server there
     server.wait_for("Server is running", timeout=20)
-    monkeypatch.setenv("ROS_DISCOVERY_SERVER", clients["ROS_DISCOVERY_SERVER"])  # the publisher: a client too
-    peer = Peer(domain_id)
+    # the publisher, a client too, in a process of its own: Fast DDS keeps a process's first discovery
+    # settings, so a client in the test process would not find later tests' nodes
+    publisher = Process([sys.executable, "-c", PUBLISHER], clients)
     try:
-        publisher = peer.node.create_publisher(JointState, "/rads/servo/command", RELIABLE_QOS)
-        while echo.popen.poll() is None and len(echo.lines) < 200:
-            publisher.publish(JointState(name=["k"], position=[1.5]))
-            time.sleep(0.02)
+        assert echo.finish(timeout=40) == 0, echo.output()
     finally:
-        peer.close()
-    assert echo.finish(timeout=10) == 0, echo.output()
+        publisher.finish(timeout=10, sig=signal.SIGINT)
     assert json.loads(echo.lines[-1])["position"] == [1.5]
     assert stray.finish(timeout=20) != 0, stray.output()
     assert server.finish(timeout=10, sig=signal.SIGINT) == 0, server.output()
