@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from rads.cli import main
-from rads.sweep_commands import parse_orders, parse_values, progress_bar
+from rads.progress import progress_bar
+from rads.sweep_commands import parse_orders, parse_values
 from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
 from rads_model.scene import load_scene

@@ -12,6 +12,7 @@ import numpy as np
 from rads_model.scene import load_scene
 
 from .cli_common import DEFAULT_PARAMETERS, UsageError
+from .progress import progress_bar, step
 
 
 def _benches(args):
@@ -57,27 +58,32 @@ def _summary_line(label: str, report) -> str:
 
 
 def cmd_fit_mechanics(args) -> int:
-    from rads_model.joint_fit import GRID, SMALL_GRID, fit_mechanics, leave_one_bench_out, leave_one_capture_out
+    from rads_model.joint_fit import (GRID, SMALL_GRID, fit_mechanics, grid_points, leave_one_bench_out,
+                                      leave_one_capture_out)
     from rads_model.mechanics import save_mechanics
 
     benches = _benches(args)
     fit = _fit_names(args, benches)
     grid = SMALL_GRID if args.grid == "small" else GRID
     lines = []
+    by_name = {b.name: b for b in benches}
+    held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
+    fits = 1 + (len(fit) + len(held) if args.leave_out else 0)
+    bar = progress_bar(fits * grid_points(grid), desc="[fit-mechanics]", unit="point")
+    progress = step(bar)
 
     def report(line: str) -> None:
-        print(line, flush=True)
+        bar.write(line, file=sys.stdout)  # above the bar
+        sys.stdout.flush()
         lines.append(line)
 
-    by_name = {b.name: b for b in benches}
     if args.leave_out:
         report("held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)")
-        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid):
+        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, progress=progress):
             report(_summary_line(f"bench {bench_name} (gain {parameters.pitch_gain_mm_per_deg:.3f}, band "
                                  f"{parameters.dead_band_deg:g})", fold))
-        held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
         scores = []
-        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid):
+        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, progress=progress):
             row = fold.rows[0]
             scores.append(row["model"])
             mean = f"{row['mean']['rms_mm']:6.2f}" if row["mean"] else f"{'-':>6}"
@@ -87,8 +93,9 @@ def cmd_fit_mechanics(args) -> int:
             report(f"leave-one-capture-out over {len(scores)} row captures: mean RMS "
                    f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max "
                    f"{np.max([s['max_mm'] for s in scores]):.2f} mm")
-    print(f"fitting on {sum(map(len, fit.values()))} captures of {len(fit)} benches ...", file=sys.stderr)
-    parameters, cost = fit_mechanics(benches, fit, grid)
+    bar.write(f"fitting on {sum(map(len, fit.values()))} captures of {len(fit)} benches ...", file=sys.stderr)
+    parameters, cost = fit_mechanics(benches, fit, grid, progress=progress)
+    bar.close()
     for bench in benches:
         names = fit.get(bench.name, [])
         if names:
@@ -127,8 +134,9 @@ def _validate_bench(args, parameters):
     if args.reference:
         other = row_bench(args.reference)
         reference = [other.profiles[n] for n in fitted_names(parameters, other)]
-    report = bench.score(parameters, list(bench.profiles), fitting, reference=reference,
-                         flat_pitch_mm=args.flat_pitch_mm)
+    with progress_bar(len(bench.profiles), quiet=args.json, desc="[validate]", unit="capture") as bar:
+        report = bench.score(parameters, list(bench.profiles), fitting, reference=reference,
+                             flat_pitch_mm=args.flat_pitch_mm, progress=step(bar))
     flat = args.flat_pitch_mm or bench.flat_pitch_mm(fitting)
     source = ("--flat-pitch-mm" if args.flat_pitch_mm else f"measured on {bench.flat}" if bench.kind == "row"
               and flat else "measured on the fitted unlocked states" if flat else "the parameters' default")

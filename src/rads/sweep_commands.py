@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from .cli_common import FIDELITIES, UsageError, positive_float
+from .progress import progress_bar
 
 DEFAULT_ORDERS = "012,021,102,120,201,210"
 
@@ -55,14 +56,6 @@ def _point_mm(spec: str) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise UsageError(f"--ball-start: must be finite, got {spec!r}")
     return x, y
-
-
-def progress_bar(total: int, stream, quiet: bool):
-    """A tqdm bar over ``total`` settings on ``stream``; silent when ``quiet`` or ``stream`` is no terminal."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="setting", desc="[sweep]", file=stream, dynamic_ncols=True,
-                disable=quiet or not stream.isatty())
 
 
 def cmd_sweep(args) -> int:

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -93,12 +94,12 @@ class Bench:
 
     def score(self, mechanics: MechanicsParameters, names: Sequence[str], fitting: Sequence[str] = (),
               flat_from: Optional[Sequence[str]] = None, reference: Optional[Sequence[Profile]] = None,
-              flat_pitch_mm: Optional[float] = None) -> Validation:
+              flat_pitch_mm: Optional[float] = None, progress: Optional[Callable[[], None]] = None) -> Validation:
         """The model and both baselines on ``names``, ``fitting`` (of this bench) marked as fitted.
 
         ``flat_from``: the captures whose flat pitch is measured (default ``fitting``), unless
         ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean baseline (default the
-        fitting ones; a strand's mean is over its fitting states).
+        fitting ones; a strand's mean is over its fitting states); ``progress()`` after each capture.
         """
         flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from) \
             or mechanics.flat_pitch_mm
@@ -114,6 +115,8 @@ class Bench:
             else:
                 one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)
                 report.rows.extend(one.rows)
+            if progress is not None:
+                progress()
         for row in report.rows:
             row["bench"] = self.name
         return report
@@ -172,8 +175,12 @@ def fit_gain(benches: Sequence[Bench], fit: dict[str, Sequence[str]], mechanics:
 
 
 def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
-                  start: Optional[MechanicsParameters] = None) -> tuple[MechanicsParameters, float]:
-    """The one parameter set fitted on ``fit`` (bench name -> capture names): (parameters, cost in mm)."""
+                  start: Optional[MechanicsParameters] = None,
+                  progress: Optional[Callable[[], None]] = None) -> tuple[MechanicsParameters, float]:
+    """The one parameter set fitted on ``fit`` (bench name -> capture names): (parameters, cost in mm).
+
+    ``progress()`` after each of the ``grid_points(grid)`` grid points.
+    """
     by_name = {b.name: b for b in benches}
     unknown = [f"{b}: {n}" for b, names in fit.items() for n in names
                if b not in by_name or n not in by_name[b].profiles]
@@ -206,10 +213,17 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
             cost = float(np.mean([bench_cost(b, mechanics) for b in rows] + strand_costs[(band, g)]))
             if best is None or cost < best[0]:
                 best = (cost, mechanics)
+            if progress is not None:
+                progress()
     cost, mechanics = best
     fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
     flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
     return dataclasses.replace(mechanics, fitted_on=fitted_on, flat_pitch_mm=flat), cost
+
+
+def grid_points(grid: dict) -> int:
+    """The number of parameter sets one fit of ``fit_mechanics`` tries on ``grid``."""
+    return math.prod(len(grid[k]) for k in ("tolerance_deg", "dead_band_deg", "log_gravity", "clamp_start_deg"))
 
 
 def fitted_names(mechanics: MechanicsParameters, bench: Bench) -> list[str]:
@@ -222,13 +236,14 @@ def _bench_fit(fit: dict[str, Sequence[str]], without_bench: str = "", without: 
 
 
 def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
-                        start: Optional[MechanicsParameters] = None) -> list[Fold]:
+                        start: Optional[MechanicsParameters] = None,
+                        progress: Optional[Callable[[], None]] = None) -> list[Fold]:
     """Per bench with fitting captures: fitted on the others, every capture of it scored."""
     folds = []
     for bench in benches:
         if not fit.get(bench.name):
             continue
-        parameters, _cost = fit_mechanics(benches, _bench_fit(fit, without_bench=bench.name), grid, start)
+        parameters, _cost = fit_mechanics(benches, _bench_fit(fit, without_bench=bench.name), grid, start, progress)
         # the held-out bench's flat pitch is still measured (its flat capture, or its unlocked states)
         report = bench.score(parameters, list(bench.profiles), [], flat_from=fit[bench.name])
         folds.append((bench.name, parameters, report))
@@ -236,14 +251,15 @@ def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]],
 
 
 def leave_one_capture_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], held: Sequence[tuple[str, str]],
-                          grid: dict = GRID, start: Optional[MechanicsParameters] = None) -> list[Fold]:
+                          grid: dict = GRID, start: Optional[MechanicsParameters] = None,
+                          progress: Optional[Callable[[], None]] = None) -> list[Fold]:
     """Per (bench, capture) in ``held``: fitted on every other fitting capture, that capture scored."""
     by_name = {b.name: b for b in benches}
     folds = []
     for bench_name, name in held:
         bench = by_name[bench_name]
         fold_fit = {b: [n for n in names if not (b == bench_name and n == name)] for b, names in fit.items()}
-        parameters, _cost = fit_mechanics(benches, fold_fit, grid, start)
+        parameters, _cost = fit_mechanics(benches, fold_fit, grid, start, progress)
         report = bench.score(parameters, [name], fold_fit.get(bench_name, []))
         folds.append((f"{bench_name}/{name}", parameters, report))
     return folds

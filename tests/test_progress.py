@@ -1,0 +1,52 @@
+"""The progress bar of the long commands: drawn on a terminal's stderr, silent when piped or with --json."""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import io
+import os
+import select
+import struct
+import termios
+
+from conftest import ROOT
+from rads.cli import main
+
+MARCH = ROOT / "data" / "optitrack" / "march_2024"  # two captures: a cheap validation
+
+
+def _drain(fd: int) -> str:
+    shown = b""
+    while select.select([fd], [], [], 0.2)[0]:
+        shown += os.read(fd, 65536)
+    return shown.decode(errors="replace")
+
+
+@contextlib.contextmanager
+def terminal():
+    """sys.stderr on a 100-column pseudo-terminal; yields a function returning what it showed so far."""
+    main_fd, terminal_fd = os.openpty()
+    fcntl.ioctl(terminal_fd, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    with os.fdopen(terminal_fd, "w") as stream, contextlib.redirect_stderr(stream):
+        yield lambda: (stream.flush(), _drain(main_fd))[1]
+    os.close(main_fd)
+
+
+def test_validate_draws_its_bar_on_a_terminal_and_not_with_json(capsys):
+    with terminal() as shown:
+        assert main(["validate", "--captures", str(MARCH)]) == 0
+        drawn = shown()
+        assert "[validate]" in drawn and "2/2" in drawn and "capture" in drawn
+        assert "lock45_column4_20240319" in capsys.readouterr().out  # the table still on stdout
+        assert main(["validate", "--captures", str(MARCH), "--json"]) == 0
+        assert shown() == ""
+        assert capsys.readouterr().out.lstrip().startswith("{")
+
+
+def test_validate_is_silent_when_stderr_is_no_terminal(capsys):
+    log = io.StringIO()  # a pipe or a file: isatty() is False
+    with contextlib.redirect_stderr(log):
+        assert main(["validate", "--captures", str(MARCH)]) == 0
+    assert log.getvalue() == ""
+    assert "lock45_column4_20240319" in capsys.readouterr().out
