@@ -6,6 +6,7 @@ import contextlib
 import fcntl
 import io
 import os
+import re
 import select
 import struct
 import termios
@@ -50,3 +51,23 @@ def test_validate_is_silent_when_stderr_is_no_terminal(capsys):
         assert main(["validate", "--captures", str(MARCH)]) == 0
     assert log.getvalue() == ""
     assert "lock45_column4_20240319" in capsys.readouterr().out
+
+
+def test_fit_mechanics_counts_its_grid_points_on_a_terminal(tmp_path, capsys):
+    out = tmp_path / "fit.yaml"
+    with terminal() as shown:
+        assert main(["fit-mechanics", "--captures", str(ROOT / "data" / "optitrack" / "multiform"),
+                     "--fit", "multiform/t4_48_45_40_40_38_22_30_40_45", "--grid", "small", "--out", str(out)]) == 0
+        drawn = shown()
+    assert "[fit-mechanics]" in drawn and "4/4" in drawn  # the small grid: 2 dead bands x 2 clamps
+    assert "fitting on 1 captures of 1 benches" in drawn
+    assert out.is_file() and f"wrote {out}" in capsys.readouterr().out
+
+
+def test_design_counts_its_forward_solves_on_a_terminal(capsys):
+    with terminal() as shown:
+        assert main(["design", "--target", str(ROOT / "data" / "naca_profiles" / "naca0018.dat"),
+                     "--scene", str(ROOT / "scenes" / "lattice_8x11_airfoil.yaml")]) == 0
+        drawn = shown()
+    solves = int(re.search(r"\((\d+) forward solves", capsys.readouterr().out).group(1))
+    assert "[design]" in drawn and f"{solves}solve" in drawn.replace(" ", "")  # an open count: no total

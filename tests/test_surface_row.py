@@ -142,6 +142,7 @@ def test_design_command_on_an_airfoil(tmp_path):
                              str(ROOT / "scenes" / "lattice_8x11_airfoil.yaml"), "--out", str(png)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
+    assert "[design]" not in result.stderr  # stderr is a pipe: no progress bar
     rms = float(re.search(r"RMS ([\d.]+) mm", result.stdout).group(1))
     # 8.27 mm with params/mechanics_v1.yaml (6.85 mm with the earlier row-only fit)
     assert rms < 9.0 and png.read_bytes()[:4] == b"\x89PNG"

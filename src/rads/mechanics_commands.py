@@ -207,7 +207,8 @@ def _design_locks(args, scene) -> int:
     along, height = read_target(args.target, chord)
     crowns = [float(c) for c in args.crowns.split(",")] if args.crowns else LOCK_CROWNS_DEG
     started = time.perf_counter()
-    design = design_locks(parameters, along, height, chord, crowns)
+    with progress_bar(None, desc="[design]", unit="solve") as bar:
+        design = design_locks(parameters, along, height, chord, crowns, progress=step(bar))
     seconds = time.perf_counter() - started
     print(f"target {args.target} on {scene.name} (chord {chord:g} mm), lock crowns {', '.join(f'{c:g}' for c in crowns)}")
     print("column  lock [deg]")
@@ -230,7 +231,8 @@ def _design_servos(args, scene) -> int:
     span = float(frame.max() - frame.min())
     along, height = read_target(args.target, span)
     started = time.perf_counter()
-    design = design_servos(scene, profile_target(along, height))
+    with progress_bar(None, desc="[design]", unit="solve") as bar:
+        design = design_servos(scene, profile_target(along, height), progress=step(bar))
     seconds = time.perf_counter() - started
     print(f"target {args.target} on {scene.name} (along x, {span:g} mm, every row), servos within their limits")
     print("servo            angle [deg]")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -76,13 +76,14 @@ class Design:
 
 
 def design_locks(parameters: RowParameters, target_along: np.ndarray, target_height: np.ndarray,
-                 end_to_end_mm: float, crowns: Sequence[float] = LOCK_CROWNS_DEG, passes: int = 3) -> Design:
+                 end_to_end_mm: float, crowns: Sequence[float] = LOCK_CROWNS_DEG, passes: int = 3,
+                 progress: Callable[[], None] | None = None) -> Design:
     """Lock angle per lock column (from ``crowns``) minimizing the height RMS at the cell centres.
 
     First a continuous least-squares fit of the lock angles within the crowns' range
     (finite-difference Jacobian of warm-started forward solves), then each angle rounded to
     the nearest crown, then coordinate descent over the neighbouring crowns (``passes``
-    sweeps at most).
+    sweeps at most).  ``progress()`` after each forward solve.
     """
     crowns = sorted(float(c) for c in crowns)
     if not crowns:
@@ -96,6 +97,8 @@ def design_locks(parameters: RowParameters, target_along: np.ndarray, target_hei
         solves += 1
         shape = predict(parameters, dict(zip(columns, angles)), end_to_end_mm, previous=warm[0])
         warm[0] = shape
+        if progress is not None:
+            progress()
         return shape
 
     def residual(angles) -> np.ndarray:

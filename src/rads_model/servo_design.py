@@ -61,12 +61,12 @@ def profile_target(along_mm: np.ndarray, height_mm: np.ndarray) -> Callable[[np.
 
 
 def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                  max_iterations: int = 30) -> ServoDesign:
+                  max_iterations: int = 30, progress: Callable[[], None] | None = None) -> ServoDesign:
     """Servo angles (deg, within their limits) whose predicted skin is nearest the target.
 
     ``target(x_mm, y_mm)`` gives the wanted height at the cell centres (arrays (rows, cols)).
     The Jacobian comes from the equilibrium's response to the servos' pitch changes (see the
-    module docstring).
+    module docstring).  ``progress()`` after each forward solve of the net.
     """
     servos = scene.expanding_actuators
     if not servos:
@@ -104,6 +104,8 @@ def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.nd
     def solve(cell_pitch_mm: np.ndarray, previous: NetShape | None) -> NetShape:
         nonlocal solves
         solves += 1
+        if progress is not None:
+            progress()
         # the tight level: the Jacobian linearizes about a real equilibrium (net_coarse stops on
         # the flat start, where gravity alone is below its force tolerance)
         return net.solve(cell_pitch_mm, previous=previous, tolerance=NET_TOLERANCE["net"])
