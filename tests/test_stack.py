@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import struct
 import time
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from conftest import SCENES
 from ros_helpers import (flushed_messages, fresh_domain_id, interrupt, pid_alive, rads_process, ros_env,
                          started_pids, wait_until)
 from rads.bagfile import TYPESTORE
+from rads.cli import main
 from rads.shm import stale_fast_dds_files
 from rads_driver.emulators.dynamixel_emulator import DynamixelEmulator
 
@@ -137,7 +139,17 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
     assert not left, f"shared-memory files left behind: {left}"
 
 
-def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env):
+SURFACE_PANEL_PX = 420  # a height map of `rads bag plot`: 4.2 in wide at 100 dpi
+
+
+def png_width(path) -> int:
+    """The width in pixels in a PNG's header."""
+    data = path.read_bytes()
+    assert data[:4] == b"\x89PNG"
+    return struct.unpack(">I", data[16:20])[0]
+
+
+def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env, capsys):
     bag = tmp_path / "bag"
     run = rads_process(["launch", BALL, "--no-camera", "--record", str(bag)], env)
     plotted = ("/rads/servo/command", "/rads/servo/state", "/rads/model/surface")  # what `rads bag plot` draws
@@ -162,6 +174,13 @@ def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env):
     plot = rads_process(["bag", "plot", str(bag), "--out", str(png)], env)
     assert plot.finish() == 0, plot.output()
     assert png.read_bytes()[:4] == b"\x89PNG"
+    # the height maps beside it: 4 evenly spread instants by default, or the ones asked for
+    assert png_width(tmp_path / "plot_surface.png") == 4 * SURFACE_PANEL_PX
+    assert f"wrote {tmp_path / 'plot_surface.png'}" in plot.output()
+    assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "at.png"), "--at", "0,0.3"]) == 0
+    assert png_width(tmp_path / "at_surface.png") == 2 * SURFACE_PANEL_PX
+    assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "late.png"), "--at", "0.3,3600"]) == 2
+    assert "--at 3600: outside the surface's span" in capsys.readouterr().err
 
 
 def test_recorder_never_overwrites_a_bag(tmp_path, env):

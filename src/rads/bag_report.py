@@ -139,7 +139,7 @@ def report(bag: Path, out_dir: Path) -> Report:
     if servos is not None:
         files.append(_plot_servos(out_dir / "servos.png", start, servos, commands))
     if surfaces is not None:
-        files.append(_plot_surfaces(out_dir / "surface.png", start, surfaces, (t_model, model), (t_tracked, tracked)))
+        files.append(plot_surfaces(out_dir / "surface.png", start, surfaces, (t_model, model), (t_tracked, tracked)))
     summary = out_dir / "errors.json"
     summary.write_text(json.dumps({"bag": str(bag), "errors": asdict(errors) if errors else None, "notes": notes},
                                   indent=2) + "\n")
@@ -191,12 +191,25 @@ def _plot_servos(path: Path, start: float, servos, commands) -> Path:
     return _save(fig, path)
 
 
-def _plot_surfaces(path: Path, start: float, surfaces, model, tracked) -> Path:
-    """Height maps of the surface at ``INSTANTS`` instants spread over the run, the ball drawn on each."""
+def surface_picks(t: np.ndarray, start: float, at_s=None) -> np.ndarray:
+    """Indices of the surface stamps ``t`` (s) nearest ``start + at_s`` (s from the start), or ``INSTANTS``
+    evenly spread ones when ``at_s`` is None; ``BagError`` for an instant outside the surface's time span."""
+    if at_s is None:
+        return np.unique(np.linspace(0, len(t) - 1, min(INSTANTS, len(t))).round().astype(int))
+    wanted = start + np.asarray(at_s, dtype=float)
+    outside = [f"{a:g}" for a, w in zip(at_s, wanted) if not t[0] - 0.5 <= w <= t[-1] + 0.5]
+    if outside:
+        raise BagError(f"--at {','.join(outside)}: outside the surface's span, {t[0] - start:.2f} to "
+                       f"{t[-1] - start:.2f} s from the bag's start")
+    return np.abs(t[None, :] - wanted[:, None]).argmin(axis=1)
+
+
+def plot_surfaces(path: Path, start: float, surfaces, model, tracked, at_s=None) -> Path:
+    """Height maps of the surface at the instants of ``surface_picks``, the ball drawn on each."""
     import matplotlib.pyplot as plt
 
     t, clouds = surfaces
-    picks = np.unique(np.linspace(0, len(t) - 1, min(INSTANTS, len(t))).round().astype(int))
+    picks = surface_picks(t, start, at_s)
     z = clouds[picks, :, 2] * 1e3
     low, high = float(z.min()), float(z.max())
     if math.isclose(low, high):

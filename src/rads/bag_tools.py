@@ -132,8 +132,12 @@ def surface_series(path: Path, topic: str = "/rads/model/surface") -> tuple[np.n
     return np.array(stamps), np.stack(clouds)
 
 
-def plot(path: Path, out: Path) -> Path:
-    """Commanded vs reported servo angles, and the predicted surface over time, as a PNG."""
+def plot(path: Path, out: Path, at_s=None) -> list[Path]:
+    """Commanded vs reported servo angles and the predicted surface over time as the PNG ``out``, and
+    height maps of the surface at ``at_s`` (s from the bag's start; default a few evenly spread
+    instants) as ``<out stem>_surface.png`` beside it: (the two files)."""
+    from .bag_report import MODEL_TOPIC, TRACKED_TOPIC, plot_surfaces
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,4 +176,6 @@ def plot(path: Path, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
-    return out
+    maps = plot_surfaces(out.with_name(f"{out.stem}_surface.png"), start, (t_surface, surface),
+                         point_series(path, MODEL_TOPIC), point_series(path, TRACKED_TOPIC), at_s)
+    return [out, maps]

@@ -17,7 +17,7 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .foxglove_options import add_foxglove_options, foxglove_port
-from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float
+from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, seconds_list
 from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate
@@ -203,7 +203,8 @@ def cmd_bag_report(args) -> int:
 def cmd_bag_plot(args) -> int:
     from .bag_tools import plot
 
-    print(f"wrote {plot(Path(args.bag), Path(args.out))}")
+    for path in plot(Path(args.bag), Path(args.out), args.at):
+        print(f"wrote {path}")
     return 0
 
 
@@ -399,9 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(handler=cmd_bag_info)
     plot = bag_commands.add_parser("plot", help="plot commanded vs reported servo angles and the surface",
                                    description="Plot commanded vs reported servo angles and the predicted "
-                                               "surface over time to a PNG.")
+                                               "surface over time to a PNG, and height maps of the surface "
+                                               "at chosen instants to <PNG stem>_surface.png beside it.")
     plot.add_argument("bag", help="bag directory")
     plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.add_argument("--at", type=seconds_list, metavar="T1,T2,...",
+                      help="instants of the height maps, s from the bag's start (default: 4 evenly spread)")
     plot.set_defaults(handler=cmd_bag_plot)
     bag_report = bag_commands.add_parser(
         "report", help="tracked ball vs the model's, the servo schedule, the surface; error statistics",

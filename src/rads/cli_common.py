@@ -35,3 +35,14 @@ def point_mm(text: str) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return x, y
+
+
+def seconds_list(text: str) -> list[float]:
+    """'T1,T2,...' in s (each finite and not negative) -> [T1, T2, ...]."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds, got {text!r}") from None
+    if not all(math.isfinite(v) and v >= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"seconds must be finite and not negative, got {text!r}")
+    return values
