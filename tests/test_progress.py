@@ -3,39 +3,18 @@
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import io
-import os
 import re
-import select
-import struct
-import termios
 
 from conftest import ROOT
 from rads.cli import main
+from terminal import terminal
 
 MARCH = ROOT / "data" / "optitrack" / "march_2024"  # two captures: a cheap validation
 
 
-def _drain(fd: int) -> str:
-    shown = b""
-    while select.select([fd], [], [], 0.2)[0]:
-        shown += os.read(fd, 65536)
-    return shown.decode(errors="replace")
-
-
-@contextlib.contextmanager
-def terminal():
-    """sys.stderr on a 100-column pseudo-terminal; yields a function returning what it showed so far."""
-    main_fd, terminal_fd = os.openpty()
-    fcntl.ioctl(terminal_fd, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
-    with os.fdopen(terminal_fd, "w") as stream, contextlib.redirect_stderr(stream):
-        yield lambda: (stream.flush(), _drain(main_fd))[1]
-    os.close(main_fd)
-
-
 def test_validate_draws_its_bar_on_a_terminal_and_not_with_json(capsys):
-    with terminal() as shown:
+    with terminal() as (_stream, shown):
         assert main(["validate", "--captures", str(MARCH)]) == 0
         drawn = shown()
         assert "[validate]" in drawn and "2/2" in drawn and "capture" in drawn
@@ -55,7 +34,7 @@ def test_validate_is_silent_when_stderr_is_no_terminal(capsys):
 
 def test_fit_mechanics_counts_its_grid_points_on_a_terminal(tmp_path, capsys):
     out = tmp_path / "fit.yaml"
-    with terminal() as shown:
+    with terminal() as (_stream, shown):
         assert main(["fit-mechanics", "--captures", str(ROOT / "data" / "optitrack" / "multiform"),
                      "--fit", "multiform/t4_48_45_40_40_38_22_30_40_45", "--grid", "small", "--out", str(out)]) == 0
         drawn = shown()
@@ -65,7 +44,7 @@ def test_fit_mechanics_counts_its_grid_points_on_a_terminal(tmp_path, capsys):
 
 
 def test_design_counts_its_forward_solves_on_a_terminal(capsys):
-    with terminal() as shown:
+    with terminal() as (_stream, shown):
         assert main(["design", "--target", str(ROOT / "data" / "naca_profiles" / "naca0018.dat"),
                      "--scene", str(ROOT / "scenes" / "lattice_8x11_airfoil.yaml")]) == 0
         drawn = shown()

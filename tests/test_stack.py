@@ -16,6 +16,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from conftest import SCENES
+from terminal import terminal
 from ros_helpers import (flushed_messages, fresh_domain_id, interrupt, pid_alive, rads_process, ros_env,
                          started_pids, wait_until)
 from rads.bagfile import TYPESTORE
@@ -177,8 +178,15 @@ def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env, capsys):
     # the height maps beside it: 4 evenly spread instants by default, or the ones asked for
     assert png_width(tmp_path / "plot_surface.png") == 4 * SURFACE_PANEL_PX
     assert f"wrote {tmp_path / 'plot_surface.png'}" in plot.output()
-    assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "at.png"), "--at", "0,0.3"]) == 0
+    assert "[bag plot]" not in plot.output()  # its stderr is a pipe: no progress bar
+    with terminal() as (_stream, shown):
+        assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "at.png"), "--at", "0,0.3"]) == 0
+        drawn = shown()
     assert png_width(tmp_path / "at_surface.png") == 2 * SURFACE_PANEL_PX
+    counts = dict(re.findall(r"^(/rads/\S+)\s+\S+\s+(\d+)", info.output(), re.M))
+    read = sum(int(counts.get(t, 0)) for t in ("/rads/servo/state", "/rads/servo/command", "/rads/model/surface",
+                                              "/rads/model/ball", "/rads/ball/position"))
+    assert "[bag plot]" in drawn and f"{read}/{read} [" in drawn  # every message it reads, counted
     assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "late.png"), "--at", "0.3,3600"]) == 2
     assert "--at 3600: outside the surface's span" in capsys.readouterr().err
 
@@ -243,5 +251,6 @@ def test_the_main_job_runs_the_simulated_bench(tmp_path, env):
     assert "all nodes stopped cleanly" in output and "unsolved surfaces 0" in output
     assert "Predicted cell angles [deg]" in output and "Predicted skin heights [mm] at the end of the run" in output
     assert (out / "bag" / "metadata.yaml").exists() and (out / "run.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "run_surface.png").read_bytes()[:4] == b"\x89PNG" and f"surface: {out.resolve() / 'run_surface.png'}" in output
     surfaces = read_bag(out / "bag")["/rads/model/surface"]
     assert max(np.abs(heights_m(cloud)).max() for _, cloud in surfaces) > 1e-3  # net_coarse, not the flat geometric

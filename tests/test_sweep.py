@@ -3,15 +3,10 @@
 import contextlib
 import csv
 import dataclasses
-import fcntl
 import io
 import json
 import math
-import os
 import pickle
-import select
-import struct
-import termios
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +14,7 @@ import pytest
 
 from rads.cli import main
 from rads.progress import progress_bar
+from terminal import terminal
 from rads.sweep_commands import parse_orders, parse_values
 from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
@@ -123,20 +119,15 @@ def test_the_summary_names_each_orders_frequency_bands_per_regime():
 
 
 def test_the_progress_bar_shows_on_a_terminal_only(tmp_path):
-    main_fd, terminal_fd = os.openpty()
-    fcntl.ioctl(terminal_fd, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a 100-column terminal
-    with os.fdopen(terminal_fd, "w") as terminal, open(tmp_path / "log", "w") as log:
-        with progress_bar(3, terminal, quiet=False) as bar:
+    with terminal(redirect=False) as (stream, shown), open(tmp_path / "log", "w") as log:
+        with progress_bar(3, stream, quiet=False) as bar:
             bar.update(3)
-        assert progress_bar(3, terminal, quiet=True).disable  # --json
+        assert progress_bar(3, stream, quiet=True).disable  # --json
         with progress_bar(3, log, quiet=False) as bar:  # not a terminal
             assert bar.disable
             bar.update(3)
-        shown = b""
-        while select.select([main_fd], [], [], 0.2)[0]:
-            shown += os.read(main_fd, 4096)
-    os.close(main_fd)
-    assert "3/3" in shown.decode() and "[sweep]" in shown.decode()
+        drawn = shown()
+    assert "3/3" in drawn and "[sweep]" in drawn
     assert (tmp_path / "log").read_text() == ""
 
 

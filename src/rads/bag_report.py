@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .bag_tools import BagError, joint_series, point_series, surface_series
+from .bag_tools import (COMMAND_TOPIC, MODEL_TOPIC, STATE_TOPIC, SURFACE_TOPIC, TRACKED_TOPIC, BagError, Progress,
+                        joint_series, point_series, surface_series)
 
-TRACKED_TOPIC = "/rads/ball/position"
-MODEL_TOPIC = "/rads/model/ball"
 #: Model samples further apart than this (s) do not bracket a tracked sample.
 MAX_GAP_S = 0.25
 #: Time shifts (s) searched for the lag of the tracked ball behind the model's.
@@ -103,10 +102,11 @@ class Report:
     notes: list[str]
 
 
-def report(bag: Path, out_dir: Path) -> Report:
-    """Write the report's pictures and statistics for ``bag`` into ``out_dir`` (see the module docstring)."""
-    t_tracked, tracked = point_series(bag, TRACKED_TOPIC)
-    t_model, model = point_series(bag, MODEL_TOPIC)
+def report(bag: Path, out_dir: Path, progress: Progress = None) -> Report:
+    """Write the report's pictures and statistics for ``bag`` into ``out_dir`` (see the module docstring);
+    ``progress()`` after each of the ``message_count(bag, PLOT_TOPICS)`` messages read."""
+    t_tracked, tracked = point_series(bag, TRACKED_TOPIC, progress)
+    t_model, model = point_series(bag, MODEL_TOPIC, progress)
     if not len(t_tracked) and not len(t_model):
         raise BagError(f"{bag}: no ball in the bag (no messages on {TRACKED_TOPIC} or {MODEL_TOPIC})")
     notes = [f"no messages on {topic}" for topic, t in ((TRACKED_TOPIC, t_tracked), (MODEL_TOPIC, t_model))
@@ -116,19 +116,19 @@ def report(bag: Path, out_dir: Path) -> Report:
         notes.append("the tracked and the model's ball do not overlap in time")
     starts = [t[0] for t in (t_tracked, t_model) if len(t)]
     try:
-        servos = joint_series(bag, "/rads/servo/state")
+        servos = joint_series(bag, STATE_TOPIC, progress)
     except BagError:
         servos = None
-        notes.append("no messages on /rads/servo/state")
+        notes.append(f"no messages on {STATE_TOPIC}")
     try:
-        commands = joint_series(bag, "/rads/servo/command")
+        commands = joint_series(bag, COMMAND_TOPIC, progress)
     except BagError:
         commands = None
     try:
-        surfaces = surface_series(bag)
+        surfaces = surface_series(bag, progress=progress)
     except BagError:
         surfaces = None
-        notes.append("no messages on /rads/model/surface")
+        notes.append(f"no messages on {SURFACE_TOPIC}")
     start = min(starts + [s[1][0] for s in (servos, commands) if s is not None])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -5,12 +5,19 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Iterator, Optional
 
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import ReaderError
 
 from .bagfile import RUN_INFO_TOPIC, TYPESTORE
+
+
+STATE_TOPIC, COMMAND_TOPIC, SURFACE_TOPIC = "/rads/servo/state", "/rads/servo/command", "/rads/model/surface"
+TRACKED_TOPIC, MODEL_TOPIC = "/rads/ball/position", "/rads/model/ball"
+#: What ``plot`` and the bag report read.
+PLOT_TOPICS = (STATE_TOPIC, COMMAND_TOPIC, SURFACE_TOPIC, TRACKED_TOPIC, MODEL_TOPIC)
 
 
 class BagError(ValueError):
@@ -40,6 +47,32 @@ def _open(path: Path) -> AnyReader:
     except (ReaderError, OSError, KeyError, ValueError) as error:
         raise BagError(f"{path}: cannot open bag: {error}") from None
     return reader
+
+
+Progress = Optional[Callable[[], None]]  # called after each message read
+
+
+def message_count(path: Path, topics) -> int:
+    """How many messages the bag holds on ``topics``."""
+    reader = _open(path)
+    try:
+        return sum(c.msgcount for c in reader.connections if c.topic in topics)
+    finally:
+        reader.close()
+
+
+def _topic_messages(path: Path, topic: str, progress: Progress = None) -> Iterator:
+    """The deserialized messages on ``topic``, in the bag's order; none for a topic the bag lacks."""
+    reader = _open(path)
+    connections = [c for c in reader.connections if c.topic == topic]
+    try:
+        # an empty list would mean every topic to rosbags
+        for connection, _t, raw in reader.messages(connections) if connections else ():
+            yield reader.deserialize(raw, connection.msgtype)
+            if progress is not None:
+                progress()
+    finally:
+        reader.close()
 
 
 def summarize(path: Path) -> tuple[list[TopicSummary], dict]:
@@ -78,77 +111,61 @@ def format_info(path: Path) -> str:
     return "\n".join(lines)
 
 
-def joint_series(path: Path, topic: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+def joint_series(path: Path, topic: str, progress: Progress = None) -> tuple[list[str], np.ndarray, np.ndarray]:
     """(names, stamps s, positions (n, joints)) of a JointState topic, by header stamp."""
-    reader = _open(path)
     names, stamps, rows = None, [], []
-    connections = [c for c in reader.connections if c.topic == topic]
-    try:
-        # an empty list would mean every topic to rosbags
-        for connection, _t, raw in reader.messages(connections) if connections else ():
-            message = reader.deserialize(raw, connection.msgtype)
-            if names is None:
-                names = list(message.name)
-            order = [list(message.name).index(n) for n in names]
-            stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
-            rows.append(np.asarray(message.position)[order])
-    finally:
-        reader.close()
+    for message in _topic_messages(path, topic, progress):
+        if names is None:
+            names = list(message.name)
+        order = [list(message.name).index(n) for n in names]
+        stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+        rows.append(np.asarray(message.position)[order])
     if names is None:
         raise BagError(f"{path}: no messages on {topic}")
     return names, np.array(stamps), np.array(rows)
 
 
-def point_series(path: Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def point_series(path: Path, topic: str, progress: Progress = None) -> tuple[np.ndarray, np.ndarray]:
     """(stamps s, points (n, 3)) of a PointStamped topic, by header stamp; empty arrays without messages."""
-    reader = _open(path)
     stamps, points = [], []
-    connections = [c for c in reader.connections if c.topic == topic]
-    try:
-        for connection, _t, raw in reader.messages(connections) if connections else ():
-            message = reader.deserialize(raw, connection.msgtype)
-            stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
-            points.append((message.point.x, message.point.y, message.point.z))
-    finally:
-        reader.close()
+    for message in _topic_messages(path, topic, progress):
+        stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
+        points.append((message.point.x, message.point.y, message.point.z))
     order = np.argsort(stamps, kind="stable")
     return np.array(stamps)[order], np.array(points, dtype=float).reshape(-1, 3)[order]
 
 
-def surface_series(path: Path, topic: str = "/rads/model/surface") -> tuple[np.ndarray, np.ndarray]:
+def surface_series(path: Path, topic: str = SURFACE_TOPIC,
+                   progress: Progress = None) -> tuple[np.ndarray, np.ndarray]:
     """(stamps s, fields (n, points, k)) of the float32 surface clouds; fields ordered as in the cloud."""
-    reader = _open(path)
     stamps, clouds = [], []
-    try:
-        for connection, _t, raw in reader.messages([c for c in reader.connections if c.topic == topic]):
-            message = reader.deserialize(raw, connection.msgtype)
-            count = len(message.fields)
-            clouds.append(np.frombuffer(bytes(message.data), dtype=np.float32).reshape(-1, count))
-            stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
-    finally:
-        reader.close()
+    for message in _topic_messages(path, topic, progress):
+        count = len(message.fields)
+        clouds.append(np.frombuffer(bytes(message.data), dtype=np.float32).reshape(-1, count))
+        stamps.append(message.header.stamp.sec + message.header.stamp.nanosec * 1e-9)
     if not clouds:
         raise BagError(f"{path}: no messages on {topic}")
     return np.array(stamps), np.stack(clouds)
 
 
-def plot(path: Path, out: Path, at_s=None) -> list[Path]:
+def plot(path: Path, out: Path, at_s=None, progress: Progress = None) -> list[Path]:
     """Commanded vs reported servo angles and the predicted surface over time as the PNG ``out``, and
     height maps of the surface at ``at_s`` (s from the bag's start; default a few evenly spread
-    instants) as ``<out stem>_surface.png`` beside it: (the two files)."""
-    from .bag_report import MODEL_TOPIC, TRACKED_TOPIC, plot_surfaces
+    instants) as ``<out stem>_surface.png`` beside it: (the two files).  ``progress()`` after each
+    of the ``message_count(path, PLOT_TOPICS)`` messages read."""
+    from .bag_report import plot_surfaces
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names, t_state, state = joint_series(path, "/rads/servo/state")
+    names, t_state, state = joint_series(path, STATE_TOPIC, progress)
     try:
-        command_names, t_command, command = joint_series(path, "/rads/servo/command")
+        command_names, t_command, command = joint_series(path, COMMAND_TOPIC, progress)
     except BagError:
         command_names, t_command, command = [], np.array([]), np.empty((0, 0))
-    t_surface, surface = surface_series(path)
+    t_surface, surface = surface_series(path, progress=progress)
     start = min(t_state[0], t_command[0] if len(t_command) else t_state[0], t_surface[0])
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -177,5 +194,5 @@ def plot(path: Path, out: Path, at_s=None) -> list[Path]:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     maps = plot_surfaces(out.with_name(f"{out.stem}_surface.png"), start, (t_surface, surface),
-                         point_series(path, MODEL_TOPIC), point_series(path, TRACKED_TOPIC), at_s)
+                         point_series(path, MODEL_TOPIC, progress), point_series(path, TRACKED_TOPIC, progress), at_s)
     return [out, maps]

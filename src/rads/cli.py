@@ -22,6 +22,7 @@ from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate
 from .play_commands import add_play_parser
+from .progress import progress_bar, step
 from .record_options import add_record_options, add_split_options
 from .sweep_commands import register as register_sweep
 from .tracking_commands import add_tracking_commands
@@ -190,8 +191,10 @@ def cmd_bag_info(args) -> int:
 
 def cmd_bag_report(args) -> int:
     from .bag_report import report
+    from .bag_tools import PLOT_TOPICS, message_count
 
-    result = report(Path(args.bag), Path(args.out))
+    with progress_bar(message_count(Path(args.bag), PLOT_TOPICS), desc="[bag report]", unit="msg") as bar:
+        result = report(Path(args.bag), Path(args.out), step(bar))
     for note in result.notes:
         print(f"note: {note}")
     print(result.errors.describe() if result.errors else "no error statistics: nothing to compare")
@@ -201,9 +204,11 @@ def cmd_bag_report(args) -> int:
 
 
 def cmd_bag_plot(args) -> int:
-    from .bag_tools import plot
+    from .bag_tools import PLOT_TOPICS, message_count, plot
 
-    for path in plot(Path(args.bag), Path(args.out), args.at):
+    with progress_bar(message_count(Path(args.bag), PLOT_TOPICS), desc="[bag plot]", unit="msg") as bar:
+        paths = plot(Path(args.bag), Path(args.out), args.at, step(bar))
+    for path in paths:
         print(f"wrote {path}")
     return 0
 

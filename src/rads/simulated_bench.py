@@ -40,7 +40,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, doma
         print("[bench] no bag was written", file=stream)
         return status or 1
     print("\n" + format_info(bag), file=stream)
-    png = plot(bag, out_dir / "run.png")
+    png, maps = plot(bag, out_dir / "run.png")
     _, clouds = surface_series(bag)
     angles_deg = np.degrees(clouds[-1][:, 3]).reshape(scene.lattice.rows, scene.lattice.cols)
     model = LatticeModel(scene)
@@ -50,5 +50,5 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, doma
     heights_mm = clouds[-1][:, 2].reshape(scene.lattice.rows, scene.lattice.cols) * 1e3
     print(f"\nPredicted skin heights [mm] at the end of the run ({FIDELITY} surface, sides suspended):", file=stream)
     print(grid_table(heights_mm, pinned_marks(model)), file=stream)
-    print(f"\nbag:  {bag.resolve()}\nplot: {png.resolve()}", file=stream)
+    print(f"\nbag:  {bag.resolve()}\nplot: {png.resolve()}\nsurface: {maps.resolve()}", file=stream)
     return status
