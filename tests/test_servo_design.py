@@ -80,6 +80,7 @@ def test_design_command_on_the_ball_bench(tmp_path):
     result = subprocess.run([sys.executable, "-m", "rads.cli", "design", "--target", str(dip), "--scene", str(BALL),
                              "--out", str(png)], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
+    assert "[design]" not in result.stderr  # stderr is a pipe: no progress bar
     rms = float(re.search(r"RMS ([\d.]+) mm", result.stdout).group(1))
     flat_rms = math.sqrt(np.mean([(8.0 * math.sin(math.pi * a / 530.0)) ** 2 for a in np.linspace(0, 530, 15)]))
     assert rms < 0.9 * flat_rms  # better than leaving the servos where they start (the flat skin)
