@@ -189,11 +189,17 @@ def cmd_bag_info(args) -> int:
     return 0
 
 
-def cmd_bag_report(args) -> int:
-    from .bag_report import report
+def _reading_bar(bag: str, command: str):
+    """A progress bar over the messages ``rads bag plot`` and ``rads bag report`` read from ``bag``."""
     from .bag_tools import PLOT_TOPICS, message_count
 
-    with progress_bar(message_count(Path(args.bag), PLOT_TOPICS), desc="[bag report]", unit="msg") as bar:
+    return progress_bar(message_count(Path(bag), PLOT_TOPICS), desc=f"[bag {command}]", unit="msg")
+
+
+def cmd_bag_report(args) -> int:
+    from .bag_report import report
+
+    with _reading_bar(args.bag, "report") as bar:
         result = report(Path(args.bag), Path(args.out), step(bar))
     for note in result.notes:
         print(f"note: {note}")
@@ -204,9 +210,9 @@ def cmd_bag_report(args) -> int:
 
 
 def cmd_bag_plot(args) -> int:
-    from .bag_tools import PLOT_TOPICS, message_count, plot
+    from .bag_tools import plot
 
-    with progress_bar(message_count(Path(args.bag), PLOT_TOPICS), desc="[bag plot]", unit="msg") as bar:
+    with _reading_bar(args.bag, "plot") as bar:
         paths = plot(Path(args.bag), Path(args.out), args.at, step(bar))
     for path in paths:
         print(f"wrote {path}")
