@@ -135,10 +135,10 @@ def test_tracked_position_follows_the_ball_truth(tmp_path):
             message.header.frame_id = "rads_lattice"
             message.point.x, message.point.y = float(xy[0]), float(xy[1])
             message.point.z = float(heights.height_m(xy)) + RADIUS_M   # the ball's centre, on the skin
-            truth.publish(message)
-            if k % 3 == 0:
+            if k % 3 == 0:  # the skin before the ball on it: the tracker knows the skin from its first fix
                 surface.publish(point_cloud(message.header.stamp, "rads_lattice",
                                             {"x": skin[..., 0], "y": skin[..., 1], "z": skin[..., 2]}))
+            truth.publish(message)
             k += 1
             if positions and tracked_since is None:
                 tracked_since = time.monotonic()
