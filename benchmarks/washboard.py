@@ -39,7 +39,7 @@ from _timing import print_table  # noqa: E402
 from rads_model.lattice_model import LatticeModel  # noqa: E402
 from rads_model.net_solver import NetParameters, NetShape, NetSolver  # noqa: E402
 from rads_model.relations import bend_limit_rad  # noqa: E402
-from rads_model.rigid_cells import RigidCells, rotation_vectors  # noqa: E402
+from rads_model.rigid_cells import RigidCells  # noqa: E402
 from rads_model.scene import load_scene  # noqa: E402
 from rads_model.surface import SurfaceModel, net_for_scene, pitch_mm  # noqa: E402
 from rads_model.wave_surface import PeriodSettings, surface_period  # noqa: E402
@@ -79,22 +79,6 @@ def net_starts(net: NetSolver, pitch: np.ndarray) -> dict[str, NetShape]:
             "joints rocking": net.solve(pitch, start_joint_offsets_mm=rocking)}
 
 
-def rigid_start(cells: RigidCells, shape: NetShape) -> np.ndarray:
-    """Rigid-cell unknowns from a net shape: its centres, each cell turned along its arms."""
-    centres, row_joints, col_joints = shape.positions_mm, shape.row_joints_mm, shape.col_joints_mm
-    along_row, along_col = np.zeros_like(centres), np.zeros_like(centres)
-    along_row[:, :-1] += row_joints - centres[:, :-1]
-    along_row[:, 1:] += centres[:, 1:] - row_joints
-    along_col[:-1] += col_joints - centres[:-1]
-    along_col[1:] += centres[1:] - col_joints
-    x = along_row / np.linalg.norm(along_row, axis=-1, keepdims=True)
-    y = along_col - np.sum(along_col * x, axis=-1, keepdims=True) * x
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
-    turns = np.stack([x, y, np.cross(x, y)], axis=-1).reshape(-1, 3, 3)
-    moved = (centres.reshape(-1, 3) - cells.frame_mm)[cells._free]
-    return np.concatenate([moved.ravel(), rotation_vectors(turns).ravel()])
-
-
 def line(band: str, model: str, energy: float, z: np.ndarray, joints: np.ndarray) -> list[str]:
     return [band, model, f"{energy:.2f}", f"{two_cell(z):.2f}", f"{d2(z):.1f}", f"{two_cell(padded(joints)):.2f}",
             " ".join(f"{v:.1f}" for v in z)]
@@ -114,7 +98,7 @@ def row_table() -> None:
         cells = RigidCells(*pitch.shape, pitch, FRAME_MM, parameters=parameters)
         for name, start in (("rigid cells, rocking start", cells.start(rocking_rad=0.05)),
                             ("rigid cells, flat start", cells.start()),
-                            ("rigid cells, from the net", rigid_start(cells, best))):
+                            ("rigid cells, from the net", cells.start_from_net(best))):
             shape = cells.solve(start)
             lines.append(line(f"{band_deg:g}", name, shape.energy, shape.heights_mm[r], shape.row_joints_mm[r, :, 2]))
             if name.endswith("from the net"):
@@ -162,7 +146,7 @@ def bench_table() -> None:
     cells = RigidCells(11, 15, pitch, frame, scene.cell.side_mm, NetParameters(dead_band_rad=band))
     rigid = {}
     for name, start in (("rigid cells, rocking start", cells.start(rocking_rad=0.05)),
-                        ("rigid cells, from the net", rigid_start(cells, net))):
+                        ("rigid cells, from the net", cells.start_from_net(net))):
         try:
             rigid[name] = cells.solve(start, tolerance=5e-5)  # the finite differences' floor here
         except RuntimeError as error:

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from conftest import SCENES
 from rads_model.lattice_model import LatticeModel
 from rads_model.net_solver import NetParameters, NetSolver
-from rads_model.rigid_cells import RigidCells, rotation_vectors
+from rads_model.rigid_cells import RigidCells
 from rads_model.scene import load_scene
 from rads_model.surface import SurfaceModel
 
@@ -76,26 +76,9 @@ def cells(pitch):
     return RigidCells(ROWS, COLS, pitch, FRAME_MM, parameters=BAND)
 
 
-def rigid_start(cells: RigidCells, shape) -> np.ndarray:
-    """Rigid-cell unknowns from a net shape: its centres, and each cell turned so that its axes
-    follow its arms (centre to joints) along the row and the column."""
-    centres, row_joints, col_joints = shape.positions_mm, shape.row_joints_mm, shape.col_joints_mm
-    along_row, along_col = np.zeros_like(centres), np.zeros_like(centres)
-    along_row[:, :-1] += row_joints - centres[:, :-1]
-    along_row[:, 1:] += centres[:, 1:] - row_joints
-    along_col[:-1] += col_joints - centres[:-1]
-    along_col[1:] += centres[1:] - col_joints
-    x = along_row / np.linalg.norm(along_row, axis=-1, keepdims=True)
-    y = along_col - np.sum(along_col * x, axis=-1, keepdims=True) * x
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
-    turns = np.stack([x, y, np.cross(x, y)], axis=-1).reshape(-1, 3, 3)  # columns: the cell's axes
-    moved = (centres.reshape(-1, 3) - cells.frame_mm)[cells._free]
-    return np.concatenate([moved.ravel(), rotation_vectors(turns).ravel()])
-
-
 @pytest.fixture(scope="module")
 def rigid_from_net(cells, net_shape):
-    return cells.solve(rigid_start(cells, net_shape))
+    return cells.solve(cells.start_from_net(net_shape))
 
 
 @pytest.fixture(scope="module")

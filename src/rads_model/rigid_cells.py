@@ -141,6 +141,22 @@ class RigidCells:
     def _rotation_columns(self, cells: np.ndarray) -> np.ndarray:
         return (3 * len(self._free) + 3 * np.flatnonzero(cells)[:, None] + np.arange(3)).ravel()
 
+    def start_from_net(self, shape) -> np.ndarray:
+        """The unknowns of a net shape (``net_solver.NetShape``): its centres, and each cell turned so
+        that its axes follow its arms (centre to joints) along the row and the column."""
+        centres, row_joints, col_joints = shape.positions_mm, shape.row_joints_mm, shape.col_joints_mm
+        along_row, along_col = np.zeros_like(centres), np.zeros_like(centres)
+        along_row[:, :-1] += row_joints - centres[:, :-1]
+        along_row[:, 1:] += centres[:, 1:] - row_joints
+        along_col[:-1] += col_joints - centres[:-1]
+        along_col[1:] += centres[1:] - col_joints
+        x = along_row / np.linalg.norm(along_row, axis=-1, keepdims=True)
+        y = along_col - np.sum(along_col * x, axis=-1, keepdims=True) * x
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        turns = np.stack([x, y, np.cross(x, y)], axis=-1).reshape(-1, 3, 3)  # columns: the cell's axes
+        moved = (centres.reshape(-1, 3) - self.frame_mm)[self._free]
+        return np.concatenate([moved.ravel(), rotation_vectors(turns).ravel()])
+
     def _unpack(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         centres = self.frame_mm.copy()
         centres[self._free] += u[: 3 * len(self._free)].reshape(-1, 3)
