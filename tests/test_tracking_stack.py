@@ -119,6 +119,12 @@ def test_tracked_position_follows_the_ball_truth(tmp_path):
         peer.node.create_subscription(Image, "/rads/ball/debug_image", debug_images.append, qos_profile_sensor_data)
         peer.spin_until(lambda: truth.get_subscription_count() >= 2 and surface.get_subscription_count() >= 3, 60,
                         "the camera, the tracker and the recorder")
+        # the skin first, with time to arrive: the tracker knows it from its first fix
+        surface.publish(point_cloud(peer.node.get_clock().now().to_msg(), "rads_lattice",
+                                    {"x": skin[..., 0], "y": skin[..., 1], "z": skin[..., 2]}))
+        settle = time.monotonic() + 1.0
+        while time.monotonic() < settle:
+            peer.executor.spin_once(timeout_sec=0.05)
         start, due, k, tracked_since = time.monotonic(), time.monotonic(), 0, None
         while tracked_since is None or time.monotonic() - tracked_since < 8.0:
             assert time.monotonic() - start < 60, "no tracked position within 60 s:\n" + \
