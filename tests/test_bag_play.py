@@ -259,6 +259,7 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
     sequencer = node_process("rads_control.node", env, f"scene:={BALL}", "use_sim_time:=true")
     recorder = node_process("rads.recorder", env, f"bag:={bag}", "use_sim_time:=true",
                             "topics:=[/rads/servo/command,/rads/servo/state]")
+    recorder.wait_for(r"recording 2 topics", timeout=90)  # a loaded machine may start it last
     peer = Peer(domain)
     try:
         clock_pub = peer.node.create_publisher(Clock, "/clock", QoSProfile(
@@ -277,7 +278,8 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
             clock_pub.publish(message)
 
         peer.node.create_timer(0.01, tick)
-        peer.spin_until(lambda: all(len(s) >= 50 for s in seen.values()), 90, "stamped states and commands")
+        # long enough for the recorder's discovery (every 0.5 s) to subscribe after the peer's first message
+        peer.spin_until(lambda: all(len(s) >= 150 for s in seen.values()), 120, "stamped states and commands")
     finally:
         peer.close()
     for process in (model, sequencer, recorder):

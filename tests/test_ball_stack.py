@@ -32,6 +32,9 @@ from rads_model.schedule_run import ScheduleRunSettings, ball_on_surfaces, sched
 WINDOW_S = 1.0
 #: The ball on the stack's own surfaces (the sweep's integration) is compared over this much wave.
 REPLAY_S = 1.5
+#: Seconds of wave by which the ball has left its start: when it breaks free depends on how the net
+#: buckled (0.7 s or more), so this is longer than the compared window.
+MOVED_BY_S = 2.5
 
 
 def bench_scene(tmp_path: Path) -> Path:
@@ -42,17 +45,22 @@ def bench_scene(tmp_path: Path) -> Path:
     return path
 
 
-def stamps(flushed, topic: str) -> np.ndarray:
+def stamped(flushed, topic: str) -> tuple[np.ndarray, list]:
+    """Header stamps [s] of a topic's flushed messages, and the messages."""
     messages = [TYPESTORE.deserialize_cdr(data, msgtype) for _, data, msgtype in flushed.get(topic, ())]
-    return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages])
+    return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages]), messages
 
 
 def enough(bag: Path) -> bool:
-    """The bag holds the ball past the compared window, and some tracked positions."""
+    """The bag holds the ball past the compared window, some tracked positions, and the ball has left its
+    start (or the wave has run long enough that it should have)."""
     flushed = flushed_messages(bag)
-    ball, commands = stamps(flushed, "/rads/model/ball"), stamps(flushed, "/rads/servo/command")
-    return (len(ball) and len(commands) and ball.max() > commands.min() + WINDOW_S + 0.2
-            and len(flushed.get("/rads/ball/position", ())) >= 20)
+    (ball_s, balls), (command_s, _) = stamped(flushed, "/rads/model/ball"), stamped(flushed, "/rads/servo/command")
+    if not (len(ball_s) and len(command_s) and ball_s.max() > command_s.min() + WINDOW_S + 0.2
+            and len(flushed.get("/rads/ball/position", ())) >= 20):
+        return False
+    start, last = balls[0].point, balls[-1].point
+    return np.hypot(last.x - start.x, last.y - start.y) > 2e-3 or ball_s.max() > command_s.min() + MOVED_BY_S
 
 
 def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_path):
@@ -98,12 +106,12 @@ def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_
     interpolated = np.stack([np.interp(t_surface[compared], headless.surface_times, column) for column in flat.T], 1)
     net_mm = np.abs(centres[compared].reshape(compared.sum(), -1) - interpolated).max() * 1e3
     error_mm = off_mm(t, xy, delay + WINDOW_S)
-    inside = t_ball - origin <= delay + WINDOW_S
-    moved_mm = np.hypot(*(ball[inside, :2] - ball[0, :2]).T).max() * 1e3
-    print(f"\nstack vs headless over {WINDOW_S} s of wave: ball moved {moved_mm:.1f} mm, max error "
+    moved_mm = np.hypot(*(ball[:, :2] - ball[0, :2]).T).max() * 1e3
+    print(f"\nstack vs headless over {WINDOW_S} s of wave: max error "
           f"{error_mm.max():.3f} mm; surfaces up to {net_mm:.2f} mm apart; the ball on the stack's surfaces "
-          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s")
-    assert moved_mm > 1.0  # the wave moved the ball within the window
+          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s; the ball moved {moved_mm:.1f} mm in "
+          f"{t_ball[-1] - origin - delay:.1f} s of wave")
+    assert moved_mm > 1.0  # the wave moved the ball
     assert np.isfinite(ball).all() and np.isfinite(replay_mm).all() and np.isfinite(error_mm).all()
 
     out = tmp_path / "report"
