@@ -3,7 +3,7 @@
 The model node rolls the simulated ball (``/rads/model/ball``), the synthetic camera renders it, the
 tracker finds it, the sequencer in closed-loop mode chooses its waves from the tracked positions, the
 recorder writes the bag.  Checked: the loop closes (the sequencer positions from the tracker's fixes,
-which agree with the truth where the ball rests, and it changes its wave as it learns), and its
+which agree with where the ball was a moment before, and it changes its wave as it learns), and its
 status is in the bag.  Whether the ball gets within 10 mm of the targets is printed, not asserted:
 on this bench's simulated skin it mostly does not (see the README).
 """
@@ -24,6 +24,8 @@ BALL = SCENES / "lattice_11x15_ball.yaml"
 TARGETS_MM = ((245.0, 180.0), (275.0, 200.0))
 RUN_S = 25
 NAME = "rads_sequencer: positioning"
+#: Seconds a reported position may lag the truth.
+LAG_S = 0.3
 
 
 def bag_series(bag):
@@ -57,13 +59,15 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
     assert len(truth) > 100 and statuses, output
     fixed = [(t, s) for t, s, _ in statuses if s["position_mm"] != "-"]
     assert len(fixed) >= RUN_S // 2, output  # the tracker's fixes reached the sequencer all along
-    # the position the sequencer acts on is the ball's: where the truth stood still for the last second
+    # the position the sequencer acts on is the ball's: where the truth was at some moment of the last
+    # LAG_S (the camera's frame period, the tracker and the status period lie between them)
     errors = []
     for t, s in fixed:
-        recent = truth[(truth[:, 0] > t - 1.0) & (truth[:, 0] <= t)]
-        if len(recent) > 20 and np.ptp(recent[:, 1:], axis=0).max() < 1e-3:
-            errors.append(np.hypot(*(np.array(s["position_mm"].split(","), float) - recent[-1, 1:] * 1e3)))
-    assert errors, "the ball never rested for a second"
+        recent = truth[(truth[:, 0] > t - LAG_S) & (truth[:, 0] <= t)]
+        if len(recent):
+            reported = np.array(s["position_mm"].split(","), float)
+            errors.append(np.hypot(*(recent[:, 1:] * 1e3 - reported).T).min())
+    assert errors, "no reported position while the model published the ball"
     assert max(errors) < 3.0, errors
     settings = {s["setting"] for _, s in fixed} - {"stopped"}
     assert len(settings) >= 2, settings  # it tried more than one wave
