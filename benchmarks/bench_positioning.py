@@ -28,6 +28,7 @@ from rads.cli_common import DEFAULT_SCENE  # noqa: E402
 from rads_control.closed_loop import HeadlessBench, run_closed_loop  # noqa: E402
 from rads_control.positioning import Positioner  # noqa: E402
 from rads_control.regime_map import load_regime_map, map_beside  # noqa: E402
+from rads_model.hold_sites import hold_sites  # noqa: E402
 from rads_model.scene import load_scene  # noqa: E402
 
 CASES = ("285,175;250,180", "250,170;280,200", "265,215;240,185")
@@ -40,14 +41,16 @@ def main() -> int:
     parser.add_argument("--surface-hz", type=float, default=5.0, help="surface solves per second (default 5)")
     parser.add_argument("--timeout", type=float, default=60.0, help="simulated seconds per case (default 60)")
     parser.add_argument("--targets", nargs="+", default=list(CASES), help='cases: "X,Y;X,Y" in mm')
+    parser.add_argument("--no-holds", action="store_true", help="no hold sites (the ball is stopped, not held)")
     args = parser.parse_args()
     scene = load_scene(args.scene)
     candidates = load_regime_map(Path(args.map) if args.map else map_beside(Path(args.scene)), scene)
+    sites = [] if args.no_holds else hold_sites(scene)
     rows = []
     for case in args.targets:
         targets = [tuple(float(v) * 1e-3 for v in p.split(",")) for p in case.split(";")]
         bench = HeadlessBench(scene, surface_rate_hz=args.surface_hz)
-        positioner = Positioner(candidates)
+        positioner = Positioner(candidates, sites=sites)
         began = time.perf_counter()
         trace = run_closed_loop(bench, positioner, targets, args.timeout)
         wall = time.perf_counter() - began

@@ -10,6 +10,7 @@ from rads_control.closed_loop import HeadlessBench
 from rads_control.positioning import (LOST, MOVING, REACHED, STALLED, Candidate, Positioner, PositionerConfig,
                                       PositioningError, Setting, default_candidates)
 from rads_control.regime_map import RegimeMapError, load_regime_map, map_beside
+from rads_model.hold_sites import HoldSite
 from rads_model.scene import load_scene
 
 SCENE = load_scene(SCENES / "lattice_11x15_ball.yaml")
@@ -135,6 +136,65 @@ def test_it_brakes_a_coasting_ball_by_resting():
     decision = positioner2.update(0.4)
     assert decision.setting is None and decision.status == MOVING
     assert positioner2.velocity == pytest.approx([0.06, 0.0])
+
+
+SITE = HoldSite("row1_centre", (("row1_centre", 45.0),), (0.20, 0.20), 0.006)
+
+
+def resting(positioner, t, xy, seconds=0.5):
+    """Fixes of a ball at rest at ``xy`` for ``seconds`` up to ``t``."""
+    for k in range(int(seconds / 0.1) + 1):
+        positioner.fix(t - seconds + 0.1 * k, xy)
+
+
+def test_at_a_hold_site_it_holds_the_ball_in_the_well_until_it_leaves_the_basin():
+    candidates, _ = compass()
+    positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3), sites=[SITE])
+    positioner.set_target(0.0, (0.203, 0.199))  # 3.2 mm from the site's rest point: the site's target
+    assert positioner.site == SITE
+    resting(positioner, 1.0, (0.25, 0.20))  # 50 mm off, in the basin (60 mm), at rest
+    decision = positioner.update(1.0)
+    assert (decision.setting, decision.status, decision.changed) == (SITE, MOVING, True)
+    for k in range(1, 6):  # rolling in (at 50 mm/s): it keeps the pose
+        positioner.fix(1.0 + 0.2 * k, (0.25 - 0.01 * k, 0.20))
+        assert positioner.update(1.0 + 0.2 * k).setting == SITE
+    resting(positioner, 3.0, (0.201, 0.20))
+    assert positioner.update(3.0) == (SITE, REACHED, False)  # reached, and still held by the well
+    positioner.fix(3.2, (0.27, 0.20))  # knocked out of the basin (70 mm): waves again
+    decision = positioner.update(3.2)
+    assert isinstance(decision.setting, Setting) and decision.status == MOVING
+
+
+def test_no_hold_for_a_fast_ball_nor_for_a_target_off_the_sites():
+    candidates, _ = compass()
+    positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3), sites=[SITE])
+    positioner.set_target(0.0, SITE.rest_xy_m)
+    for k in range(5):  # 40 mm off at 300 mm/s, away from the site
+        positioner.fix(0.1 * k, (0.228 + 0.03 * k, 0.20))
+    assert positioner.update(0.4).setting != SITE
+    elsewhere = Positioner(candidates, PositionerConfig(coast_decel=1e3), sites=[SITE])
+    elsewhere.set_target(0.0, (0.215, 0.20))  # 15 mm from the rest point: beyond the 8 mm tolerance
+    assert elsewhere.site is None
+    resting(elsewhere, 1.0, (0.21, 0.20))
+    assert elsewhere.update(1.0).setting != SITE
+
+
+def test_a_well_that_leaves_the_ball_off_target_gives_way_to_waves_for_a_window():
+    candidates, _ = compass()
+    config = PositionerConfig(coast_decel=1e3, settle_s=4.0, min_window_s=1.5)
+    positioner = Positioner(candidates, config, sites=[SITE])
+    positioner.set_target(0.0, SITE.rest_xy_m)
+    resting(positioner, 1.0, (0.23, 0.20))
+    assert positioner.update(1.0).setting == SITE
+    resting(positioner, 4.9, (0.22, 0.20), seconds=3.9)  # stuck 20 mm off in the basin
+    assert positioner.update(4.9).setting == SITE  # not yet settle_s
+    resting(positioner, 5.1, (0.22, 0.20))
+    released = positioner.update(5.1)
+    assert isinstance(released.setting, Setting) and released.changed
+    resting(positioner, 6.0, (0.22, 0.20))
+    assert positioner.update(6.0).setting != SITE  # within min_window_s: no new hold
+    resting(positioner, 6.7, (0.22, 0.20))
+    assert positioner.update(6.7).setting == SITE  # then the well is tried again
 
 
 def test_invalid_configuration_and_targets_are_refused_by_name():

@@ -44,8 +44,9 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
 
     try:
         node = peer.node
-        node.create_subscription(JointState, "/rads/servo/command", lambda m: commands.append(
-            (time.monotonic(), np.array(m.position))), RELIABLE_QOS)
+        names = []
+        node.create_subscription(JointState, "/rads/servo/command", lambda m: names.append(list(m.name))
+                                 or commands.append((time.monotonic(), np.array(m.position))), RELIABLE_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
         fixes = node.create_publisher(PointStamped, "/rads/ball/position", 10)
         targets = node.create_publisher(PointStamped, "/rads/ball/target", 10)
@@ -83,10 +84,23 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
         new_target_at = wait_status("moving", reached_at)
         assert any("target (250.0, 150.0) mm" in s.message for s in status_since(new_target_at - 1.0))
 
+        # a target at row1_centre's hold site, the ball at rest in its basin: the site's pose holds it
+        # (row1_centre opened by the wave's amplitude, every other servo at the centre)
+        where["xy"] = (0.265, 0.16)
+        targets.publish(point(0.265, 0.1893, node))
+        pose = np.full(len(names[-1]), CENTRE)
+        pose[names[-1].index("row1_centre")] = math.radians(45.0)
+        peer.spin_until(lambda: any(np.allclose(c, pose, atol=1e-12) for t, c in commands if t > new_target_at),
+                        20, "the hold site's pose")
+        where["xy"] = (0.2651, 0.1890)  # rolled in
+        held_at = wait_status("reached", new_target_at)
+        peer.spin_until(lambda: len([c for t, c in commands if t > held_at + 0.3]) > 30, 20, "held commands")
+        assert all(np.allclose(c, pose, atol=1e-12) for t, c in commands if t > held_at)
+
         # no more fixes: the ball is lost (ERROR), the servos hold still
         feeding["on"] = False
-        lost_at = wait_status("lost", new_target_at)
-        lost = next(s for s in status_since(new_target_at) if s.values[0].value == "lost")
+        lost_at = wait_status("lost", held_at)
+        lost = next(s for s in status_since(held_at) if s.values[0].value == "lost")
         assert lost.level == bytes([2])
         peer.spin_until(lambda: len([c for t, c in commands if t > lost_at + 0.3]) > 30, 20, "commands when lost")
         assert np.ptp(np.array([c for t, c in commands if t > lost_at + 0.3]), axis=0).max() == 0.0
@@ -111,5 +125,6 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
     assert re.search(r"closed loop: regime map \S+/scenes/lattice_11x15_ball\.regimes\.csv \(16 settings\)", output)
     assert re.search(r"positioning: reached: ball \(200\.5, 150\.2\) mm, target \(200\.0, 150\.0\) mm, 0\.5 mm off",
                      output), output
+    assert "positioning: target (265.0, 189.3) mm, row1_centre's hold site" in output
     assert "positioning: lost" in output
     assert "positioning: target (260.0, 170.0) mm" in output

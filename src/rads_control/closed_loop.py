@@ -18,6 +18,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from rads_model.ball_model import ball_predictor
+from rads_model.hold_sites import HoldSite
 from rads_model.kinematics import KinematicsError
 from rads_model.lattice_model import LatticeModel
 from rads_model.plant import ServoPlant
@@ -52,10 +53,13 @@ class HeadlessBench:
         self.infeasible = 0
         self._surface_tick()
 
-    def run(self, setting: Optional[Setting]) -> None:
-        """Run ``setting`` from now on (None: stop, holding the last command); the same setting again keeps
-        its schedule going."""
-        if setting is None:
+    def run(self, setting: Optional[Setting | HoldSite]) -> None:
+        """Run ``setting`` from now on (None: stop, holding the last command; a hold site: its pose); the
+        same setting again keeps its schedule going."""
+        if isinstance(setting, HoldSite):
+            self.schedule = None
+            self.plant.set_targets({name: math.radians(deg) for name, deg in setting.servo_deg})
+        elif setting is None:
             self.schedule = None
         elif self.schedule is None or self._setting != setting:
             self.schedule, self._t0 = travelling_wave(self.scene, setting.order, setting.frequency_hz, setting.amplitude_deg), self.t

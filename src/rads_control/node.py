@@ -26,6 +26,7 @@ Its status goes to ``/diagnostics`` and the log.  Further parameters: ``regime_m
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 
@@ -36,6 +37,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from rads_model.hold_sites import HoldSite
 from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
 from rads_model.scene import load_scene
 
@@ -115,8 +117,14 @@ class SequencerNode(Node):
             self.published += 1
 
     def apply(self, setting) -> None:
-        """Closed loop: run this travelling wave from its start (``positioning.Setting``), or stop (None):
-        repeat the last command."""
+        """Closed loop: run this travelling wave from its start (``positioning.Setting``), command a hold
+        site's pose (``HoldSite``), or stop (None): repeat the last command."""
+        if isinstance(setting, HoldSite):
+            with self._lock:
+                pose = dict(setting.servo_deg)
+                self.holding = np.array([math.radians(pose[name]) if name in pose else value
+                                         for name, value in zip(self.schedule.names, self._last)])
+            return
         schedule = None if setting is None else travelling_wave(self.scene, setting.order, setting.frequency_hz,
                                                                  setting.amplitude_deg)
         with self._lock:

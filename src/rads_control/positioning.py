@@ -25,6 +25,14 @@ setting from that point, and while the ball rolls (faster than ``rolling_speed``
 window short and stops as soon as the ball would coast to within ``tolerance_m`` of the target
 (its brake).
 
+Where the target is a hold site's rest point (``rads_model.hold_sites``: a static pose that sinks
+the skin into a well around one servo's cell; within ``tolerance_m``), the positioner holds the
+ball there with the well instead of stopping: once the ball is within ``capture_m`` of the rest
+point and slower than ``capture_speed``, it commands the site's pose (a ``HoldSite`` in place of
+a setting), and the ball rolls in and comes to rest at the bottom.  It keeps the pose while the
+ball stays within ``capture_m``; if the ball comes to rest in the well's basin but off the
+target for ``settle_s``, it goes back to waves for ``min_window_s`` before it tries the well again.
+
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
 fix for ``lost_after_s``: it stops until the ball is seen again), ``idle`` (no target yet).
@@ -39,6 +47,8 @@ from itertools import permutations
 from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
+
+from rads_model.hold_sites import HoldSite
 
 IDLE, MOVING, REACHED, STALLED, LOST = "idle", "moving", "reached", "stalled", "lost"
 STATUSES = (IDLE, MOVING, REACHED, STALLED, LOST)
@@ -86,6 +96,9 @@ class PositionerConfig:
     coast_decel: float = 0.14  # m/s^2: the 11x15 bench's foam ball, 0.02 x 9.81 / 1.4
     velocity_s: float = 0.4
     rolling_speed: float = 0.005
+    capture_m: float = 0.06
+    capture_speed: float = 0.15
+    settle_s: float = 4.0
 
     def __post_init__(self):
         for name, value in vars(self).items():
@@ -100,9 +113,10 @@ class PositionerConfig:
 
 
 class Decision(NamedTuple):
-    """What to run now (None: stop, the servos hold still) and the status; ``changed``: the setting differs from the last decision."""
+    """What to run now (a wave, a hold site's pose, or None: stop, the servos hold still) and the
+    status; ``changed``: the setting differs from the last decision."""
 
-    setting: Optional[Setting]
+    setting: Optional[Setting | HoldSite]
     status: str
     changed: bool
 
@@ -116,7 +130,8 @@ def default_candidates(rows: int, frequency_hz: float, amplitude_deg: float) -> 
 class Positioner:
     """The controller (see the module docstring): ``set_target``, then ``update`` with every fix or tick."""
 
-    def __init__(self, candidates: Sequence[Candidate], config: PositionerConfig = PositionerConfig()):
+    def __init__(self, candidates: Sequence[Candidate], config: PositionerConfig = PositionerConfig(),
+                 sites: Sequence[HoldSite] = ()):
         if not candidates:
             raise PositioningError("no candidate settings to move the ball with")
         for c in candidates:
@@ -139,6 +154,11 @@ class Positioner:
         self._best = math.inf
         self._progress_t = 0.0
         self.chosen = 0  # windows started
+        self.sites = tuple(sites)
+        self.site: Optional[HoldSite] = None  # the target's hold site, if it is one
+        self.holding: Optional[HoldSite] = None  # the site whose pose runs now
+        self._hold_start = 0.0
+        self._hold_after = -math.inf  # no hold before this time (the last one did not take the ball)
 
     # -- inputs ----------------------------------------------------------------------------------
     def set_target(self, t: float, xy) -> None:
@@ -146,6 +166,9 @@ class Positioner:
         if target.shape != (2,) or not np.isfinite(target).all():
             raise PositioningError(f"target must be a finite (x, y) in metres, got {xy!r}")
         self.target = target
+        near = [s for s in self.sites if np.hypot(*(target - s.rest_xy_m)) <= self.config.tolerance_m]
+        self.site = min(near, key=lambda s: np.hypot(*(target - s.rest_xy_m))) if near else None
+        self.holding, self._hold_after = None, -math.inf
         self._best, self._progress_t = math.inf, t
         if self.status in (REACHED, IDLE, STALLED):
             self.status = MOVING
@@ -187,7 +210,9 @@ class Positioner:
         return self._fix[1] + v * np.hypot(*v) / (2 * self.config.coast_decel)
 
     @property
-    def setting(self) -> Optional[Setting]:
+    def setting(self) -> Optional[Setting | HoldSite]:
+        if self.holding is not None:
+            return self.holding
         return None if self.active is None else self.candidates[self.active].setting
 
     # -- the decision ----------------------------------------------------------------------------
@@ -203,13 +228,15 @@ class Positioner:
             self.status, self.active = IDLE, None
             return
         if self._fix is None or t - self._fix[0] > c.lost_after_s:
-            self.status, self.active, self._window_start = LOST, None, None
+            self.status, self.active, self._window_start, self.holding = LOST, None, None, None
             return
         d = self.distance
         if d < self._best - c.stall_progress_m or not math.isfinite(self._best):
             self._best, self._progress_t = d, t
         if self.status == LOST:  # seen again: judge progress from here
             self.status, self._best, self._progress_t = MOVING, d, t
+        if self.site is not None and self._hold(t, d):
+            return
         if d <= c.tolerance_m or (self.status == REACHED and d <= c.release_m):
             self._close_window(t)
             self.status, self.active = REACHED, None
@@ -230,6 +257,29 @@ class Positioner:
         self._window_start = (t, coast)
         self.chosen += 1
         self._update_moving_status(t)
+
+    def _hold(self, t: float, d: float) -> bool:
+        """Hold the ball in the target site's well (see the module docstring); False: not now."""
+        c = self.config
+        to_site = float(np.hypot(*(self._fix[1] - self.site.rest_xy_m)))
+        speed = float(np.hypot(*self.velocity))
+        if self.holding is not None:
+            resting_off = d > c.tolerance_m and speed < c.rolling_speed and t - self._hold_start > c.settle_s
+            if to_site > c.capture_m or resting_off:
+                self.holding = None
+                if resting_off:  # the well did not take it: waves for a while
+                    self._hold_after = t + c.min_window_s
+                return False
+        elif to_site <= c.capture_m and speed <= c.capture_speed and t >= self._hold_after:
+            self._close_window(t)
+            self.holding, self.active, self._hold_start = self.site, None, t
+        else:
+            return False
+        if d <= c.tolerance_m or (self.status == REACHED and d <= c.release_m):
+            self.status, self._best, self._progress_t = REACHED, d, t
+        else:
+            self._update_moving_status(t)
+        return True
 
     def _update_moving_status(self, t: float) -> None:
         self.status = STALLED if t - self._progress_t > self.config.stall_s else MOVING

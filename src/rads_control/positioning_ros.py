@@ -23,6 +23,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from rads_model.hold_sites import hold_sites
 from rads_model.ros_support import LATTICE_FRAME, declare, positive, stamp_ns
 
 from .positioning import IDLE, LOST, REACHED, STALLED, Positioner, PositionerConfig, Setting, default_candidates
@@ -61,8 +62,13 @@ class PositioningLink:
         self.hold_s = declare(node, "hold_s", 2.0, "time held at a target before the next [s]",
                               lambda v: v >= 0, "must be >= 0")
         rate = declare(node, "control_rate_hz", 10.0, "decision rate [Hz]", positive, "must be > 0")
+        sites = hold_sites(scene) if declare(node, "hold_sites", True, "hold the ball in a servo's well at "
+                                             "targets that are hold sites (rads_model.hold_sites)") else []
+        if sites:
+            where += "; hold sites " + ", ".join(
+                f"{s.name} ({s.rest_xy_m[0] * 1e3:.1f}, {s.rest_xy_m[1] * 1e3:.1f}) mm" for s in sites)
         self.positioner = Positioner(candidates, PositionerConfig(
-            tolerance_m=tolerance_mm * 1e-3, release_m=max(1.5 * tolerance_mm, tolerance_mm + 2.0) * 1e-3))
+            tolerance_m=tolerance_mm * 1e-3, release_m=max(1.5 * tolerance_mm, tolerance_mm + 2.0) * 1e-3), sites)
         targets = node.declare_parameter("target_mm", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
             description="successive targets [x1, y1, x2, y2, ...] in mm (lattice frame)")).value
         if targets is None:  # typed and empty, so that it can be set at run time like any other
@@ -105,7 +111,9 @@ class PositioningLink:
     def _set_target(self, xy: np.ndarray) -> None:
         self.positioner.set_target(self.now_s(), xy)
         self._held_since = math.nan
-        self.node.get_logger().info(f"positioning: target ({xy[0] * 1e3:.1f}, {xy[1] * 1e3:.1f}) mm")
+        site = self.positioner.site
+        self.node.get_logger().info(f"positioning: target ({xy[0] * 1e3:.1f}, {xy[1] * 1e3:.1f}) mm"
+                                    + (f", {site.name}'s hold site" if site else ""))
 
     def on_control(self) -> None:
         t = self.now_s()
