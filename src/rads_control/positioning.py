@@ -97,7 +97,7 @@ class PositionerConfig:
     velocity_s: float = 0.4
     rolling_speed: float = 0.005
     capture_m: float = 0.06
-    capture_speed: float = 0.15
+    capture_speed: float = 0.10
     settle_s: float = 4.0
 
     def __post_init__(self):
