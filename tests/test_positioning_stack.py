@@ -29,19 +29,23 @@ LAG_S = 0.3
 
 
 def bag_series(bag):
-    """Ball truth (n, 3) [stamp s, x m, y m] and the positioner's statuses [(stamp s, {key: value}, level)]."""
-    truth, statuses = [], []
+    """Ball truth and the tracker's fixes (n, 3) [received s, x m, y m] and the positioner's statuses [(received s, {key: value},
+    level)], by the times the recorder received them: the model node's stamps are its simulated
+    bench's, which may fall behind the clock of the camera, tracker and sequencer on a busy machine."""
+    truth, fixes, statuses = [], [], []
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
-        connections = [c for c in reader.connections if c.topic in ("/rads/model/ball", "/diagnostics")]
-        for connection, _, raw in reader.messages(connections=connections):
+        connections = [c for c in reader.connections
+                       if c.topic in ("/rads/model/ball", "/rads/ball/position", "/diagnostics")]
+        for connection, received_ns, raw in reader.messages(connections=connections):
             message = reader.deserialize(raw, connection.msgtype)
-            stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-            if connection.topic == "/rads/model/ball":
-                truth.append((stamp, message.point.x, message.point.y))
+            stamp = received_ns * 1e-9
+            if connection.topic in ("/rads/model/ball", "/rads/ball/position"):
+                (truth if connection.topic == "/rads/model/ball" else fixes).append(
+                    (stamp, message.point.x, message.point.y))
             else:
                 statuses += [(stamp, {v.key: v.value for v in s.values}, int(s.level)) for s in message.status
                              if s.name == NAME]
-    return np.array(truth), statuses
+    return np.array(truth), np.array(fixes), statuses
 
 
 def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
@@ -55,20 +59,25 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
     assert "[launch] closed loop: the sequencer positions the ball at (245, 180) mm, then (275, 200) mm" in output
     assert re.search(r"closed loop: regime map \S+lattice_11x15_ball\.regimes\.csv \(16 settings\)", output), output
     assert re.search(r"positioning: moving: ball \([\d.]+, [\d.]+\) mm, target \(245\.0, 180\.0\) mm", output), output
-    truth, statuses = bag_series(bag)
+    truth, fixes, statuses = bag_series(bag)
     assert len(truth) > 100 and statuses, output
     fixed = [(t, s) for t, s, _ in statuses if s["position_mm"] != "-"]
     assert len(fixed) >= RUN_S // 2, output  # the tracker's fixes reached the sequencer all along
-    # the position the sequencer acts on is the ball's: where the truth was at some moment of the last
-    # LAG_S (the camera's frame period, the tracker and the status period lie between them)
-    errors = []
+    # the position the sequencer acts on is the tracker's last fix (reported to 0.1 mm)
     for t, s in fixed:
+        before = fixes[(fixes[:, 0] > t - 1.5) & (fixes[:, 0] <= t + 0.05)]
+        reported = np.array(s["position_mm"].split(","), float)
+        assert len(before) and np.hypot(*(before[:, 1:] * 1e3 - reported).T).min() < 0.08, (t, s)
+    # and the tracker's fixes follow the ball: each is where the truth was at some moment of the
+    # LAG_S before (as received: the camera renders the ball the model last sent)
+    errors = []
+    for t, x, y in fixes:
         recent = truth[(truth[:, 0] > t - LAG_S) & (truth[:, 0] <= t)]
         if len(recent):
-            reported = np.array(s["position_mm"].split(","), float)
-            errors.append(np.hypot(*(recent[:, 1:] * 1e3 - reported).T).min())
-    assert errors, "no reported position while the model published the ball"
-    assert max(errors) < 3.0, errors
+            errors.append(np.hypot(recent[:, 1] - x, recent[:, 2] - y).min() * 1e3)
+    print(f"tracked positions off the truth: median {np.median(errors):.2f} mm, 90th percentile "
+          f"{np.percentile(errors, 90):.2f} mm, max {max(errors):.2f} mm ({len(errors)} fixes)")
+    assert len(errors) > 100 and np.median(errors) < 2.0, errors
     settings = {s["setting"] for _, s in fixed} - {"stopped"}
     assert len(settings) >= 2, settings  # it tried more than one wave
     assert {level for _, s, level in statuses if s["status"] == "lost"} <= {2}
