@@ -17,10 +17,11 @@ Closed-loop mode (``closed_loop:=true``, ``rads_control.positioning_ros``): the 
 by the positioner from the tracked ball (``/rads/ball/position``) to reach the targets of
 ``target_mm`` ([x1, y1, x2, y2, ...] mm, changeable at run time) or ``/rads/ball/target``
 (geometry_msgs/PointStamped, metres); between waves (the stop) it repeats its last command, so
-the servos hold still and the skin with them (before the first wave: every servo at its centre).
-Its status goes to ``/diagnostics`` and the log.  Further parameters: ``regime_map`` (CSV of
-``rads sweep``; default ``<scene stem>.regimes.csv`` beside the scene), ``tolerance_mm`` (8),
-``hold_s`` (2), ``control_rate_hz`` (10).  ``pattern``, ``frequency_hz``, ``amplitude_deg`` and
+the servos hold still and the skin with them (before the first wave: every servo at its centre);
+at a target that is a hold site (``rads_model.hold_sites``) it commands the site's pose, whose
+well holds the ball.  Its status goes to ``/diagnostics`` and the log.  Further parameters:
+``regime_map`` (CSV of ``rads sweep``; default ``<scene stem>.regimes.csv`` beside the scene),
+``tolerance_mm`` (8), ``hold_s`` (2), ``control_rate_hz`` (10), ``hold_sites`` (true).  ``pattern``, ``frequency_hz``, ``amplitude_deg`` and
 ``order`` are then the positioner's, not changeable.
 """
 
