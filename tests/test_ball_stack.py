@@ -23,8 +23,8 @@ from rads_model.schedule_run import ScheduleRunSettings, ball_on_surfaces, sched
 
 #: Seconds of the wave the stack and the headless run are compared over, after the schedule starts.
 #: No trajectory tolerance holds between them, not even over this second: the wave amplifies timing
-#: differences (a headless run whose schedule starts 10 ms later is 0.3 mm off after 1 s of wave,
-#: 10 mm after 1.5 s, 59 mm after 2 s: benchmarks/bench_ball_stack.py), the compressed net, flat at
+#: differences (a headless run whose schedule starts 10 ms later is 0.2-0.3 mm off after 1 s of wave
+#: and up to 3-59 mm after 1.5-2 s: benchmarks/bench_ball_stack.py), the compressed net, flat at
 #: rest, buckles one way or another as the servos start (the stack's surfaces were 2-22 mm off the
 #: headless ones), and the ball's release from rest is as sensitive.  So the test prints the
 #: distances (stack vs headless schedule; the ball on the stack's own surfaces through the sweep's
