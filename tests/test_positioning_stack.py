@@ -63,8 +63,11 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
     assert len(truth) > 100 and statuses, output
     fixed = [(t, s) for t, s, _ in statuses if s["position_mm"] != "-"]
     assert len(fixed) >= RUN_S // 2, output  # the tracker's fixes reached the sequencer all along
-    # the position the sequencer acts on is the tracker's last fix (reported to 0.1 mm)
-    for t, s in fixed:
+    # the position the sequencer acts on is the tracker's last fix (reported to 0.1 mm), from when the
+    # recorder has the fixes (it may match the topic after the first statuses)
+    checked = [(t, s) for t, s in fixed if t > fixes[0, 0] + 1.5]
+    assert len(checked) >= len(fixed) // 2, (len(checked), len(fixed))
+    for t, s in checked:
         before = fixes[(fixes[:, 0] > t - 1.5) & (fixes[:, 0] <= t + 0.05)]
         reported = np.array(s["position_mm"].split(","), float)
         assert len(before) and np.hypot(*(before[:, 1:] * 1e3 - reported).T).min() < 0.08, (t, s)

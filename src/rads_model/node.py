@@ -12,7 +12,10 @@ samples a second, each stamped with its own time (a burst per surface, a surface
 period or more behind the clock).  With a ball no surface is dropped: a dropped
 surface changes how the ball rolls, so on a machine too slow to solve them at
 ``surface_rate_hz`` the surfaces and the ball fall behind the clock instead (a
-warning says by how much); their stamps stay the times they belong to.  In plant mode that ball is the truth the
+warning says by how much); their stamps stay the times they belong to.  So that the
+ball rolls on one surface while the next is solved, a scene with a ball has its surfaces
+solved in a worker process (``rads_model.surface_process``; ``surface_process:=false``
+solves them on the node's surface thread).  In plant mode that ball is the truth the
 synthetic camera renders; in predictor mode it is a prediction, re-anchored on
 the tracker's ``/rads/ball/position`` (and ``/rads/ball/velocity``) whenever a
 fix newer than the last one is at most ``anchor_max_age_s`` old.  A scene without
@@ -24,7 +27,8 @@ Parameters: ``scene`` (path, required), ``mode`` (plant | predictor),
 level, see ``rads_model.surface``; the net levels solve the lattice net,
 warm-started; auto, the default: net_coarse for a scene with a ball, whose ball
 never moves on the flat geometric layout, else geometric), ``ball_rate_hz``
-(100), ``ball_dt_s`` (the ball's RK4 step, 0.005), ``anchor_max_age_s`` (0.5).
+(100), ``ball_dt_s`` (the ball's RK4 step, 0.005), ``anchor_max_age_s`` (0.5),
+``surface_process`` (true).
 With ``use_sim_time:=true`` the stamps, the timers and the plant's step lengths
 follow ``/clock`` (``rads bag play --clock``).
 """
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 import math
 import sys
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
@@ -52,6 +57,7 @@ from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPI
 from .scene import load_scene
 from .net_solver import NetSolverError
 from .surface import AUTO, FIDELITIES, SurfaceModel, surface_level
+from .surface_process import SurfaceProcess
 
 MODES = ("plant", "predictor")
 BALL_TOPIC = "/rads/model/ball"
@@ -99,7 +105,12 @@ class ModelNode(Node):
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
         self._setup_ball(1.0 / ball_hz)
         self.create_timer(1.0 / rate_hz, self.on_tick)
-        # a ball needs every surface: a dropped one would change how it rolls, so it lags instead
+        # a ball needs every surface: a dropped one would change how it rolls, so it lags instead; its
+        # surfaces are solved in a worker process, so that the ball rolls on one while the next is solved
+        self.surface_process = None
+        if self.ball is not None and declare(self, "surface_process", True, "solve the surfaces in a process of "
+                                             "their own (scenes with a ball)"):
+            self.surface_process = SurfaceProcess(scene_path, fidelity)
         self.surface_worker = LatestWorker(self._publish_surface, "surface", keep_all=self.ball is not None)
         self.surface_rate_hz = surface_hz
         self.create_timer(1.0 / surface_hz, self.on_surface_tick)
@@ -186,8 +197,9 @@ class ModelNode(Node):
         stages = {a.name: self.plant.position(a.name) for a in self.scene.actuators if a.kind == "linear"}
         # stamped with the model step the lattice is at (the ball rolls on it at that time)
         stamp = self._model_stamp if self._model_stamp is not None else self.get_clock().now().to_msg()
-        self.surface_worker.submit((stamp, self.model.cell_angles_rad.copy(),
-                                    self.model.dilation(), stages))
+        angles = self.model.cell_angles_rad.copy()
+        solving = self.surface_process.submit(angles, stages) if self.surface_process is not None else None
+        self.surface_worker.submit((stamp, angles, self.model.dilation(), stages, solving))
 
     def _step_model(self) -> None:
         angles = {a.name: self.plant.position(a.name) for a in self.model.servos}
@@ -199,9 +211,9 @@ class ModelNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _publish_surface(self, snapshot) -> None:
-        stamp, angles, dilation, stages = snapshot
+        stamp, angles, dilation, stages, solving = snapshot
         try:
-            centres = self.surface.centres_m(angles, stages)
+            centres = self._centres(angles, stages, solving)
         except NetSolverError as error:
             self.unsolved += 1
             self.get_logger().warning(f"surface not solved ({self.unsolved} times), not published: {error}",
@@ -216,6 +228,16 @@ class ModelNode(Node):
         except Exception:  # noqa: BLE001 - the context went away under a solve that finished during shutdown
             if not self.surface_worker.stopping:
                 raise
+
+    def _centres(self, angles, stages, solving):
+        """The surface's cell centres: from the worker process if it was sent there, else solved here."""
+        if solving is not None and self.surface_process is not None:
+            try:
+                return solving.result()
+            except BrokenProcessPool:
+                self.get_logger().error("the surface process died: the surfaces are solved in the node from now on")
+                self.surface_process = None
+        return self.surface.centres_m(angles, stages)
 
     def _advance_ball(self, now_ns: int, centres) -> None:
         """Feed the ball this surface, advance it to the surface's time, re-anchor it, publish its way there."""
@@ -270,6 +292,8 @@ class ModelNode(Node):
 
     def close(self, logger) -> None:
         self.surface_worker.stop()
+        if self.surface_process is not None:
+            self.surface_process.close()
         logger.info(f"steps {self.steps}, commands accepted {self.validator.accepted}, "
                     f"rejected {dict(self.validator.rejected) or 0}, infeasible steps {self.infeasible}, "
                     f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}, "
