@@ -267,5 +267,9 @@ def test_launch_targets_put_the_sequencer_in_closed_loop_and_need_tracking(tmp_p
     assert sequencer.parameters["closed_loop"] is True
     assert sequencer.parameters["target_mm"] == [245.0, 180.0, 275.0, 200.0]
     assert {"rads_camera", "rads_tracker"} <= {s.name for s in plan.specs}
+    model = next(s for s in plan.specs if s.name == "rads_model")
+    assert model.parameters["surface_process"] is True  # the loop's simulated ball keeps up with the clock
+    open_loop = plan_stack(SCENE, StackOptions(path, work_dir=tmp_path))
+    assert "surface_process" not in next(s for s in open_loop.specs if s.name == "rads_model").parameters
     with pytest.raises(ValueError, match="--target needs the sequencer and ball tracking"):
         plan_stack(SCENE, StackOptions(path, targets_mm=((245.0, 180.0),), tracking=False))

@@ -194,6 +194,9 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
         sequencer.update(closed_loop=True, target_mm=[float(v) for xy in options.targets_mm for v in xy])
         notes.append("closed loop: the sequencer positions the ball at " +
                      ", then ".join(f"({x:g}, {y:g}) mm" for x, y in options.targets_mm))
+        if not options.driver:  # the loop acts on the simulated ball: it must keep up with the clock
+            model = next(spec for spec in specs if spec.name == "rads_model")
+            model.parameters["surface_process"] = True
     if options.sequencer and scene.sequence is not None:
         specs.append(NodeSpec("rads_sequencer", "rads_control.node", sequencer))
     if options.foxglove_port is not None:

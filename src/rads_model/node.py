@@ -12,10 +12,10 @@ samples a second, each stamped with its own time (a burst per surface, a surface
 period or more behind the clock).  With a ball no surface is dropped: a dropped
 surface changes how the ball rolls, so on a machine too slow to solve them at
 ``surface_rate_hz`` the surfaces and the ball fall behind the clock instead (a
-warning says by how much); their stamps stay the times they belong to.  So that the
-ball rolls on one surface while the next is solved, a scene with a ball has its surfaces
-solved in a worker process (``rads_model.surface_process``; ``surface_process:=false``
-solves them on the node's surface thread).  In plant mode that ball is the truth the
+warning says by how much); their stamps stay the times they belong to.  With
+``surface_process:=true`` (``rads launch --sim --target`` sets it) the surfaces are solved in a
+worker process (``rads_model.surface_process``) while the ball rolls on the last one, so the
+node uses two cores and keeps up with the clock where one core is not enough.  In plant mode that ball is the truth the
 synthetic camera renders; in predictor mode it is a prediction, re-anchored on
 the tracker's ``/rads/ball/position`` (and ``/rads/ball/velocity``) whenever a
 fix newer than the last one is at most ``anchor_max_age_s`` old.  A scene without
@@ -28,7 +28,7 @@ level, see ``rads_model.surface``; the net levels solve the lattice net,
 warm-started; auto, the default: net_coarse for a scene with a ball, whose ball
 never moves on the flat geometric layout, else geometric), ``ball_rate_hz``
 (100), ``ball_dt_s`` (the ball's RK4 step, 0.005), ``anchor_max_age_s`` (0.5),
-``surface_process`` (true).
+``surface_process`` (false).
 With ``use_sim_time:=true`` the stamps, the timers and the plant's step lengths
 follow ``/clock`` (``rads bag play --clock``).
 """
@@ -108,8 +108,8 @@ class ModelNode(Node):
         # a ball needs every surface: a dropped one would change how it rolls, so it lags instead; its
         # surfaces are solved in a worker process, so that the ball rolls on one while the next is solved
         self.surface_process = None
-        if self.ball is not None and declare(self, "surface_process", True, "solve the surfaces in a process of "
-                                             "their own (scenes with a ball)"):
+        if self.ball is not None and declare(self, "surface_process", False, "solve the surfaces in a process "
+                                             "of their own (scenes with a ball)"):
             self.surface_process = SurfaceProcess(scene_path, fidelity)
         self.surface_worker = LatestWorker(self._publish_surface, "surface", keep_all=self.ball is not None)
         self.surface_rate_hz = surface_hz
