@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from conftest import SCENES
-from ros_helpers import Peer, fresh_domain_id, node_process, rads_process, ros_env
+from ros_helpers import Peer, flushed_messages, fresh_domain_id, node_process, rads_process, ros_env
 from rads.bag_play import BagSource, PlayError, PlayOptions, play
 from rads.bagfile import TYPESTORE, BagRecorder
 from rads.bag_tools import surface_series
@@ -278,8 +278,14 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
             clock_pub.publish(message)
 
         peer.node.create_timer(0.01, tick)
-        # long enough for the recorder's discovery (every 0.5 s) to subscribe after the peer's first message
-        peer.spin_until(lambda: all(len(s) >= 150 for s in seen.values()), 120, "stamped states and commands")
+        # until the recorder has filed both topics under /clock times too (it drops what comes before its
+        # first /clock, and its /clock subscription may match late on a loaded machine)
+        def recorded() -> bool:
+            flushed = flushed_messages(bag)
+            return all(len(flushed.get(topic, ())) >= 10 for topic in seen)
+
+        peer.spin_until(lambda: all(len(s) >= 50 for s in seen.values()) and recorded(), 120,
+                        "stamped states and commands, seen and recorded")
     finally:
         peer.close()
     for process in (model, sequencer, recorder):
