@@ -46,7 +46,7 @@ def test_each_well_lies_at_its_servo_and_is_a_minimum(sites):
 @pytest.mark.parametrize("name, offset_mm", [("row1_centre", (0.0, -45.0)), ("row0_left", (40.0, 20.0)),
                                              ("row2_right", (-30.0, -30.0))])
 def test_a_ball_released_in_the_basin_comes_to_rest_at_the_site(sites, name, offset_mm):
-    """The ball's integrator, not the minimization that found the site: released at rest 45-57 mm
+    """The ball's integrator, not the minimization that found the site: released at rest 42-45 mm
     away on the standing skin, it rolls in and stops within its stiction zone of the bottom."""
     site = next(s for s in sites if s.name == name)
     surface = pose_surface(SCENE, dict(site.servo_deg))
