@@ -181,6 +181,8 @@ def interpolated(stamps: np.ndarray, clouds: np.ndarray, t: float) -> np.ndarray
 #: on the latest state at its ticks (measured: 0.27 deg with a 15 deg swing).
 SHIFT_S = 0.06
 ANGLE_TOLERANCE_DEG = 1.0
+#: Seconds of bag time after the first played state before the predictor's surfaces are compared.
+STATE_DELIVERY_S = 0.5
 
 
 def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
@@ -233,10 +235,13 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
     assert len(t_rerun) >= 10
     rounding_s = 1e-6  # surface_series gives sec + nanosec * 1e-9 as a float: not exactly ns / 1e9
     assert start_ns / 1e9 - rounding_s <= t_rerun.min() and t_rerun.max() <= end_ns / 1e9 + rounding_s
-    # and its lattice follows the original run's: cell angles within ANGLE_TOLERANCE_DEG
+    # and its lattice follows the original run's: cell angles within ANGLE_TOLERANCE_DEG, once the first
+    # played state has reached it (before, the predictor's lattice is at rest: a loaded machine may
+    # deliver that state a few surfaces after the first /clock)
+    first_state_s = recorded[STATE][0][0] / 1e9 + STATE_DELIVERY_S
     errors = []
     for t, cloud in zip(t_rerun, rerun_clouds):
-        if t_original[0] + SHIFT_S <= t <= t_original[-1] - SHIFT_S:
+        if max(t_original[0] + SHIFT_S, first_state_s) <= t <= t_original[-1] - SHIFT_S:
             errors.append(min(
                 np.degrees(np.abs(cloud[:, 3] - interpolated(t_original, original_clouds, t + shift)[:, 3])).max()
                 for shift in np.linspace(-SHIFT_S, SHIFT_S, 25)))

@@ -67,6 +67,35 @@ def enough(bag: Path) -> bool:
     return np.hypot(last.x - start.x, last.y - start.y) > 2e-3 or ball_s.max() > command_s.min() + MOVED_BY_S
 
 
+def compare_with_headless(scene, origin, delay, t_ball, ball, t_surface, clouds, moved_mm) -> None:
+    """Print how far the stack's ball is from the headless run of the same schedule, and from the
+    sweep's integration on the stack's own surfaces (see WINDOW_S: no tolerance holds); assert only
+    that the distances are finite."""
+    centres = clouds[:, :, :3].astype(float).reshape(-1, scene.lattice.rows, scene.lattice.cols, 3)
+
+    def off_mm(times, xy, until):  # the stack's ball against a trajectory, up to ``until`` s
+        inside = t_ball - origin <= until
+        at = t_ball[inside] - origin
+        return np.hypot(np.interp(at, times, xy[:, 0]) - ball[inside, 0],
+                        np.interp(at, times, xy[:, 1]) - ball[inside, 1]) * 1e3
+
+    replayed = (t_surface >= -1e-9) & (t_surface <= delay + REPLAY_S)
+    replay = ball_on_surfaces(scene, t_surface[replayed], centres[replayed])
+    replay_mm = off_mm(replay.t, replay.y[:, :2, 0], t_surface[replayed][-1])
+    headless = simulate_schedule(scene, ScheduleRunSettings(duration_s=delay + WINDOW_S, start_delay_s=delay))
+    t, xy = headless.trajectory.t, headless.trajectory.y[:, :2, 0]
+    compared = (t_surface >= -1e-9) & (t_surface <= headless.surface_times[-1])
+    flat = headless.centres_m.reshape(len(headless.surface_times), -1)
+    interpolated = np.stack([np.interp(t_surface[compared], headless.surface_times, column) for column in flat.T], 1)
+    net_mm = np.abs(centres[compared].reshape(compared.sum(), -1) - interpolated).max() * 1e3
+    error_mm = off_mm(t, xy, delay + WINDOW_S)
+    print(f"\nstack vs headless over {WINDOW_S} s of wave: max error "
+          f"{error_mm.max():.3f} mm; surfaces up to {net_mm:.2f} mm apart; the ball on the stack's surfaces "
+          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s; the ball moved {moved_mm:.1f} mm in "
+          f"{t_ball[-1] - origin - delay:.1f} s of wave")
+    assert np.isfinite(replay_mm).all() and np.isfinite(error_mm).all()
+
+
 def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_path):
     scene_path = bench_scene(tmp_path)
     env = ros_env(tmp_path, fresh_domain_id())
@@ -90,35 +119,15 @@ def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_
     scene = load_scene(scene_path)
     assert np.all(np.diff(t_ball) > 0)
     delay = schedule_start(scene, names, t_command, command) - origin  # the first command may be late
+    moved_mm = np.hypot(*(ball[:, :2] - ball[0, :2]).T).max() * 1e3
+    assert moved_mm > 1.0, moved_mm  # the wave moved the ball
+    assert np.isfinite(ball).all()
     if t_ball[0] - origin <= delay:  # recorded before the wave started: the ball still where it was placed
         np.testing.assert_allclose(ball[0, :2] * 1e3, scene.ball.initial_xy_mm, atol=1e-6)
-    else:  # the recorder matched the ball's topic late: the comparisons below are printed, not asserted
-        print(f"\nthe ball's first sample was recorded {t_ball[0] - origin - delay:.2f} s into the wave")
-    centres = clouds[:, :, :3].astype(float).reshape(-1, scene.lattice.rows, scene.lattice.cols, 3)
-
-    def off_mm(times, xy, until):  # the stack's ball against a trajectory, up to ``until`` s
-        inside = t_ball - origin <= until
-        at = t_ball[inside] - origin
-        return np.hypot(np.interp(at, times, xy[:, 0]) - ball[inside, 0],
-                        np.interp(at, times, xy[:, 1]) - ball[inside, 1]) * 1e3
-
-    replayed = (t_surface >= -1e-9) & (t_surface <= delay + REPLAY_S)
-    replay = ball_on_surfaces(scene, t_surface[replayed], centres[replayed])
-    replay_mm = off_mm(replay.t, replay.y[:, :2, 0], t_surface[replayed][-1])
-    headless = simulate_schedule(scene, ScheduleRunSettings(duration_s=delay + WINDOW_S, start_delay_s=delay))
-    t, xy = headless.trajectory.t, headless.trajectory.y[:, :2, 0]
-    compared = (t_surface >= -1e-9) & (t_surface <= headless.surface_times[-1])
-    flat = headless.centres_m.reshape(len(headless.surface_times), -1)
-    interpolated = np.stack([np.interp(t_surface[compared], headless.surface_times, column) for column in flat.T], 1)
-    net_mm = np.abs(centres[compared].reshape(compared.sum(), -1) - interpolated).max() * 1e3
-    error_mm = off_mm(t, xy, delay + WINDOW_S)
-    moved_mm = np.hypot(*(ball[:, :2] - ball[0, :2]).T).max() * 1e3
-    print(f"\nstack vs headless over {WINDOW_S} s of wave: max error "
-          f"{error_mm.max():.3f} mm; surfaces up to {net_mm:.2f} mm apart; the ball on the stack's surfaces "
-          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s; the ball moved {moved_mm:.1f} mm in "
-          f"{t_ball[-1] - origin - delay:.1f} s of wave")
-    assert moved_mm > 1.0  # the wave moved the ball
-    assert np.isfinite(ball).all() and np.isfinite(replay_mm).all() and np.isfinite(error_mm).all()
+        compare_with_headless(scene, origin, delay, t_ball, ball, t_surface, clouds, moved_mm)
+    else:  # the recorder matched the ball's topic late: no start to run the headless schedule from
+        print(f"\nthe ball's first sample was recorded {t_ball[0] - origin - delay:.2f} s into the wave: "
+              f"not compared with the headless run; the ball moved {moved_mm:.1f} mm")
 
     out = tmp_path / "report"
     report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)
