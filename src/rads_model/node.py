@@ -105,8 +105,9 @@ class ModelNode(Node):
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
         self._setup_ball(1.0 / ball_hz)
         self.create_timer(1.0 / rate_hz, self.on_tick)
-        # a ball needs every surface: a dropped one would change how it rolls, so it lags instead; its
-        # surfaces are solved in a worker process, so that the ball rolls on one while the next is solved
+        # a ball needs every surface: a dropped one would change how it rolls, so it lags instead; with
+        # surface_process they are solved in a worker process, so that the ball rolls on one while the
+        # next is solved
         self.surface_process = None
         if self.ball is not None and declare(self, "surface_process", False, "solve the surfaces in a process "
                                              "of their own (scenes with a ball)"):
