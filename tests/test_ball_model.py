@@ -79,6 +79,20 @@ def test_advance_keeps_the_samples_of_the_way_and_anchor_puts_the_ball_where_it_
         predictor.anchor(0.25, seen)
 
 
+def test_no_sample_lands_a_hair_before_the_end_of_an_advance():
+    """An advance that ends 100 ns past a record step (surface stamps jitter) keeps the end, not both:
+    two samples 100 ns apart would get the same stamp in float seconds."""
+    predictor = BallPredictor(BallParameters(0.03, 0.008, rolling_resistance=0.01), spacing=0.02,
+                              start_xy=(0.2, 0.2), integrator="fixed", dt=0.005)
+    for k in range(3):
+        predictor.add_surface(0.1 * k, lattice(lambda x, y, k=k: 0.02 * k * (x - 0.2)))
+    predictor.advance(0.1 + 1e-7, record_dt=0.01)
+    times, _ = predictor.samples
+    assert times[-1] == 0.1 + 1e-7 and np.diff(times).min() > 0.009, times
+    predictor.advance(0.2, record_dt=0.01)
+    assert predictor.samples[0][0] > 0.1 + 0.009  # the next advance starts one step on
+
+
 def test_the_surface_level_auto_solves_the_net_for_a_ball_and_lays_out_cells_without_one():
     from rads_model.surface import surface_level
 

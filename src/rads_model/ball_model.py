@@ -109,7 +109,9 @@ class BallPredictor:
         self.state = BallState(float(t), run.final.y, run.final.mode)
         later = run.t > run.t[0] + 1e-12  # the start is the previous end
         times, centres = np.append(run.t[later], t), np.vstack([run.y[later, :3, 0], run.final.y[:3, 0]])
-        keep = np.append(times[:-1] < t - 1e-9, True)
+        # a sample within a hundredth of a record step of the end is the end's: the two would be
+        # stamped within a float's resolution of each other
+        keep = np.append(times[:-1] < t - max(1e-9, 0.01 * every), True)
         self.samples = (times[keep], centres[keep])
         return self.state
 
