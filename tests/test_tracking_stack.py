@@ -207,11 +207,9 @@ def test_rads_launch_runs_the_camera_and_the_tracker(tmp_path):
     assert max(int(value(s, "surfaces")) for s in statuses) > 0   # and the model's surfaces
     assert "debug image on" not in output   # only when asked for
     assert "/camera/image_raw" not in topics
-    if "/rads/model/ball" in topics:   # a ball model publishes the truth: the tracker sees the ball
-        assert "/rads/ball/position" in topics and "/rads/ball/velocity" in topics
-    else:                              # no truth, no ball drawn: nothing to track, and the tracker says so
-        assert "/rads/ball/position" not in topics and "/rads/ball/velocity" not in topics
-        assert level(statuses[-1]) == 2 and any(s.message == "ball lost (not in view)" for s in statuses)
+    # the scene's ball is drawn by the camera (where the model last put it, even after it left the
+    # surface, perhaps before the recorder matched /rads/model/ball): the tracker sees it
+    assert "/rads/ball/position" in topics and "/rads/ball/velocity" in topics
     run_info = json.loads(topics["/rads/run_info"][0][1].data)
     assert run_info["tracking"]["camera"] == "synthetic"
     assert run_info["tracking"]["calibration_yaml"].count("rads-calibration-1") == 1   # the bag carries it
