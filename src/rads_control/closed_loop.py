@@ -58,7 +58,7 @@ class HeadlessBench:
         same setting again keeps its schedule going."""
         if isinstance(setting, HoldSite):
             self.schedule = None
-            self.plant.set_targets({name: math.radians(deg) for name, deg in setting.servo_deg})
+            self.plant.set_targets(setting.targets_rad())
         elif setting is None:
             self.schedule = None
         elif self.schedule is None or self._setting != setting:

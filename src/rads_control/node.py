@@ -27,7 +27,6 @@ well holds the ball.  Its status goes to ``/diagnostics`` and the log.  Further 
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 
@@ -122,9 +121,8 @@ class SequencerNode(Node):
         site's pose (``HoldSite``), or stop (None): repeat the last command."""
         if isinstance(setting, HoldSite):
             with self._lock:
-                pose = dict(setting.servo_deg)
-                self.holding = np.array([math.radians(pose[name]) if name in pose else value
-                                         for name, value in zip(self.schedule.names, self._last)])
+                pose = setting.targets_rad()
+                self.holding = np.array([pose.get(name, value) for name, value in zip(self.schedule.names, self._last)])
             return
         schedule = None if setting is None else travelling_wave(self.scene, setting.order, setting.frequency_hz,
                                                                  setting.amplitude_deg)

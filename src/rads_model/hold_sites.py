@@ -51,6 +51,10 @@ class HoldSite:
     def __str__(self) -> str:
         return f"hold at {self.name}"
 
+    def targets_rad(self) -> dict[str, float]:
+        """The pose as servo targets, rad."""
+        return {name: math.radians(deg) for name, deg in self.servo_deg}
+
 
 def site_pose(scene: Scene, name: str) -> dict[str, float]:
     """The pose (deg) that makes the well at servo ``name``: it at the sequence's centre plus its
@@ -65,13 +69,18 @@ def site_pose(scene: Scene, name: str) -> dict[str, float]:
     return pose
 
 
-def pose_surface(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> CentreSurface:
-    """The static centre surface of the ball under a pose (deg), from the scene's rest state."""
+def pose_centres_m(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> np.ndarray:
+    """The cell centres (rows, cols, 3) m under a pose (deg), solved from the scene's rest state."""
     model = LatticeModel(scene)
     model.command({name: math.radians(value) for name, value in pose_deg.items()})
     surface = surface or SurfaceModel(scene, "net")
     surface.last = None  # from the rest state, not the last pose
-    return CentreSurface.static(surface.centres_m(model.cell_angles_rad), scene.ball.radius_m)
+    return surface.centres_m(model.cell_angles_rad)
+
+
+def pose_surface(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> CentreSurface:
+    """The static centre surface of the ball under a pose (deg), from the scene's rest state."""
+    return CentreSurface.static(pose_centres_m(scene, pose_deg, surface), scene.ball.radius_m)
 
 
 def hold_sites(scene: Scene) -> list[HoldSite]:
@@ -79,17 +88,17 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
     if scene.ball is None or scene.sequence is None or not scene.expanding_actuators:
         raise HoldSiteError(f"scene {scene.name!r}: hold sites need a ball, a sequence and expanding servos")
     surface = SurfaceModel(scene, "net")
-    side = scene.cell.side_mm * 1e-3
     around = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
     sites = []
     for actuator in scene.expanding_actuators:
         pose = site_pose(scene, actuator.name)
-        centre = pose_surface(scene, pose, surface)
+        centres = pose_centres_m(scene, pose, surface)
+        centre = CentreSurface.static(centres, scene.ball.radius_m)
 
         def height(xy: np.ndarray) -> float:
             return float(centre.evaluate(xy[0], xy[1], 0.0).h[0])
 
-        start = np.array([(actuator.cell[1] + 0.5) * side, (actuator.cell[0] + 0.5) * side])
+        start = centres[actuator.cell[0], actuator.cell[1], :2]  # the servo's cell, as solved
         bottom = minimize(height, start, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-10}).x
         rim = centre.evaluate(bottom[0] + RIM_M * np.cos(around), bottom[1] + RIM_M * np.sin(around),
                               np.zeros_like(around)).h
