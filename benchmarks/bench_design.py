@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -36,10 +37,14 @@ ROOT = Path(__file__).resolve().parent.parent
 NACA = ROOT / "data" / "naca_profiles"
 
 
-def timed(call):
-    started = time.perf_counter()
-    result = call()
-    return result, time.perf_counter() - started
+def timed(call, runs: int = 5):
+    """The call's result and its median wall time over ``runs`` runs (designs are deterministic)."""
+    seconds = []
+    for _ in range(runs):
+        started = time.perf_counter()
+        result = call()
+        seconds.append(time.perf_counter() - started)
+    return result, statistics.median(seconds)
 
 
 def main() -> int:
@@ -65,7 +70,7 @@ def main() -> int:
         design, seconds = timed(lambda: design_servos(scene, target))
         rows.append(["11x15 ball bench, 9 servos", label, f"{design.rms_mm:.2f} mm", f"{design.max_mm:.2f} mm",
                      str(design.solves), str(design.factorizations), f"{seconds:.2f} s"])
-    print("Inverse design, wall time per design")
+    print("Inverse design, median wall time per design over 5 runs")
     print_table(["bench", "target", "RMS", "max", "forward solves", "net factorizations", "time"], rows)
     return 0
 

@@ -117,7 +117,7 @@ def hessian_modes() -> None:
     pitch = expanded_row()
     rows, cols = pitch.shape
     net = NetSolver(rows, cols, SUSPENDED, FRAME_MM, NetParameters(dead_band_rad=math.radians(30.26)))
-    _energy, _gradient, (values, _convex) = net._terms(net._frame_state.copy(), net._rest(pitch), True)
+    values = net._terms(net._frame_state.copy(), net._rest(pitch), True)[2][0]()
     hessian = sp.csc_matrix((values, net._indices, net._indptr), shape=(net._size,) * 2).toarray()
     eigenvalues, vectors = np.linalg.eigh(hessian)
     free = net._free_index

@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 import pytest
 
 from conftest import SCENES
@@ -104,3 +106,20 @@ def test_model_rejects_unknown_servo_names():
     model = LatticeModel(parse_scene(MINIMAL))
     with pytest.raises(UnknownServoError, match="unknown servo 'nope'.*s1"):
         model.command({"nope": 0.2})
+
+
+def test_model_reset_forgets_the_history_as_a_new_model():
+    """With backlash the cells' angles depend on the path; after ``reset`` a command gives what
+    it gives a model built fresh, not what it gives after the earlier commands."""
+    scene = load_scene(SCENES / "lattice_11x15_ball.yaml")
+    model = LatticeModel(scene)
+    model.command({"row1_centre": math.radians(48)})
+    model.command({"row1_centre": math.radians(35)})
+    after_history = model.cell_angles_rad.copy()
+    model.reset()
+    np.testing.assert_array_equal(model.cell_angles_rad, LatticeModel(scene).cell_angles_rad)
+    model.command({"row1_centre": math.radians(35)})
+    fresh = LatticeModel(scene)
+    fresh.command({"row1_centre": math.radians(35)})
+    np.testing.assert_array_equal(model.cell_angles_rad, fresh.cell_angles_rad)
+    assert not np.array_equal(after_history, fresh.cell_angles_rad)  # the history mattered

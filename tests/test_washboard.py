@@ -128,7 +128,7 @@ def test_rigid_cells_rock_with_smooth_centres_and_lower_energy(cells, rigid_rock
 def test_the_most_unstable_modes_of_the_compressed_net_rock_its_joints(net, pitch):
     """At the flat state with the row compressed the Hessian's most unstable modes move the joints,
     not the centres (the node-bending net's were node-by-node zig-zags of the centre heights)."""
-    _energy, _gradient, (values, _convex) = net._terms(net._frame_state.copy(), net._rest(pitch), True)
+    values = net._terms(net._frame_state.copy(), net._rest(pitch), True)[2][0]()
     hessian = sp.csc_matrix((values, net._indices, net._indptr), shape=(net._size,) * 2).toarray()
     eigenvalues, vectors = np.linalg.eigh(hessian)
     free = net._free_index
@@ -178,7 +178,7 @@ def test_the_nets_hessian_holds_a_straight_joint_without_a_dead_band():
     pitch = np.full((5, 7), 37.5)
     rest = net._rest(pitch)
     flat = net._frame_state.copy()
-    _energy, _gradient, (values, _convex) = net._terms(flat, rest, True)
+    values = net._terms(flat, rest, True)[2][0]()
     hessian = sp.csc_matrix((values, net._indices, net._indptr), shape=(net._size,) * 2)
     free = net._free_index
     lift = np.zeros(net._size)

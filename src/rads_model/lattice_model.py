@@ -37,6 +37,12 @@ class LatticeModel:
         self._servo_index = {name: i for i, name in enumerate(self.servo_names)}
         self.lattice = BacklashLattice(self.operator, initial)
         self.lattice.step(self._pinned(self.servo_targets_rad))
+        self._initial = (self.servo_targets_rad.copy(), self.lattice.state_rad.copy())
+
+    def reset(self) -> None:
+        """Back to the scene's initial state, as a new model starts (no history)."""
+        targets, state = self._initial
+        self.servo_targets_rad, self.lattice.state_rad = targets.copy(), state.copy()
 
     def _pinned(self, servo_angles: np.ndarray) -> np.ndarray:
         return np.concatenate([servo_angles, self._lock_angles_rad])

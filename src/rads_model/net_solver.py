@@ -77,8 +77,13 @@ HELD = ("pinned", "suspended", "clamped")
 #: further (inside the trust region): a net sliding along one of its mechanisms (a row's cells
 #: rocking at their joints) gets there in fewer factorizations.
 EXPAND = (2.0, 4.0)
-#: Largest pitch change of the central difference of the forces in ``pitch_response``, mm.
-PITCH_DIFFERENCE_MM = 1e-3
+#: ... but only when the energy's slope along the step, at the step's end, is still this fraction of
+#: its slope at the start (on a quadratic it is zero there: a longer step would only cost an evaluation).
+EXPAND_SLOPE = 0.25
+#: Largest pitch change of the forward difference of the forces in ``pitch_response``, mm: the
+#: truncation error (about this over the pitch, relative) and the round-off (the forces' terms'
+#: round-off over this) are both below 1e-7 of the response.
+PITCH_DIFFERENCE_MM = 1e-6
 
 
 class NetSolverError(RuntimeError):
@@ -388,8 +393,8 @@ class NetSolver:
 
     def _terms(self, U: np.ndarray, rest: _Rest, hessian: bool):
         """Energy, gradient over every unknown, and the free-free Hessian's CSC values: with
-        ``hessian`` the pair (exact Hessian, function giving its convex part), else a function
-        giving that pair later (from this evaluation's intermediate results)."""
+        ``hessian`` the pair of functions (exact Hessian, its convex part), else a function giving
+        that pair later (from this evaluation's intermediate results; each assembled when called)."""
         p = self.parameters
         c = self._bend_per_mm
         J, jb = self._joint_count, self._joint_base
@@ -513,7 +518,7 @@ class NetSolver:
                 if floor_gn is not None:
                     blocks.append((floor_gn if convex else floor_gn + floor_rest).ravel())
                 return self._assembly @ np.concatenate(blocks + [diagonal])
-            return values(False), lambda: values(True)
+            return (lambda: values(False)), (lambda: values(True))
         return energy, gradient, later() if hessian else later
 
     # -- public --------------------------------------------------------------------------
@@ -567,9 +572,9 @@ class NetSolver:
             accepted = self._line_search(U, reuse(-g), g, energy, rest, halvings=2) if reuse else None
             if accepted is None:
                 reuse = None
-                hessian, convex_part = later()
+                exact_part, convex_part = later()
                 if try_exact:  # pure Newton towards a minimum where the Hessian is positive definite
-                    solve = self._cholesky.factor(hessian)
+                    solve = self._cholesky.factor(exact_part())
                     if solve is not None:
                         accepted = self._line_search(U, solve(-g), g, energy, rest)
                         reuse = solve if accepted is not None else None
@@ -609,7 +614,9 @@ class NetSolver:
             trial_energy, trial_gradient, trial_later = self._terms(trial, rest, False)
             # Armijo sufficient decrease, with room for round-off once the forces are tiny
             if math.isfinite(trial_energy) and trial_energy <= energy + 1e-4 * t * slope + ROUNDOFF * abs(energy):
-                if t == 1.0 and halvings > 2:  # a fresh Newton step: see whether a longer one lowers E further
+                # a fresh Newton step along which the energy still falls steeply at its end (a
+                # mechanism, where the quadratic model's curvature is too high): try longer ones
+                if t == 1.0 and halvings > 2 and float(trial_gradient[self._free_index] @ step) < EXPAND_SLOPE * slope:
                     best = (trial, trial_energy, trial_gradient, trial_later)
                     for grow in EXPAND:
                         if grow * float(np.abs(step).max()) > self._max_step_mm:
@@ -631,7 +638,7 @@ class NetSolver:
         ``pitch_changes_mm``: (k, rows, cols) pitch changes; returns (k, rows, cols, 3), the cell
         centres' change for each.  By the implicit function theorem the free coordinates move by
         ``-H^-1 (dg/dpitch) dpitch``, with the Hessian ``H`` at the shape factored once for all k
-        and the gradient's change along each pitch change by a central difference (no extra solve).
+        and the gradient's change along each pitch change by a forward difference (no extra solve).
         Raises ``NetSolverError`` if the Hessian there is not positive definite (not a minimum).
         """
         changes = np.asarray(pitch_changes_mm, dtype=float)
@@ -641,18 +648,17 @@ class NetSolver:
         n = self.rows * self.cols
         U = self._state(shape.positions_mm, shape.joint_offsets_mm)
         U[3 * self._held + 2] = shape.positions_mm.reshape(n, 3)[self._held, 2]
-        hessian, _convex = self._terms(U, rest, True)[2]
-        solve = self._cholesky.factor(hessian)
+        exact_part, _convex_part = self._terms(U, rest, True)[2]
+        solve = self._cholesky.factor(exact_part())
         if solve is None:
             raise NetSolverError("the Hessian at this shape is not positive definite: it is no minimum")
         free = self._free_index
         pitch = np.asarray(pitch_mm, dtype=float)
         rhs = np.zeros((len(free), len(changes)))
+        here = self._terms(U, rest, False)[1][free]
         for i, change in enumerate(changes):
             h = PITCH_DIFFERENCE_MM / max(float(np.abs(change).max()), 1e-300)
-            up = self._terms(U, self._rest(pitch + h * change), False)[1][free]
-            down = self._terms(U, self._rest(pitch - h * change), False)[1][free]
-            rhs[:, i] = (down - up) / (2 * h)
+            rhs[:, i] = (here - self._terms(U, self._rest(pitch + h * change), False)[1][free]) / h
         moved = np.zeros((len(changes), self.size_all))
         moved[:, free] = solve(rhs).T
         return moved[:, : 3 * n].reshape(len(changes), self.rows, self.cols, 3)

@@ -78,9 +78,11 @@ def design_servos(scene: Scene, target: Callable[[np.ndarray, np.ndarray], np.nd
     current: dict[str, object] = {"asked": None, "angles": start, "pitch": None, "shape": None}
     solves = 0
 
+    model = LatticeModel(scene)
+
     def pitch(angles_deg: np.ndarray) -> np.ndarray:
         """The pitch the servo angles give; raises ``InfeasibleActuationError`` if the lattice cannot take them."""
-        model = LatticeModel(scene)  # from the initial state: one design, one lattice
+        model.reset()  # from the initial state: one design, one lattice
         model.command({a.name: math.radians(v) for a, v in zip(servos, angles_deg)})
         return pitch_mm(scene, model.cell_angles_rad)
 
