@@ -8,7 +8,8 @@ import pytest
 from conftest import SCENES
 from rads_model.ball import STUCK, BallParameters
 from rads_model.ball_sim import simulate_fixed, start_at_rest
-from rads_model.hold_sites import HoldSiteError, hold_sites, pose_surface, site_pose
+from rads_model.hold_sites import HoldSiteError, hold_sites, pose_surface, route, site_pose, transfer_poses
+from rads_model.lattice_model import LatticeModel
 from rads_model.scene import load_scene
 
 SCENE = load_scene(SCENES / "lattice_11x15_ball.yaml")
@@ -27,7 +28,7 @@ def test_a_site_per_servo_its_pose_opening_only_that_servo(sites):
         assert pose == site_pose(SCENE, site.name)
         others = {v for name, v in pose.items() if name != site.name}
         assert others == {SCENE.sequence.centre_deg}
-        assert pose[site.name] == SCENE.sequence.centre_deg + SCENE.sequence.amplitude_deg
+        assert pose[site.name] == SCENE.cell.angle_max_deg == 60.0  # fully open
 
 
 def test_each_well_lies_at_its_servo_and_is_a_minimum(sites):
@@ -35,7 +36,7 @@ def test_each_well_lies_at_its_servo_and_is_a_minimum(sites):
         actuator = SCENE.actuator(site.name)
         cell_xy = np.array([(actuator.cell[1] + 0.5) * SIDE_M, (actuator.cell[0] + 0.5) * SIDE_M])
         assert np.abs(np.array(site.rest_xy_m) - cell_xy).max() < SIDE_M / 2, site  # within its own cell
-        assert site.depth_m > 3e-3, site  # millimetres deep: a ball held there needs a push to leave
+        assert site.depth_m > 8e-3, site  # about a centimetre deep: a ball held there needs a push to leave
         surface = pose_surface(SCENE, dict(site.servo_deg))
         x, y = site.rest_xy_m
         point = surface.evaluate(x, y, 0.0)
@@ -62,3 +63,52 @@ def test_a_ball_released_in_the_basin_comes_to_rest_at_the_site(sites, name, off
 def test_a_scene_without_a_ball_has_no_hold_sites():
     with pytest.raises(HoldSiteError, match="need a ball"):
         hold_sites(load_scene(SCENES / "lattice_8x11_airfoil.yaml"))
+
+
+def test_a_transfer_clears_the_cells_backlash_left_open_around_the_old_servo_as_the_new_one_opens():
+    """The play operator's own state: after a site's pose and back to the centre, rings of cells stay
+    open around the servo; after the transfer poses the lattice is the new site's pose from rest."""
+    centre = math.radians(SCENE.sequence.centre_deg)
+    for source, destination in (("row1_centre", "row0_centre"), ("row0_left", "row1_left")):
+        closed = LatticeModel(SCENE)
+        closed.command({n: math.radians(v) for n, v in site_pose(SCENE, source).items()})
+        closed.command({source: centre})
+        assert np.degrees(closed.cell_angles_rad).max() > 40.0  # the rings left open: 41.5 and 36.9 deg
+        model = LatticeModel(SCENE)
+        model.command({n: math.radians(v) for n, v in site_pose(SCENE, source).items()})
+        poses = transfer_poses(SCENE, source, destination)
+        assert [dict(p.servo_deg)[source] for p in poses] == pytest.approx([6.93, 41.54, 30.0], abs=0.01)
+        # the new servo opens as far as the old one's angle allows 3 cells away (3 x 11.54 deg)
+        assert [dict(p.servo_deg)[destination] for p in poses] == pytest.approx([41.54, 60.0, 60.0], abs=0.01)
+        for pose in poses:
+            assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= {source, destination}
+            model.command(pose.targets_rad())  # feasible: no InfeasibleActuationError
+        fresh = LatticeModel(SCENE)
+        fresh.command({n: math.radians(v) for n, v in site_pose(SCENE, destination).items()})
+        np.testing.assert_allclose(model.cell_angles_rad, fresh.cell_angles_rad, atol=1e-12)
+
+
+def test_each_well_draws_in_the_ball_resting_at_the_sites_one_row_up_and_down(sites):
+    """On the 11x15 bench the servos of a column are 113 mm apart and their wells' basins reach each
+    other's sites steeply; along a row (150 mm) the slopes are marginal and not counted."""
+    reaches = {s.name: set(s.reaches) for s in sites}
+    for column in ("left", "centre", "right"):
+        assert reaches[f"row0_{column}"] == reaches[f"row2_{column}"] == {f"row1_{column}"}
+        assert reaches[f"row1_{column}"] == {f"row0_{column}", f"row2_{column}"}
+    assert [s.name for s in route(sites, "row0_centre", "row2_centre")] == ["row0_centre", "row1_centre",
+                                                                          "row2_centre"]
+    assert [s.name for s in route(sites, "row1_left", "row1_left")] == ["row1_left"]
+    assert route(sites, "row0_left", "row0_right") is None
+
+
+@pytest.mark.parametrize("start, goal", [("row1_centre", "row0_centre"), ("row0_left", "row1_left")])
+def test_a_ball_resting_at_a_site_rolls_into_the_well_that_reaches_it(sites, start, goal):
+    """The ball's integrator on the goal's static surface, released at rest 5 mm from the start's
+    bottom: it comes to rest within its stiction zone of the goal's bottom."""
+    by_name = {s.name: s for s in sites}
+    surface = pose_surface(SCENE, dict(by_name[goal].servo_deg))
+    ball = BallParameters.from_scene(SCENE.ball)
+    start_xy = np.array(by_name[start].rest_xy_m) + np.array([0.005, 0.0])
+    run = simulate_fixed(ball, surface, start_at_rest(ball, surface, [start_xy]), 10.0, 0.002, record_dt=0.1)
+    assert run.mode[-1, 0] == STUCK
+    assert np.hypot(*(run.y[-1, :2, 0] - by_name[goal].rest_xy_m)) < 5e-3

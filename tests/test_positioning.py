@@ -10,7 +10,7 @@ from rads_control.closed_loop import HeadlessBench
 from rads_control.positioning import (LOST, MOVING, REACHED, STALLED, Candidate, Positioner, PositionerConfig,
                                       PositioningError, Setting, default_candidates)
 from rads_control.regime_map import RegimeMapError, load_regime_map, map_beside
-from rads_model.hold_sites import HoldSite
+from rads_model.hold_sites import HoldSite, Pose
 from rads_model.scene import load_scene
 
 SCENE = load_scene(SCENES / "lattice_11x15_ball.yaml")
@@ -138,7 +138,7 @@ def test_it_brakes_a_coasting_ball_by_resting():
     assert positioner2.velocity == pytest.approx([0.06, 0.0])
 
 
-SITE = HoldSite("row1_centre", (("row1_centre", 45.0),), (0.20, 0.20), 0.006)
+SITE = HoldSite("row1_centre", (("row1_centre", 60.0),), (0.20, 0.20), 0.012)
 
 
 def resting(positioner, t, xy, seconds=0.5):
@@ -195,6 +195,62 @@ def test_a_well_that_leaves_the_ball_off_target_gives_way_to_waves_for_a_window(
     assert positioner.update(6.0).setting != SITE  # within min_window_s: no new hold
     resting(positioner, 6.7, (0.22, 0.20))
     assert positioner.update(6.7).setting == SITE  # then the well is tried again
+
+
+def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
+    """Sites A -> B -> C along their ``reaches``; the ball at rest at A, the target at C."""
+    def transfers(*sources):
+        return tuple((name, tuple(Pose(f"release {name} {k}", ((name, v),)) for k, v in enumerate((7.0, 41.5, 30.0))))
+                     for name in sources)
+    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, transfers("b"))
+    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, transfers("a", "c"))
+    c = HoldSite("c", (("c", 60.0),), (0.10, 0.42), 0.012, transfers("b"))
+    assert b.reaches == ("a", "c") and b.transfer_from("a")[0].servo_deg == (("a", 7.0),)
+    config = PositionerConfig(coast_decel=1e3, release_step_s=0.5)
+    positioner = Positioner(compass()[0], config, sites=[a, b, c])
+    positioner.set_target(0.0, c.rest_xy_m)
+    assert positioner.site is c
+    resting(positioner, 1.0, (0.10, 0.20))
+    assert positioner.update(1.0).setting is a  # held where it is: the first site of the chain
+    resting(positioner, 1.5, (0.101, 0.20))
+    assert positioner.update(1.5).setting == b.transfer_from("a")[0]  # at rest at a: release it ...
+    resting(positioner, 2.0, (0.101, 0.20))
+    assert positioner.update(2.0).setting == b.transfer_from("a")[1]
+    resting(positioner, 2.5, (0.101, 0.20))
+    assert positioner.update(2.5).setting == b.transfer_from("a")[2]
+    resting(positioner, 3.0, (0.101, 0.20))
+    decision = positioner.update(3.0)  # ... then b's well draws it over, 110 mm, beyond capture_m
+    assert (decision.setting, decision.status) == (b, MOVING)
+    for k in range(1, 11):
+        positioner.fix(3.0 + 0.1 * k, (0.10, 0.20 + 0.011 * k))
+        assert positioner.update(3.0 + 0.1 * k).setting is b
+    resting(positioner, 5.0, (0.10, 0.31))
+    assert positioner.update(5.0).setting == c.transfer_from("b")[0]  # on to c
+    for t in (5.5, 6.0, 6.5):
+        resting(positioner, t, (0.10, 0.31))
+        positioner.update(t)
+    assert positioner.setting is c
+    resting(positioner, 8.0, (0.10, 0.421))
+    assert positioner.update(8.0) == (c, REACHED, False)  # the target's well: reached and held
+    resting(positioner, 12.0, (0.10, 0.421), seconds=3.0)
+    assert positioner.update(12.0).setting is c
+
+
+def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
+    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012)
+    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, (("a", (Pose("release a", (("a", 30.0),)),)),))
+    positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, settle_s=4.0), sites=[a, b])
+    positioner.set_target(0.0, b.rest_xy_m)
+    resting(positioner, 1.0, (0.10, 0.20))
+    assert positioner.update(1.0).setting is a
+    resting(positioner, 1.2, (0.10, 0.20))
+    assert positioner.update(1.2).setting == b.transfer_from("a")[0]
+    resting(positioner, 1.7, (0.10, 0.20))
+    assert positioner.update(1.7).setting is b
+    resting(positioner, 5.0, (0.10, 0.20), seconds=3.3)  # it stays at a: not yet settle_s
+    assert positioner.update(5.0).setting is b
+    resting(positioner, 5.8, (0.10, 0.20))
+    assert isinstance(positioner.update(5.8).setting, Setting)  # waves
 
 
 def test_invalid_configuration_and_targets_are_refused_by_name():

@@ -18,7 +18,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from rads_model.ball_model import ball_predictor
-from rads_model.hold_sites import HoldSite
+from rads_model.hold_sites import Pose
 from rads_model.kinematics import KinematicsError
 from rads_model.lattice_model import LatticeModel
 from rads_model.plant import ServoPlant
@@ -53,10 +53,10 @@ class HeadlessBench:
         self.infeasible = 0
         self._surface_tick()
 
-    def run(self, setting: Optional[Setting | HoldSite]) -> None:
+    def run(self, setting: Optional[Setting | Pose]) -> None:
         """Run ``setting`` from now on (None: stop, holding the last command; a hold site: its pose); the
         same setting again keeps its schedule going."""
-        if isinstance(setting, HoldSite):
+        if isinstance(setting, Pose):
             self.schedule = None
             self.plant.set_targets(setting.targets_rad())
         elif setting is None:

@@ -19,7 +19,8 @@ by the positioner from the tracked ball (``/rads/ball/position``) to reach the t
 (geometry_msgs/PointStamped, metres); between waves (the stop) it repeats its last command, so
 the servos hold still and the skin with them (before the first wave: every servo at its centre);
 at a target that is a hold site (``rads_model.hold_sites``) it commands the site's pose, whose
-well holds the ball.  Its status goes to ``/diagnostics`` and the log.  Further parameters:
+well holds the ball, and carries the ball there from well to well (release poses, then the next
+site's pose).  Its status goes to ``/diagnostics`` and the log.  Further parameters:
 ``regime_map`` (CSV of ``rads sweep``; default ``<scene stem>.regimes.csv`` beside the scene),
 ``tolerance_mm`` (8), ``hold_s`` (2), ``control_rate_hz`` (10), ``hold_sites`` (true).  ``pattern``, ``frequency_hz``, ``amplitude_deg`` and
 ``order`` are then the positioner's, not changeable.
@@ -37,7 +38,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from rads_model.hold_sites import HoldSite
+from rads_model.hold_sites import Pose
 from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
 from rads_model.scene import load_scene
 
@@ -118,8 +119,8 @@ class SequencerNode(Node):
 
     def apply(self, setting) -> None:
         """Closed loop: run this travelling wave from its start (``positioning.Setting``), command a hold
-        site's pose (``HoldSite``), or stop (None): repeat the last command."""
-        if isinstance(setting, HoldSite):
+        site's pose or a release pose (``hold_sites.Pose``), or stop (None): repeat the last command."""
+        if isinstance(setting, Pose):
             with self._lock:
                 pose = setting.targets_rad()
                 self.holding = np.array([pose.get(name, value) for name, value in zip(self.schedule.names, self._last)])

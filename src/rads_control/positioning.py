@@ -27,11 +27,16 @@ window short and stops as soon as the ball would coast to within ``tolerance_m``
 
 Where the target is a hold site's rest point (``rads_model.hold_sites``: a static pose that sinks
 the skin into a well around one servo's cell; within ``tolerance_m``), the positioner holds the
-ball there with the well instead of stopping: once the ball is within ``capture_m`` of the rest
-point and slower than ``capture_speed``, it commands the site's pose (a ``HoldSite`` in place of
-a setting), and the ball rolls in and comes to rest at the bottom.  It keeps the pose while the
-ball stays within ``capture_m``; if the ball comes to rest in the well's basin but off the
-target for ``settle_s``, it goes back to waves for ``min_window_s`` before it tries the well again.
+ball there with the well instead of stopping, and carries it there from well to well: once the
+ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a chain of sites
+leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
+resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
+and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball rests
+within ``tolerance_m`` of its bottom, the positioner runs the next site's transfer poses from it
+(each for ``release_step_s``: they clear the open cells backlash leaves around the old servo while
+the new one opens) and then the next site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
+(or is on its way there from the site before); if the ball comes to rest off the site for
+``settle_s``, it goes back to waves for ``min_window_s`` before it tries a well again.
 
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
@@ -48,7 +53,7 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from rads_model.hold_sites import HoldSite
+from rads_model.hold_sites import HoldSite, Pose, route
 
 IDLE, MOVING, REACHED, STALLED, LOST = "idle", "moving", "reached", "stalled", "lost"
 STATUSES = (IDLE, MOVING, REACHED, STALLED, LOST)
@@ -99,6 +104,7 @@ class PositionerConfig:
     capture_m: float = 0.06
     capture_speed: float = 0.10
     settle_s: float = 4.0
+    release_step_s: float = 0.5
 
     def __post_init__(self):
         for name, value in vars(self).items():
@@ -116,7 +122,7 @@ class Decision(NamedTuple):
     """What to run now (a wave, a hold site's pose, or None: stop, the servos hold still) and the
     status; ``changed``: the setting differs from the last decision."""
 
-    setting: Optional[Setting | HoldSite]
+    setting: Optional[Setting | Pose]
     status: str
     changed: bool
 
@@ -156,7 +162,11 @@ class Positioner:
         self.chosen = 0  # windows started
         self.sites = tuple(sites)
         self.site: Optional[HoldSite] = None  # the target's hold site, if it is one
-        self.holding: Optional[HoldSite] = None  # the site whose pose runs now
+        self.holding: Optional[Pose] = None  # the site (or release) pose that runs now
+        self._chain: list[HoldSite] = []  # the sites still to go through after the one held, to the target's
+        self._release: tuple[Pose, ...] = ()  # the transfer out of the site just left, running since _release_start
+        self._release_start = 0.0
+        self._transit = False  # the ball is on its way from the site before to the one held
         self._hold_start = 0.0
         self._hold_after = -math.inf  # no hold before this time (the last one did not take the ball)
 
@@ -169,6 +179,7 @@ class Positioner:
         near = [s for s in self.sites if np.hypot(*(target - s.rest_xy_m)) <= self.config.tolerance_m]
         self.site = min(near, key=lambda s: np.hypot(*(target - s.rest_xy_m))) if near else None
         self.holding, self._hold_after = None, -math.inf
+        self._chain, self._release, self._transit = [], (), False
         self._best, self._progress_t = math.inf, t
         if self.status in (REACHED, IDLE, STALLED):
             self.status = MOVING
@@ -210,7 +221,7 @@ class Positioner:
         return self._fix[1] + v * np.hypot(*v) / (2 * self.config.coast_decel)
 
     @property
-    def setting(self) -> Optional[Setting | HoldSite]:
+    def setting(self) -> Optional[Setting | Pose]:
         if self.holding is not None:
             return self.holding
         return None if self.active is None else self.candidates[self.active].setting
@@ -229,6 +240,7 @@ class Positioner:
             return
         if self._fix is None or t - self._fix[0] > c.lost_after_s:
             self.status, self.active, self._window_start, self.holding = LOST, None, None, None
+            self._chain, self._release, self._transit = [], (), False
             return
         d = self.distance
         if d < self._best - c.stall_progress_m or not math.isfinite(self._best):
@@ -259,27 +271,52 @@ class Positioner:
         self._update_moving_status(t)
 
     def _hold(self, t: float, d: float) -> bool:
-        """Hold the ball in the target site's well (see the module docstring); False: not now."""
+        """Hold the ball in a site's well, carry it on to the target's (see the module docstring);
+        False: not now."""
         c = self.config
-        to_site = float(np.hypot(*(self._fix[1] - self.site.rest_xy_m)))
         speed = float(np.hypot(*self.velocity))
+        if self._release:  # leaving a site: its release poses, then the next site's pose
+            step = int((t - self._release_start) // c.release_step_s)
+            if step < len(self._release):
+                self.holding = self._release[step]
+                self._update_moving_status(t)
+                return True
+            self._release, self.holding, self._hold_start, self._transit = (), self._chain.pop(0), t, True
         if self.holding is not None:
-            resting_off = d > c.tolerance_m and speed < c.rolling_speed and t - self._hold_start > c.settle_s
-            if to_site > c.capture_m or resting_off:
-                self.holding = None
+            to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
+            at_rest = speed < c.rolling_speed
+            if self._chain and to_site <= c.tolerance_m and at_rest:  # at a site on the way: on to the next
+                self._release, self._release_start = self._chain[0].transfer_from(self.holding.name), t
+                return self._hold(t, d)
+            resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
+            if (to_site > c.capture_m and not self._transit) or resting_off:
+                self.holding, self._chain, self._transit = None, [], False
                 if resting_off:  # the well did not take it: waves for a while
                     self._hold_after = t + c.min_window_s
                 return False
-        elif to_site <= c.capture_m and speed <= c.capture_speed and t >= self._hold_after:
+            self._transit = self._transit and to_site > c.capture_m
+        elif speed <= c.capture_speed and t >= self._hold_after and (chain := self._chain_from_ball()):
             self._close_window(t)
-            self.holding, self.active, self._hold_start = self.site, None, t
+            self.holding, self._chain, self.active, self._hold_start = chain[0], chain[1:], None, t
         else:
             return False
-        if d <= c.tolerance_m or (self.status == REACHED and d <= c.release_m):
+        if self.holding is self.site and (d <= c.tolerance_m or (self.status == REACHED and d <= c.release_m)):
             self.status, self._best, self._progress_t = REACHED, d, t
         else:
             self._update_moving_status(t)
         return True
+
+    def _chain_from_ball(self) -> Optional[list[HoldSite]]:
+        """The sites from the nearest one within ``capture_m`` of the ball that has a chain to the
+        target's, to the target's; None if there is none."""
+        near = sorted((float(np.hypot(*(self._fix[1] - s.rest_xy_m))), i) for i, s in enumerate(self.sites))
+        for distance, i in near:
+            if distance > self.config.capture_m:
+                break
+            chain = route(self.sites, self.sites[i].name, self.site.name)
+            if chain is not None:
+                return chain
+        return None
 
     def _update_moving_status(self, t: float) -> None:
         self.status = STALLED if t - self._progress_t > self.config.stall_s else MOVING

@@ -1,30 +1,50 @@
-"""Hold sites: static servo poses that make a well in the ball's surface, and where a ball rests in it.
+"""Hold sites: static servo poses that make a well in the ball's surface, where a ball rests in
+it, and which wells draw a ball in from which other sites.
 
-Opening one servo's cell past the others' (the servo at ``centre + amplitude`` of the scene's
-sequence, every other servo at the centre) sinks the skin around that cell: the ball's centre
-surface (``ball_surface``, the skin enveloped by the ball) has a local minimum near the cell, a
-well a few millimetres deep.  A ball in the well's basin rolls in and, slowed by its rolling
-resistance, comes to rest at the bottom, where the slope is below its stiction threshold.  That
-is how the positioner stops and holds a ball (``rads_control.positioning``): a physical well,
-not a ball left where the wave happened to stop.
+Opening one servo's cell fully (the servo at its upper limit, every other expanding servo at the
+sequence's centre) sinks the skin around that cell: the ball's centre surface (``ball_surface``,
+the skin enveloped by the ball) has a local minimum near the cell, a well several millimetres
+deep.  A ball in the well's basin rolls in and, slowed by its rolling resistance, comes to rest at
+the bottom, where the slope is below its stiction threshold.  That is how the positioner stops and
+holds a ball (``rads_control.positioning``): a physical well, not a ball left where the wave
+happened to stop.
+
+The basins are wide: on the 11x15 bench the well of a servo draws in a ball resting at the site
+of the servo one row up or down (113 mm away, slopes of 0.056-0.067 on the way, three times the
+ball's stiction slope), so a ball is carried from site to site by switching poses.  A site
+``reaches`` the sites whose resting ball its pose draws in: a steepest descent on its static
+centre surface from around the other site's rest point ends at this site's bottom, and the slope
+there is at least ``TRANSFER_SLOPE_MARGIN`` times the ball's stiction slope (along a row, 150 mm,
+the slopes are 0.021-0.033: marginal, and the skin's branch decides; those are not counted).
+
+Leaving a site needs a release first.  With backlash the cells around an opened servo stay open
+after it closes (rings of cells: 41.5 and 36.9 deg around a servo back at 30 from 60), so a
+ring-shaped well stays around the old one and holds the ball.  The release swings the old servo
+below and above the centre by whole tolerances, ``centre - k tol, centre + (k - 1) tol, ...,
+centre`` for ``k`` rings, which sets every ring back to the centre (tested on the play operator).
+Meanwhile the new site's servo opens as far as the play operator allows next to the old one's
+angle (cells ``d`` apart differ by at most ``d tol``), so its slope draws the ball its way while
+the old well's floor rises under it: a release on its own pushes the ball off in any direction,
+towards the frame's edge from the sites of the outer rows.
 
 ``hold_sites`` computes, for each expanding servo, its pose, the bottom of its well (the local
-minimum of the static centre surface reached by descent from the servo's cell; SI) and the
-well's depth (the lowest point of a circle ``RIM_M`` around the bottom, above it).  Solved with
-the net at the ``net`` level from the rest state, as a design is, so the sites depend on the
-scene alone.  Random poses on the 11x15 bench make their deepest well next to a servo's cell in
-976 of 1500 tries (the others have no well deeper than 1 mm): the sites are the places a ball
-can be held.
+minimum of the static centre surface reached by descent from the servo's cell; SI), the well's
+depth (the lowest point of a circle ``RIM_M`` around the bottom, above it) and its transfers: for
+each site it reaches, the poses that carry the ball over (``transfer_poses``).  Solved with the net at the ``net`` level from the rest state, as a design is, so the
+sites depend on the scene alone.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from scipy.optimize import minimize
 
+from .ball import BallParameters
 from .ball_surface import CentreSurface
 from .lattice_model import LatticeModel
 from .scene import Scene
@@ -32,6 +52,15 @@ from .surface import SurfaceModel
 
 #: Radius (m) of the circle around a well's bottom on which its depth is measured.
 RIM_M = 0.05
+#: A well reaches another site only where the slope around that site is this many times the ball's
+#: stiction slope (a transfer that does not hang on the skin's branch in the dead band).
+TRANSFER_SLOPE_MARGIN = 2.0
+#: Length of one step of the steepest descent (m), at most so many steps, from so many points on a
+#: circle of ``DESCENT_START_M`` around a site's rest point (a ball is never at the exact bottom).
+DESCENT_STEP_M = 1e-3
+DESCENT_STEPS = 600
+DESCENT_STARTS = 8
+DESCENT_START_M = 0.005
 
 
 class HoldSiteError(ValueError):
@@ -39,34 +68,79 @@ class HoldSiteError(ValueError):
 
 
 @dataclass(frozen=True)
-class HoldSite:
-    """A servo's well: the pose (servo name -> angle, deg), where a ball rests in it (m, lattice
-    frame) and how deep it is (m)."""
+class Pose:
+    """A static command of the expanding servos (servo name -> angle, deg)."""
 
     name: str
     servo_deg: tuple[tuple[str, float], ...]
-    rest_xy_m: tuple[float, float]
-    depth_m: float
 
     def __str__(self) -> str:
-        return f"hold at {self.name}"
+        return self.name
 
     def targets_rad(self) -> dict[str, float]:
         """The pose as servo targets, rad."""
         return {name: math.radians(deg) for name, deg in self.servo_deg}
 
 
-def site_pose(scene: Scene, name: str) -> dict[str, float]:
-    """The pose (deg) that makes the well at servo ``name``: it at the sequence's centre plus its
-    amplitude (within its limits), every other expanding servo at the centre."""
+@dataclass(frozen=True)
+class HoldSite(Pose):
+    """A servo's well: its pose, where a ball rests in it (m, lattice frame), how deep it is (m), and
+    per site whose resting ball it draws in, the poses that carry the ball over (before its own)."""
+
+    rest_xy_m: tuple[float, float] = (0.0, 0.0)
+    depth_m: float = 0.0
+    transfers: tuple[tuple[str, tuple[Pose, ...]], ...] = ()
+
+    def __str__(self) -> str:
+        return f"hold at {self.name}"
+
+    @property
+    def reaches(self) -> tuple[str, ...]:
+        """The sites this one's well draws a resting ball in from."""
+        return tuple(name for name, _poses in self.transfers)
+
+    def transfer_from(self, name: str) -> tuple[Pose, ...]:
+        """The poses that carry a ball resting at site ``name`` over into this well (KeyError if it
+        does not reach it)."""
+        return dict(self.transfers)[name]
+
+
+def _centre_deg(scene: Scene) -> float:
     sequence = scene.sequence
-    centre = math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
+    return math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
+
+
+def site_pose(scene: Scene, name: str) -> dict[str, float]:
+    """The pose (deg) that makes the well at servo ``name``: it at its upper limit, every other
+    expanding servo at the sequence's centre (within its limits)."""
+    centre = _centre_deg(scene)
     pose = {}
     for actuator in scene.expanding_actuators:
         low, high = scene.expanding_limits_deg(actuator)
-        angle = centre + sequence.amplitude_deg if actuator.name == name else centre
-        pose[actuator.name] = float(min(max(angle, low), high))
+        pose[actuator.name] = float(high if actuator.name == name else min(max(centre, low), high))
     return pose
+
+
+def transfer_poses(scene: Scene, source: str, destination: str) -> tuple[Pose, ...]:
+    """The poses that release site ``source`` while site ``destination`` opens (see the module
+    docstring): the source servo's release angles, the destination's servo as far open as the play
+    operator allows beside it, every other servo at its site-pose angle."""
+    pose = site_pose(scene, source)
+    opened, centre = pose[source], _centre_deg(scene)
+    tolerance = math.degrees(scene.cell.tolerance_rad)
+    rings = max(0, math.ceil((opened - centre) / tolerance) - 1)
+    low, high = scene.expanding_limits_deg(scene.actuator(source))
+    goal = site_pose(scene, destination)[destination]
+    graph = LatticeModel(scene).operator.graph
+    apart = float(graph.distances([scene.actuator(source).cell],
+                                  [graph.index(scene.actuator(destination).cell)])[0, 0])
+    poses = []
+    for k in range(rings, -1, -1):
+        angle = float(min(max(centre + (-1) ** (rings - k + 1) * k * tolerance if k else centre, low), high))
+        opening = min(goal, angle + apart * tolerance * (1 - 1e-9))
+        poses.append(Pose(f"release {source} for {destination} {len(poses) + 1}/{rings + 1}",
+                          tuple(dict(pose, **{source: angle, destination: max(opening, centre)}).items())))
+    return tuple(poses)
 
 
 def pose_centres_m(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> np.ndarray:
@@ -83,13 +157,31 @@ def pose_surface(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel
     return CentreSurface.static(pose_centres_m(scene, pose_deg, surface), scene.ball.radius_m)
 
 
+def descent_ends(surface: CentreSurface, starts_xy_m: np.ndarray, stop_slope: float) -> np.ndarray:
+    """Where steepest descents on a static centre surface from ``starts_xy_m`` (n, 2) m end: steps of
+    ``DESCENT_STEP_M`` down the slope until it is below ``stop_slope`` (a ball at rest stays there)."""
+    xy = np.array(starts_xy_m, dtype=float).reshape(-1, 2)
+    x_min, x_max, y_min, y_max = surface.grid.bounds
+    for _ in range(DESCENT_STEPS):
+        point = surface.evaluate(xy[:, 0], xy[:, 1], np.zeros(len(xy)))
+        slope = np.hypot(point.hx, point.hy)
+        moving = slope >= stop_slope
+        if not moving.any():
+            break
+        step = DESCENT_STEP_M / np.maximum(slope, 1e-300)
+        xy[moving, 0] -= (step * point.hx)[moving]
+        xy[moving, 1] -= (step * point.hy)[moving]
+        xy[:, 0], xy[:, 1] = np.clip(xy[:, 0], x_min, x_max), np.clip(xy[:, 1], y_min, y_max)
+    return xy
+
+
 def hold_sites(scene: Scene) -> list[HoldSite]:
     """Every expanding servo's hold site (see the module docstring), in the scene's servo order."""
     if scene.ball is None or scene.sequence is None or not scene.expanding_actuators:
         raise HoldSiteError(f"scene {scene.name!r}: hold sites need a ball, a sequence and expanding servos")
     surface = SurfaceModel(scene, "net")
     around = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
-    sites = []
+    wells = []
     for actuator in scene.expanding_actuators:
         pose = site_pose(scene, actuator.name)
         centres = pose_centres_m(scene, pose, surface)
@@ -102,6 +194,41 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
         bottom = minimize(height, start, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-10}).x
         rim = centre.evaluate(bottom[0] + RIM_M * np.cos(around), bottom[1] + RIM_M * np.sin(around),
                               np.zeros_like(around)).h
-        sites.append(HoldSite(actuator.name, tuple(pose.items()), (float(bottom[0]), float(bottom[1])),
-                              float(rim.min() - height(bottom))))
+        wells.append((actuator.name, pose, centre, bottom, float(rim.min() - height(bottom))))
+    stiction = BallParameters.from_scene(scene.ball).rest_slope
+    ring = DESCENT_START_M * np.column_stack([np.cos(around[::3]), np.sin(around[::3])])[:DESCENT_STARTS]
+    sites = []
+    for name, pose, centre, bottom, depth in wells:
+        reaches = []
+        for other, _pose, _centre, other_bottom, _depth in wells:
+            if other == name:
+                continue
+            starts = other_bottom + ring
+            point = centre.evaluate(starts[:, 0], starts[:, 1], np.zeros(len(starts)))
+            steep = np.hypot(point.hx, point.hy).min() >= TRANSFER_SLOPE_MARGIN * stiction
+            ends = descent_ends(centre, starts, stiction)
+            if steep and np.hypot(*(ends - bottom).T).max() <= DESCENT_START_M:
+                reaches.append(other)
+        sites.append(HoldSite(name, tuple(pose.items()), (float(bottom[0]), float(bottom[1])), depth,
+                              tuple((other, transfer_poses(scene, other, name)) for other in reaches)))
     return sites
+
+
+def route(sites: list[HoldSite] | tuple[HoldSite, ...], start: str, goal: str) -> Optional[list[HoldSite]]:
+    """The shortest chain of sites from ``start`` to ``goal`` (both included) along ``reaches``, or
+    None if the goal's well cannot be reached from the start's by switching poses."""
+    by_name = {s.name: s for s in sites}
+    previous: dict[str, Optional[str]] = {start: None}
+    queue = deque([start])
+    while queue and goal not in previous:
+        here = queue.popleft()
+        for site in sites:
+            if here in site.reaches and site.name not in previous:
+                previous[site.name] = here
+                queue.append(site.name)
+    if goal not in previous:
+        return None
+    chain = [goal]
+    while previous[chain[-1]] is not None:
+        chain.append(previous[chain[-1]])
+    return [by_name[n] for n in reversed(chain)]
