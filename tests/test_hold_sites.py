@@ -8,7 +8,7 @@ import pytest
 from conftest import SCENES
 from rads_model.ball import STUCK, BallParameters
 from rads_model.ball_sim import simulate_fixed, start_at_rest
-from rads_model.hold_sites import HoldSiteError, hold_sites, pose_surface, route, site_pose, transfer_poses
+from rads_model.hold_sites import HoldSiteError, hold_sites, pose_surface, release_poses, route, site_pose
 from rads_model.lattice_model import LatticeModel
 from rads_model.scene import load_scene
 
@@ -65,27 +65,23 @@ def test_a_scene_without_a_ball_has_no_hold_sites():
         hold_sites(load_scene(SCENES / "lattice_8x11_airfoil.yaml"))
 
 
-def test_a_transfer_clears_the_cells_backlash_left_open_around_the_old_servo_as_the_new_one_opens():
+def test_the_release_sets_the_cells_backlash_left_open_around_a_servo_back_to_the_centre():
     """The play operator's own state: after a site's pose and back to the centre, rings of cells stay
-    open around the servo; after the transfer poses the lattice is the new site's pose from rest."""
+    open around the servo; after the release poses every cell is back at the centre angle."""
     centre = math.radians(SCENE.sequence.centre_deg)
-    for source, destination in (("row1_centre", "row0_centre"), ("row0_left", "row1_left")):
+    for name in ("row1_centre", "row0_left"):
         closed = LatticeModel(SCENE)
-        closed.command({n: math.radians(v) for n, v in site_pose(SCENE, source).items()})
-        closed.command({source: centre})
+        closed.command({n: math.radians(v) for n, v in site_pose(SCENE, name).items()})
+        closed.command({name: centre})
         assert np.degrees(closed.cell_angles_rad).max() > 40.0  # the rings left open: 41.5 and 36.9 deg
         model = LatticeModel(SCENE)
-        model.command({n: math.radians(v) for n, v in site_pose(SCENE, source).items()})
-        poses = transfer_poses(SCENE, source, destination)
-        assert [dict(p.servo_deg)[source] for p in poses] == pytest.approx([6.93, 41.54, 30.0], abs=0.01)
-        # the new servo opens as far as the old one's angle allows 3 cells away (3 x 11.54 deg)
-        assert [dict(p.servo_deg)[destination] for p in poses] == pytest.approx([41.54, 60.0, 60.0], abs=0.01)
-        for pose in poses:
-            assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= {source, destination}
-            model.command(pose.targets_rad())  # feasible: no InfeasibleActuationError
-        fresh = LatticeModel(SCENE)
-        fresh.command({n: math.radians(v) for n, v in site_pose(SCENE, destination).items()})
-        np.testing.assert_allclose(model.cell_angles_rad, fresh.cell_angles_rad, atol=1e-12)
+        model.command({n: math.radians(v) for n, v in site_pose(SCENE, name).items()})
+        release = release_poses(SCENE, name)
+        assert [dict(p.servo_deg)[name] for p in release] == pytest.approx([6.93, 41.54, 30.0], abs=0.01)
+        for pose in release:
+            assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= {name}
+            model.command(pose.targets_rad())
+        np.testing.assert_allclose(model.cell_angles_rad, centre, atol=1e-12)
 
 
 def test_each_well_draws_in_the_ball_resting_at_the_sites_one_row_up_and_down(sites):

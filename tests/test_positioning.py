@@ -199,13 +199,11 @@ def test_a_well_that_leaves_the_ball_off_target_gives_way_to_waves_for_a_window(
 
 def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     """Sites A -> B -> C along their ``reaches``; the ball at rest at A, the target at C."""
-    def transfers(*sources):
-        return tuple((name, tuple(Pose(f"release {name} {k}", ((name, v),)) for k, v in enumerate((7.0, 41.5, 30.0))))
-                     for name in sources)
-    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, transfers("b"))
-    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, transfers("a", "c"))
-    c = HoldSite("c", (("c", 60.0),), (0.10, 0.42), 0.012, transfers("b"))
-    assert b.reaches == ("a", "c") and b.transfer_from("a")[0].servo_deg == (("a", 7.0),)
+    def release(name):
+        return tuple(Pose(f"release {name} {k}", ((name, v),)) for k, v in enumerate((7.0, 41.5, 30.0)))
+    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, release("a"), ("b",))
+    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, release("b"), ("a", "c"))
+    c = HoldSite("c", (("c", 60.0),), (0.10, 0.42), 0.012, release("c"), ("b",))
     config = PositionerConfig(coast_decel=1e3, release_step_s=0.5)
     positioner = Positioner(compass()[0], config, sites=[a, b, c])
     positioner.set_target(0.0, c.rest_xy_m)
@@ -213,11 +211,11 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     resting(positioner, 1.0, (0.10, 0.20))
     assert positioner.update(1.0).setting is a  # held where it is: the first site of the chain
     resting(positioner, 1.5, (0.101, 0.20))
-    assert positioner.update(1.5).setting == b.transfer_from("a")[0]  # at rest at a: release it ...
+    assert positioner.update(1.5).setting == a.release[0]  # at rest at a: release it ...
     resting(positioner, 2.0, (0.101, 0.20))
-    assert positioner.update(2.0).setting == b.transfer_from("a")[1]
+    assert positioner.update(2.0).setting == a.release[1]
     resting(positioner, 2.5, (0.101, 0.20))
-    assert positioner.update(2.5).setting == b.transfer_from("a")[2]
+    assert positioner.update(2.5).setting == a.release[2]
     resting(positioner, 3.0, (0.101, 0.20))
     decision = positioner.update(3.0)  # ... then b's well draws it over, 110 mm, beyond capture_m
     assert (decision.setting, decision.status) == (b, MOVING)
@@ -225,7 +223,7 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
         positioner.fix(3.0 + 0.1 * k, (0.10, 0.20 + 0.011 * k))
         assert positioner.update(3.0 + 0.1 * k).setting is b
     resting(positioner, 5.0, (0.10, 0.31))
-    assert positioner.update(5.0).setting == c.transfer_from("b")[0]  # on to c
+    assert positioner.update(5.0).setting == b.release[0]  # on to c
     for t in (5.5, 6.0, 6.5):
         resting(positioner, t, (0.10, 0.31))
         positioner.update(t)
@@ -237,14 +235,14 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
 
 
 def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
-    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012)
-    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, (("a", (Pose("release a", (("a", 30.0),)),)),))
+    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, (Pose("release a", (("a", 30.0),)),))
+    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, (), ("a",))
     positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, settle_s=4.0), sites=[a, b])
     positioner.set_target(0.0, b.rest_xy_m)
     resting(positioner, 1.0, (0.10, 0.20))
     assert positioner.update(1.0).setting is a
     resting(positioner, 1.2, (0.10, 0.20))
-    assert positioner.update(1.2).setting == b.transfer_from("a")[0]
+    assert positioner.update(1.2).setting == a.release[0]
     resting(positioner, 1.7, (0.10, 0.20))
     assert positioner.update(1.7).setting is b
     resting(positioner, 5.0, (0.10, 0.20), seconds=3.3)  # it stays at a: not yet settle_s

@@ -32,9 +32,9 @@ ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a 
 leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
 and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball rests
-within ``tolerance_m`` of its bottom, the positioner runs the next site's transfer poses from it
-(each for ``release_step_s``: they clear the open cells backlash leaves around the old servo while
-the new one opens) and then the next site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
+within ``tolerance_m`` of its bottom, the positioner runs the site's release poses (each for
+``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
+site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
 (or is on its way there from the site before); if the ball comes to rest off the site for
 ``settle_s``, it goes back to waves for ``min_window_s`` before it tries a well again.
 
@@ -164,7 +164,7 @@ class Positioner:
         self.site: Optional[HoldSite] = None  # the target's hold site, if it is one
         self.holding: Optional[Pose] = None  # the site (or release) pose that runs now
         self._chain: list[HoldSite] = []  # the sites still to go through after the one held, to the target's
-        self._release: tuple[Pose, ...] = ()  # the transfer out of the site just left, running since _release_start
+        self._release: tuple[Pose, ...] = ()  # the release of the site just left, running since _release_start
         self._release_start = 0.0
         self._transit = False  # the ball is on its way from the site before to the one held
         self._hold_start = 0.0
@@ -286,7 +286,7 @@ class Positioner:
             to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
             at_rest = speed < c.rolling_speed
             if self._chain and to_site <= c.tolerance_m and at_rest:  # at a site on the way: on to the next
-                self._release, self._release_start = self._chain[0].transfer_from(self.holding.name), t
+                self._release, self._release_start = self.holding.release, t
                 return self._hold(t, d)
             resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
             if (to_site > c.capture_m and not self._transit) or resting_off:

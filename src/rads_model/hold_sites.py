@@ -21,16 +21,16 @@ Leaving a site needs a release first.  With backlash the cells around an opened 
 after it closes (rings of cells: 41.5 and 36.9 deg around a servo back at 30 from 60), so a
 ring-shaped well stays around the old one and holds the ball.  The release swings the old servo
 below and above the centre by whole tolerances, ``centre - k tol, centre + (k - 1) tol, ...,
-centre`` for ``k`` rings, which sets every ring back to the centre (tested on the play operator).
-Meanwhile the new site's servo opens as far as the play operator allows next to the old one's
-angle (cells ``d`` apart differ by at most ``d tol``), so its slope draws the ball its way while
-the old well's floor rises under it: a release on its own pushes the ball off in any direction,
-towards the frame's edge from the sites of the outer rows.
+centre`` for ``k`` rings, which sets every ring back to the centre (tested on the play operator);
+then the new site's pose opens its well.  Opening the new servo during the release (as far as the
+play operator allows beside the old one's angle) carried the ball over in none of six transfers on
+the headless bench; opening it after, in four (the two from an outer row's centre site into the
+middle row's stop 15 mm off the old site, towards the frame, where the skin is too level).
 
 ``hold_sites`` computes, for each expanding servo, its pose, the bottom of its well (the local
 minimum of the static centre surface reached by descent from the servo's cell; SI), the well's
-depth (the lowest point of a circle ``RIM_M`` around the bottom, above it) and its transfers: for
-each site it reaches, the poses that carry the ball over (``transfer_poses``).  Solved with the net at the ``net`` level from the rest state, as a design is, so the
+depth (the lowest point of a circle ``RIM_M`` around the bottom, above it), its release
+(``release_poses``) and the sites it reaches.  Solved with the net at the ``net`` level from the rest state, as a design is, so the
 sites depend on the scene alone.
 """
 
@@ -84,25 +84,16 @@ class Pose:
 
 @dataclass(frozen=True)
 class HoldSite(Pose):
-    """A servo's well: its pose, where a ball rests in it (m, lattice frame), how deep it is (m), and
-    per site whose resting ball it draws in, the poses that carry the ball over (before its own)."""
+    """A servo's well: its pose, where a ball rests in it (m, lattice frame), how deep it is (m), the
+    poses that release it (first to last) and the sites whose resting ball its well draws in."""
 
     rest_xy_m: tuple[float, float] = (0.0, 0.0)
     depth_m: float = 0.0
-    transfers: tuple[tuple[str, tuple[Pose, ...]], ...] = ()
+    release: tuple[Pose, ...] = ()
+    reaches: tuple[str, ...] = ()
 
     def __str__(self) -> str:
         return f"hold at {self.name}"
-
-    @property
-    def reaches(self) -> tuple[str, ...]:
-        """The sites this one's well draws a resting ball in from."""
-        return tuple(name for name, _poses in self.transfers)
-
-    def transfer_from(self, name: str) -> tuple[Pose, ...]:
-        """The poses that carry a ball resting at site ``name`` over into this well (KeyError if it
-        does not reach it)."""
-        return dict(self.transfers)[name]
 
 
 def _centre_deg(scene: Scene) -> float:
@@ -121,25 +112,19 @@ def site_pose(scene: Scene, name: str) -> dict[str, float]:
     return pose
 
 
-def transfer_poses(scene: Scene, source: str, destination: str) -> tuple[Pose, ...]:
-    """The poses that release site ``source`` while site ``destination`` opens (see the module
-    docstring): the source servo's release angles, the destination's servo as far open as the play
-    operator allows beside it, every other servo at its site-pose angle."""
-    pose = site_pose(scene, source)
-    opened, centre = pose[source], _centre_deg(scene)
+def release_poses(scene: Scene, name: str) -> tuple[Pose, ...]:
+    """The poses that take the rings of open cells left around servo ``name`` back to the centre
+    (see the module docstring), the servo's angles within its limits, every other servo at the centre."""
+    pose = site_pose(scene, name)
+    opened, centre = pose[name], _centre_deg(scene)
     tolerance = math.degrees(scene.cell.tolerance_rad)
     rings = max(0, math.ceil((opened - centre) / tolerance) - 1)
-    low, high = scene.expanding_limits_deg(scene.actuator(source))
-    goal = site_pose(scene, destination)[destination]
-    graph = LatticeModel(scene).operator.graph
-    apart = float(graph.distances([scene.actuator(source).cell],
-                                  [graph.index(scene.actuator(destination).cell)])[0, 0])
+    low, high = scene.expanding_limits_deg(scene.actuator(name))
     poses = []
     for k in range(rings, -1, -1):
-        angle = float(min(max(centre + (-1) ** (rings - k + 1) * k * tolerance if k else centre, low), high))
-        opening = min(goal, angle + apart * tolerance * (1 - 1e-9))
-        poses.append(Pose(f"release {source} for {destination} {len(poses) + 1}/{rings + 1}",
-                          tuple(dict(pose, **{source: angle, destination: max(opening, centre)}).items())))
+        angle = centre + (-1) ** (rings - k + 1) * k * tolerance if k else centre
+        step = dict(pose, **{name: float(min(max(angle, low), high))})
+        poses.append(Pose(f"release {name} {len(poses) + 1}/{rings + 1}", tuple(step.items())))
     return tuple(poses)
 
 
@@ -210,7 +195,7 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
             if steep and np.hypot(*(ends - bottom).T).max() <= DESCENT_START_M:
                 reaches.append(other)
         sites.append(HoldSite(name, tuple(pose.items()), (float(bottom[0]), float(bottom[1])), depth,
-                              tuple((other, transfer_poses(scene, other, name)) for other in reaches)))
+                              release_poses(scene, name), tuple(reaches)))
     return sites
 
 
