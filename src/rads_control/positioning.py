@@ -35,8 +35,9 @@ and the ball rolls in and comes to rest at the bottom.  At a site on the way, on
 within ``tolerance_m`` of its bottom, the positioner runs the site's release poses (each for
 ``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
 site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
-(or is on its way there from the site before); if the ball comes to rest off the site for
-``settle_s``, it goes back to waves for ``min_window_s`` before it tries a well again.
+(a ball drawn over from the site before may swing further through the deep well: that pose it
+keeps); if the ball comes to rest off the site for ``settle_s``, it goes back to waves for
+``min_window_s`` before it tries a well again.
 
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
@@ -166,7 +167,7 @@ class Positioner:
         self._chain: list[HoldSite] = []  # the sites still to go through after the one held, to the target's
         self._release: tuple[Pose, ...] = ()  # the release of the site just left, running since _release_start
         self._release_start = 0.0
-        self._transit = False  # the ball is on its way from the site before to the one held
+        self._transit = False  # the ball came from the site before: it may swing past capture_m
         self._hold_start = 0.0
         self._hold_after = -math.inf  # no hold before this time (the last one did not take the ball)
 
@@ -294,7 +295,6 @@ class Positioner:
                 if resting_off:  # the well did not take it: waves for a while
                     self._hold_after = t + c.min_window_s
                 return False
-            self._transit = self._transit and to_site > c.capture_m
         elif speed <= c.capture_speed and t >= self._hold_after and (chain := self._chain_from_ball()):
             self._close_window(t)
             self.holding, self._chain, self.active, self._hold_start = chain[0], chain[1:], None, t
