@@ -210,28 +210,34 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     assert positioner.site is c
     resting(positioner, 1.0, (0.10, 0.20))
     assert positioner.update(1.0).setting is a  # held where it is: the first site of the chain
+    resting(positioner, 1.2, (0.101, 0.20))
+    assert positioner.update(1.2).setting is a  # at rest from now on ...
+    resting(positioner, 2.1, (0.101, 0.20))
+    assert positioner.update(2.1).setting is a  # ... but not yet for dwell_s
     resting(positioner, 1.5, (0.101, 0.20))
-    assert positioner.update(1.5).setting == a.release[0]  # at rest at a: release it ...
-    resting(positioner, 2.0, (0.101, 0.20))
-    assert positioner.update(2.0).setting == a.release[1]
-    resting(positioner, 2.5, (0.101, 0.20))
-    assert positioner.update(2.5).setting == a.release[2]
+    assert positioner.update(2.2).setting == a.release[0]  # at rest at a for dwell_s: release it ...
+    resting(positioner, 2.7, (0.101, 0.20))
+    assert positioner.update(2.7).setting == a.release[1]
     resting(positioner, 3.0, (0.101, 0.20))
-    decision = positioner.update(3.0)  # ... then b's well draws it over, 110 mm, beyond capture_m
+    assert positioner.update(3.2).setting == a.release[2]
+    resting(positioner, 3.0, (0.101, 0.20))
+    decision = positioner.update(3.7)  # ... then b's well draws it over, 110 mm, beyond capture_m
     assert (decision.setting, decision.status) == (b, MOVING)
-    for k in range(1, 11):
-        positioner.fix(3.0 + 0.1 * k, (0.10, 0.20 + 0.011 * k))
-        assert positioner.update(3.0 + 0.1 * k).setting is b
-    resting(positioner, 5.0, (0.10, 0.31))
-    assert positioner.update(5.0).setting == b.release[0]  # on to c
-    for t in (5.5, 6.0, 6.5):
+    for k in range(1, 11):  # and 70 mm past it, swinging through the deep well: the pose stays
+        positioner.fix(3.7 + 0.1 * k, (0.10, 0.20 + 0.018 * k))
+        assert positioner.update(3.7 + 0.1 * k).setting is b
+    resting(positioner, 5.5, (0.10, 0.31))
+    assert positioner.update(5.5).setting is b
+    resting(positioner, 6.6, (0.10, 0.31))
+    assert positioner.update(6.6).setting == b.release[0]  # on to c
+    for t in (7.1, 7.6, 8.1):
         resting(positioner, t, (0.10, 0.31))
         positioner.update(t)
     assert positioner.setting is c
-    resting(positioner, 8.0, (0.10, 0.421))
-    assert positioner.update(8.0) == (c, REACHED, False)  # the target's well: reached and held
-    resting(positioner, 12.0, (0.10, 0.421), seconds=3.0)
-    assert positioner.update(12.0).setting is c
+    resting(positioner, 9.5, (0.10, 0.421))
+    assert positioner.update(9.5) == (c, REACHED, False)  # the target's well: reached and held
+    resting(positioner, 13.0, (0.10, 0.421), seconds=3.0)
+    assert positioner.update(13.0).setting is c
 
 
 def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
@@ -242,13 +248,15 @@ def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
     resting(positioner, 1.0, (0.10, 0.20))
     assert positioner.update(1.0).setting is a
     resting(positioner, 1.2, (0.10, 0.20))
-    assert positioner.update(1.2).setting == a.release[0]
-    resting(positioner, 1.7, (0.10, 0.20))
-    assert positioner.update(1.7).setting is b
-    resting(positioner, 5.0, (0.10, 0.20), seconds=3.3)  # it stays at a: not yet settle_s
-    assert positioner.update(5.0).setting is b
-    resting(positioner, 5.8, (0.10, 0.20))
-    assert isinstance(positioner.update(5.8).setting, Setting)  # waves
+    positioner.update(1.2)
+    resting(positioner, 2.2, (0.10, 0.20))
+    assert positioner.update(2.2).setting == a.release[0]
+    resting(positioner, 2.7, (0.10, 0.20))
+    assert positioner.update(2.7).setting is b
+    resting(positioner, 6.0, (0.10, 0.20), seconds=3.3)  # it stays at a: not yet settle_s
+    assert positioner.update(6.0).setting is b
+    resting(positioner, 6.8, (0.10, 0.20))
+    assert isinstance(positioner.update(6.8).setting, Setting)  # waves
 
 
 def test_invalid_configuration_and_targets_are_refused_by_name():

@@ -4,12 +4,15 @@ The model node rolls the simulated ball (``/rads/model/ball``), the synthetic ca
 tracker finds it, the sequencer in closed-loop mode chooses its waves from the tracked positions, the
 recorder writes the bag.  Checked: the loop closes (the sequencer positions from the tracker's fixes,
 which agree with where the ball was a moment before, and it changes its wave as it learns), and its
-status is in the bag.  Whether the ball gets within 10 mm of the targets is printed, not asserted:
-on this bench's simulated skin it mostly does not (see the README).
+status is in the bag.  With targets off the hold sites, whether the ball gets within 10 mm of them
+is printed, not asserted: on this bench's simulated skin the waves mostly do not bring it there (see
+the README).  With targets at hold sites of one column, the wells carry the ball to each in turn
+(asserted), and ``rads bag report`` runs on that bag.
 """
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -121,3 +124,9 @@ def test_the_closed_loop_carries_the_ball_from_well_to_well_to_two_successive_ta
     reached = [s for _, s, _ in statuses if s["status"] == "reached"]
     assert {s["target_mm"] for s in reached} >= {"113.9,78.5", "113.9,300.1"}, {s["target_mm"] for s in reached}
     assert any(s["setting"].startswith("release row0_left") for _, s, _ in statuses)
+    out = tmp_path / "report"
+    report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)
+    assert report.finish(timeout=120) == 0, report.output()
+    assert {"ball.png", "servos.png", "surface.png", "errors.json"} <= {p.name for p in out.iterdir()}
+    assert json.loads((out / "errors.json").read_text())["errors"]["compared"] > 100
+    print(report.output())

@@ -31,8 +31,9 @@ ball there with the well instead of stopping, and carries it there from well to 
 ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a chain of sites
 leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
-and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball rests
-within ``tolerance_m`` of its bottom, the positioner runs the site's release poses (each for
+and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball has
+rested within ``tolerance_m`` of its bottom for ``dwell_s`` (a ball swinging through the deep
+well is slow at each turn), the positioner runs the site's release poses (each for
 ``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
 site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
 (a ball drawn over from the site before may swing further through the deep well: that pose it
@@ -106,6 +107,7 @@ class PositionerConfig:
     capture_speed: float = 0.10
     settle_s: float = 4.0
     release_step_s: float = 0.5
+    dwell_s: float = 1.0
 
     def __post_init__(self):
         for name, value in vars(self).items():
@@ -168,6 +170,7 @@ class Positioner:
         self._release: tuple[Pose, ...] = ()  # the release of the site just left, running since _release_start
         self._release_start = 0.0
         self._transit = False  # the ball came from the site before: it may swing past capture_m
+        self._resting_since = math.inf  # since when the ball rests at the site held
         self._hold_start = 0.0
         self._hold_after = -math.inf  # no hold before this time (the last one did not take the ball)
 
@@ -283,12 +286,17 @@ class Positioner:
                 self._update_moving_status(t)
                 return True
             self._release, self.holding, self._hold_start, self._transit = (), self._chain.pop(0), t, True
+            self._resting_since = math.inf
         if self.holding is not None:
             to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
             at_rest = speed < c.rolling_speed
-            if self._chain and to_site <= c.tolerance_m and at_rest:  # at a site on the way: on to the next
+            if not (to_site <= c.tolerance_m and at_rest):
+                self._resting_since = math.inf
+            elif self._chain and t - min(self._resting_since, t) >= c.dwell_s:  # at rest on the way: on to the next
                 self._release, self._release_start = self.holding.release, t
                 return self._hold(t, d)
+            else:
+                self._resting_since = min(self._resting_since, t)
             resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
             if (to_site > c.capture_m and not self._transit) or resting_off:
                 self.holding, self._chain, self._transit = None, [], False
@@ -298,6 +306,7 @@ class Positioner:
         elif speed <= c.capture_speed and t >= self._hold_after and (chain := self._chain_from_ball()):
             self._close_window(t)
             self.holding, self._chain, self.active, self._hold_start = chain[0], chain[1:], None, t
+            self._resting_since = math.inf
         else:
             return False
         if self.holding is self.site and (d <= c.tolerance_m or (self.status == REACHED and d <= c.release_m)):
