@@ -2,9 +2,9 @@
 """Closed-loop positioning on the headless 11x15 bench: does the ball reach successive targets, how fast.
 
 Run: ``.venv/bin/python benchmarks/bench_positioning.py [--surface-hz 5] [--timeout 60] [--map CSV]
-[--targets "X,Y;X,Y" ...]`` (one BLAS thread, as the launcher runs the nodes).
+[--ball-start X,Y] [--targets "X,Y;X,Y" ...]`` (one BLAS thread, as the launcher runs the nodes).
 
-Each case starts the ball at the scene's start at rest, gives the positioner (candidates from the
+Each case starts the ball at rest at the scene's start (or ``--ball-start``, mm), gives the positioner (candidates from the
 scene's stored regime map, or ``--map``) two successive targets, and runs the ROS-free bench
 (``rads_control.closed_loop``) until the second has been held 1 s, the timeout, or the ball
 leaves.  Per case: the simulated time each target was first reached, the distance then, the
@@ -42,6 +42,7 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=60.0, help="simulated seconds per case (default 60)")
     parser.add_argument("--targets", nargs="+", default=list(CASES), help='cases: "X,Y;X,Y" in mm')
     parser.add_argument("--no-holds", action="store_true", help="no hold sites (the ball is stopped, not held)")
+    parser.add_argument("--ball-start", metavar="X,Y", help="ball start in mm (default: the scene's)")
     args = parser.parse_args()
     scene = load_scene(args.scene)
     candidates = load_regime_map(Path(args.map) if args.map else map_beside(Path(args.scene)), scene)
@@ -49,7 +50,8 @@ def main() -> int:
     rows = []
     for case in args.targets:
         targets = [tuple(float(v) * 1e-3 for v in p.split(",")) for p in case.split(";")]
-        bench = HeadlessBench(scene, surface_rate_hz=args.surface_hz)
+        start = tuple(float(v) * 1e-3 for v in args.ball_start.split(",")) if args.ball_start else None
+        bench = HeadlessBench(scene, surface_rate_hz=args.surface_hz, ball_start_m=start)
         positioner = Positioner(candidates, sites=sites)
         began = time.perf_counter()
         trace = run_closed_loop(bench, positioner, targets, args.timeout)
@@ -63,7 +65,7 @@ def main() -> int:
                      f"{simulated:.1f}", f"{wall / max(simulated, 1e-9):.2f}"])
         print(f"[bench] {case}: {rows[-1]}", file=sys.stderr, flush=True)
     print(f"load average {os.getloadavg()[0]:.1f}; {args.surface_hz:g} Hz surfaces, net_coarse; "
-          f"{len(candidates)} candidate settings")
+          f"{len(candidates)} candidate settings; ball from {args.ball_start or 'the scene'}")
     print_table(["targets mm", "target 1 reached", "target 2 reached", "windows", "on surface", "simulated s",
                  "wall s per simulated s"], rows)
     return 0

@@ -165,6 +165,17 @@ def test_at_a_hold_site_it_holds_the_ball_in_the_well_until_it_leaves_the_basin(
     assert isinstance(decision.setting, Setting) and decision.status == MOVING
 
 
+def test_a_ball_lost_in_a_well_keeps_the_sites_pose():
+    positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, lost_after_s=1.0), sites=[SITE])
+    positioner.set_target(0.0, SITE.rest_xy_m)
+    resting(positioner, 1.0, (0.23, 0.20))
+    assert positioner.update(1.0).setting == SITE
+    assert positioner.update(2.5) == (SITE, LOST, False)  # no fix since 1.0 s: lost, the pose stays
+    for k in range(4):  # seen again, swinging through the well at 300 mm/s
+        positioner.fix(2.6 + 0.1 * k, (0.17 + 0.03 * k, 0.20))
+    assert positioner.update(2.9).setting == SITE
+
+
 def test_no_hold_for_a_fast_ball_nor_for_a_target_off_the_sites():
     candidates, _ = compass()
     positioner = Positioner(candidates, PositionerConfig(coast_decel=1e3), sites=[SITE])

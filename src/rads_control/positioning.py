@@ -42,7 +42,7 @@ keeps); if the ball comes to rest off the site for ``settle_s``, it goes back to
 
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
-fix for ``lost_after_s``: it stops until the ball is seen again), ``idle`` (no target yet).
+fix for ``lost_after_s``: it stops a wave, or keeps a site's pose, until the ball is seen again), ``idle`` (no target yet).
 Times in seconds on any monotonic clock, positions in metres in the lattice frame.
 """
 
@@ -243,8 +243,9 @@ class Positioner:
             self.status, self.active = IDLE, None
             return
         if self._fix is None or t - self._fix[0] > c.lost_after_s:
-            self.status, self.active, self._window_start, self.holding = LOST, None, None, None
-            self._chain, self._release, self._transit = [], (), False
+            # a wave stops; a site's pose stays (the servos hold still either way): a ball swinging
+            # through a deep well is lost to the camera for moments
+            self.status, self.active, self._window_start = LOST, None, None
             return
         d = self.distance
         if d < self._best - c.stall_progress_m or not math.isfinite(self._best):
