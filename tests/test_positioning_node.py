@@ -85,11 +85,11 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
         assert any("target (250.0, 150.0) mm" in s.message for s in status_since(new_target_at - 1.0))
 
         # a target at row1_centre's hold site, the ball at rest in its basin: the site's pose holds it
-        # (row1_centre opened by the wave's amplitude, every other servo at the centre)
+        # (row1_centre fully open, every other servo at the centre)
         where["xy"] = (0.265, 0.16)
         targets.publish(point(0.265, 0.1893, node))
         pose = np.full(len(names[-1]), CENTRE)
-        pose[names[-1].index("row1_centre")] = math.radians(45.0)
+        pose[names[-1].index("row1_centre")] = math.radians(60.0)  # fully open
         peer.spin_until(lambda: any(np.allclose(c, pose, atol=1e-12) for t, c in commands if t > new_target_at),
                         20, "the hold site's pose")
         where["xy"] = (0.2651, 0.1890)  # rolled in

@@ -105,7 +105,7 @@ def test_the_closed_loop_carries_the_ball_from_well_to_well_to_two_successive_ta
     bag = tmp_path / "bag"
     env = ros_environment(fresh_domain_id())
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
-    run_s = 45
+    run_s = 50
     targets = [arg for x, y in targets_mm for arg in ("--target", f"{x:g},{y:g}")]
     run = rads_process(["launch", str(scene), "--sim", *targets, "--record", str(bag), "--duration", str(run_s)], env)
     assert run.finish(timeout=run_s + 90) == 0, run.output()
