@@ -291,13 +291,11 @@ class Positioner:
         if self.holding is not None:
             to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
             at_rest = speed < c.rolling_speed
-            if not (to_site <= c.tolerance_m and at_rest):
-                self._resting_since = math.inf
-            elif self._chain and t - min(self._resting_since, t) >= c.dwell_s:  # at rest on the way: on to the next
+            resting_here = to_site <= c.tolerance_m and at_rest
+            self._resting_since = min(self._resting_since, t) if resting_here else math.inf
+            if self._chain and t - self._resting_since >= c.dwell_s:  # rested at a site on the way: on to the next
                 self._release, self._release_start = self.holding.release, t
                 return self._hold(t, d)
-            else:
-                self._resting_since = min(self._resting_since, t)
             resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
             if (to_site > c.capture_m and not self._transit) or resting_off:
                 self.holding, self._chain, self._transit = None, [], False

@@ -66,7 +66,8 @@ class PositioningLink:
                                              "targets that are hold sites (rads_model.hold_sites)") else []
         if sites:
             where += "; hold sites " + ", ".join(
-                f"{s.name} ({s.rest_xy_m[0] * 1e3:.1f}, {s.rest_xy_m[1] * 1e3:.1f}) mm" for s in sites)
+                f"{s.name} ({s.rest_xy_m[0] * 1e3:.1f}, {s.rest_xy_m[1] * 1e3:.1f}) mm"
+                + (f" from {'/'.join(s.reaches)}" if s.reaches else "") for s in sites)
         self.positioner = Positioner(candidates, PositionerConfig(
             tolerance_m=tolerance_mm * 1e-3, release_m=max(1.5 * tolerance_mm, tolerance_mm + 2.0) * 1e-3), sites)
         targets = node.declare_parameter("target_mm", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(

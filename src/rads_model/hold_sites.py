@@ -30,8 +30,8 @@ middle row's stop 15 mm off the old site, towards the frame, where the skin is t
 ``hold_sites`` computes, for each expanding servo, its pose, the bottom of its well (the local
 minimum of the static centre surface reached by descent from the servo's cell; SI), the well's
 depth (the lowest point of a circle ``RIM_M`` around the bottom, above it), its release
-(``release_poses``) and the sites it reaches.  Solved with the net at the ``net`` level from the rest state, as a design is, so the
-sites depend on the scene alone.
+(``release_poses``) and the sites it reaches.  Solved with the net at the ``net`` level from the
+rest state, as a design is, so the sites depend on the scene alone.
 """
 
 from __future__ import annotations
@@ -181,7 +181,8 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
                               np.zeros_like(around)).h
         wells.append((actuator.name, pose, centre, bottom, float(rim.min() - height(bottom))))
     stiction = BallParameters.from_scene(scene.ball).rest_slope
-    ring = DESCENT_START_M * np.column_stack([np.cos(around[::3]), np.sin(around[::3])])[:DESCENT_STARTS]
+    spokes = np.linspace(0.0, 2 * math.pi, DESCENT_STARTS, endpoint=False)
+    ring = DESCENT_START_M * np.column_stack([np.cos(spokes), np.sin(spokes)])
     sites = []
     for name, pose, centre, bottom, depth in wells:
         reaches = []
