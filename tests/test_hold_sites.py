@@ -77,7 +77,7 @@ def test_the_release_sets_the_cells_backlash_left_open_around_a_servo_back_to_th
         model = LatticeModel(SCENE)
         model.command({n: math.radians(v) for n, v in site_pose(SCENE, name).items()})
         release = release_poses(SCENE, name)
-        assert [dict(p.servo_deg)[name] for p in release] == pytest.approx([6.93, 41.54, 30.0], abs=0.01)
+        assert [dict(p.servo_deg)[name] for p in release] == pytest.approx([6.93, 41.54, 35.77, 30.0], abs=0.01)
         for pose in release:
             assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= {name}
             model.command(pose.targets_rad())

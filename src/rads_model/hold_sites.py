@@ -21,11 +21,14 @@ Leaving a site needs a release first.  With backlash the cells around an opened 
 after it closes (rings of cells: 41.5 and 36.9 deg around a servo back at 30 from 60), so a
 ring-shaped well stays around the old one and holds the ball.  The release swings the old servo
 below and above the centre by whole tolerances, ``centre - k tol, centre + (k - 1) tol, ...,
-centre`` for ``k`` rings, which sets every ring back to the centre (tested on the play operator);
-then the new site's pose opens its well.  Opening the new servo during the release (as far as the
-play operator allows beside the old one's angle) carried the ball over in none of six transfers on
-the headless bench; opening it after, in four (the two from an outer row's centre site into the
-middle row's stop 15 mm off the old site, towards the frame, where the skin is too level).
+centre`` for ``k`` rings, which sets every ring back to the centre (tested on the play operator),
+the last swing in two halves; then the new site's pose opens its well.  On the headless bench
+(the four kinds of transfer of the 11x15 bench, outer to middle row and back, in the centre and a
+side column, at 5, 10, 15 and 20 Hz surfaces) this carried the ball over in 16 transfers of 16;
+the last swing in one step, in 14 (from an outer row's centre site the ball stopped 15-25 mm off
+it, towards the frame, where the skin is too level); a release of one ring only, in 2 of 8 (at 10
+and 20 Hz); opening the new servo to 45 deg before and during the release, in 4 of 8; each step
+0.4 s instead of 0.5 s (the servos' 120 deg/s need 0.44 s for the largest swing), in 4 of 8.
 
 ``hold_sites`` computes, for each expanding servo, its pose, the bottom of its well (the local
 minimum of the static centre surface reached by descent from the servo's cell; SI), the well's
@@ -120,12 +123,13 @@ def release_poses(scene: Scene, name: str) -> tuple[Pose, ...]:
     tolerance = math.degrees(scene.cell.tolerance_rad)
     rings = max(0, math.ceil((opened - centre) / tolerance) - 1)
     low, high = scene.expanding_limits_deg(scene.actuator(name))
-    poses = []
-    for k in range(rings, -1, -1):
-        angle = centre + (-1) ** (rings - k + 1) * k * tolerance if k else centre
-        step = dict(pose, **{name: float(min(max(angle, low), high))})
-        poses.append(Pose(f"release {name} {len(poses) + 1}/{rings + 1}", tuple(step.items())))
-    return tuple(poses)
+    angles = [centre + (-1) ** (rings - k + 1) * k * tolerance for k in range(rings, 0, -1)]
+    if angles:  # the last swing back to the centre in two halves: the ball rides out the old well's end
+        angles.append((angles[-1] + centre) / 2)
+    angles.append(centre)
+    return tuple(Pose(f"release {name} {i + 1}/{len(angles)}",
+                      tuple(dict(pose, **{name: float(min(max(angle, low), high))}).items()))
+                 for i, angle in enumerate(angles))
 
 
 def pose_centres_m(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> np.ndarray:
