@@ -6,8 +6,8 @@ recorder writes the bag.  Checked: the loop closes (the sequencer positions from
 which agree with where the ball was a moment before, and it changes its wave as it learns), and its
 status is in the bag.  With targets off the hold sites, whether the ball gets within 10 mm of them
 is printed, not asserted: on this bench's simulated skin the waves mostly do not bring it there (see
-the README).  With targets at hold sites of one column, the wells carry the ball to each in turn
-(asserted), and ``rads bag report`` runs on that bag.
+the README).  With targets at the centre column's hold sites, the wells carry the ball to each in
+turn (asserted), and ``rads bag report`` runs on that bag.
 """
 
 from __future__ import annotations
@@ -94,36 +94,33 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
 
 
 def test_the_closed_loop_carries_the_ball_from_well_to_well_to_two_successive_targets(tmp_path):
-    """The ball placed at the middle row's left hold site; the targets are the left column's outer
-    sites, first row 0's, then row 2's (through row 1's): the truth comes within 10 mm of each in turn
-    and the sequencer reports both reached."""
-    scene = tmp_path / "lattice_11x15_ball.yaml"
-    scene.write_text(BALL.read_text().replace("initial_xy_mm: [262.5, 192.5]", "initial_xy_mm: [114.2, 189.3]"))
-    regimes = BALL.with_suffix(".regimes.csv")
-    (tmp_path / regimes.name).write_text(regimes.read_text())
-    targets_mm = ((113.9, 78.5), (113.9, 300.1))
+    """The ball at the scene's start, beside the middle row's centre site; the targets are the centre
+    column's outer sites, first row 0's, then row 2's (through row 1's): the truth comes within 10 mm
+    of each in turn, the sequencer reports both reached, and ``rads bag report`` runs on the bag."""
+    targets_mm = ((265.0, 79.6), (265.0, 299.0))
     bag = tmp_path / "bag"
     env = ros_environment(fresh_domain_id())
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
     run_s = 50
     targets = [arg for x, y in targets_mm for arg in ("--target", f"{x:g},{y:g}")]
-    run = rads_process(["launch", str(scene), "--sim", *targets, "--record", str(bag), "--duration", str(run_s)], env)
+    run = rads_process(["launch", str(BALL), "--sim", *targets, "--record", str(bag), "--duration", str(run_s)], env)
     assert run.finish(timeout=run_s + 90) == 0, run.output()
     output = run.output()
     truth, _fixes, statuses = bag_series(bag)
-    first = np.flatnonzero(np.hypot(truth[:, 1] - 0.1139, truth[:, 2] - 0.0785) < 0.010)
+    (x1, y1), (x2, y2) = np.array(targets_mm) * 1e-3
+    first = np.flatnonzero(np.hypot(truth[:, 1] - x1, truth[:, 2] - y1) < 0.010)
     assert len(first), output
     later = truth[first[0]:]
-    second = np.hypot(later[:, 1] - 0.1139, later[:, 2] - 0.3001) < 0.010
+    to_second = np.hypot(later[:, 1] - x2, later[:, 2] - y2)
     start = statuses[0][0]
     print(f"target 1 first within 10 mm at {truth[first[0], 0] - start:.1f} s, target 2 at "
-          f"{later[np.argmax(second), 0] - start:.1f} s (by the recorder's clock from the first status); "
-          f"closest to target 2: {np.hypot(later[:, 1] - 0.1139, later[:, 2] - 0.3001).min() * 1e3:.1f} mm")
+          f"{later[np.argmax(to_second < 0.010), 0] - start:.1f} s (by the recorder's clock from the first "
+          f"status); closest to target 2: {to_second.min() * 1e3:.1f} mm")
     print("\n".join(line for line in output.splitlines() if "positioning:" in line))
-    assert second.any(), output
-    reached = [s for _, s, _ in statuses if s["status"] == "reached"]
-    assert {s["target_mm"] for s in reached} >= {"113.9,78.5", "113.9,300.1"}, {s["target_mm"] for s in reached}
-    assert any(s["setting"].startswith("release row0_left") for _, s, _ in statuses)
+    assert (to_second < 0.010).any(), output
+    reached = {s["target_mm"] for _, s, _ in statuses if s["status"] == "reached"}
+    assert reached >= {"265.0,79.6", "265.0,299.0"}, reached
+    assert any(s["setting"].startswith("release row0_centre") for _, s, _ in statuses)
     out = tmp_path / "report"
     report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)
     assert report.finish(timeout=120) == 0, report.output()
