@@ -215,7 +215,7 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, release("a"), ("b",))
     b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, release("b"), ("a", "c"))
     c = HoldSite("c", (("c", 60.0),), (0.10, 0.42), 0.012, release("c"), ("b",))
-    config = PositionerConfig(coast_decel=1e3, release_step_s=0.5)
+    config = PositionerConfig(coast_decel=1e3, release_step_s=0.5, stall_s=1.5)
     positioner = Positioner(compass()[0], config, sites=[a, b, c])
     positioner.set_target(0.0, c.rest_xy_m)
     assert positioner.site is c
@@ -240,7 +240,8 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     resting(positioner, 5.5, (0.10, 0.31))
     assert positioner.update(5.5).setting is b
     resting(positioner, 6.6, (0.10, 0.31))
-    assert positioner.update(6.6).setting == b.release[0]  # on to c
+    # on to c; nearer c at 4.7 s (swinging past b) than now, but a site on the way is progress
+    assert positioner.update(6.6) == (b.release[0], MOVING, True)
     for t in (7.1, 7.6, 8.1):
         resting(positioner, t, (0.10, 0.31))
         positioner.update(t)

@@ -295,6 +295,7 @@ class Positioner:
             self._resting_since = min(self._resting_since, t) if resting_here else math.inf
             if self._chain and t - self._resting_since >= c.dwell_s:  # rested at a site on the way: on to the next
                 self._release, self._release_start = self.holding.release, t
+                self._progress_t = t  # a site on the way is progress, however far it is from the target
                 return self._hold(t, d)
             resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
             if (to_site > c.capture_m and not self._transit) or resting_off:
