@@ -21,18 +21,27 @@ def sites():
     return hold_sites(SCENE)
 
 
-def test_a_site_per_servo_its_pose_opening_only_that_servo(sites):
-    assert [s.name for s in sites] == [a.name for a in SCENE.expanding_actuators]
+SERVOS = [a.name for a in SCENE.expanding_actuators]
+
+
+def test_a_site_per_servo_its_pose_opening_only_that_servo_then_the_columns_and_rows_of_servos(sites):
+    groups = {"column 3 servos": ("row0_left", "row1_left", "row2_left"),
+              "column 7 servos": ("row0_centre", "row1_centre", "row2_centre"),
+              "column 11 servos": ("row0_right", "row1_right", "row2_right"),
+              "row 2 servos": ("row0_left", "row0_centre", "row0_right"),
+              "row 5 servos": ("row1_left", "row1_centre", "row1_right"),
+              "row 8 servos": ("row2_left", "row2_centre", "row2_right")}
+    assert [s.name for s in sites] == SERVOS + list(groups)
     for site in sites:
         pose = dict(site.servo_deg)
-        assert pose == site_pose(SCENE, site.name)
-        others = {v for name, v in pose.items() if name != site.name}
-        assert others == {SCENE.sequence.centre_deg}
-        assert pose[site.name] == SCENE.cell.angle_max_deg == 60.0  # fully open
+        members = groups.get(site.name, (site.name,))
+        assert pose == site_pose(SCENE, members)
+        assert {v for name, v in pose.items() if name not in members} == {SCENE.sequence.centre_deg}
+        assert {pose[m] for m in members} == {SCENE.cell.angle_max_deg} == {60.0}  # fully open
 
 
 def test_each_well_lies_at_its_servo_and_is_a_minimum(sites):
-    for site in sites:
+    for site in sites[:len(SERVOS)]:
         actuator = SCENE.actuator(site.name)
         cell_xy = np.array([(actuator.cell[1] + 0.5) * SIDE_M, (actuator.cell[0] + 0.5) * SIDE_M])
         assert np.abs(np.array(site.rest_xy_m) - cell_xy).max() < SIDE_M / 2, site  # within its own cell
@@ -67,37 +76,49 @@ def test_a_scene_without_a_ball_has_no_hold_sites():
 
 def test_the_release_sets_the_cells_backlash_left_open_around_a_servo_back_to_the_centre():
     """The play operator's own state: after a site's pose and back to the centre, rings of cells stay
-    open around the servo; after the release poses every cell is back at the centre angle."""
+    open around the servo; after the release poses every cell is back at the centre angle (also for
+    a column of servos opened and released together, whose rings overlap)."""
     centre = math.radians(SCENE.sequence.centre_deg)
-    for name in ("row1_centre", "row0_left"):
+    for name in ("row1_centre", "row0_left", ("row0_left", "row1_left", "row2_left")):
         closed = LatticeModel(SCENE)
         closed.command({n: math.radians(v) for n, v in site_pose(SCENE, name).items()})
-        closed.command({name: centre})
+        closed.command({m: centre for m in ((name,) if isinstance(name, str) else name)})
         assert np.degrees(closed.cell_angles_rad).max() > 40.0  # the rings left open: 41.5 and 36.9 deg
         model = LatticeModel(SCENE)
         model.command({n: math.radians(v) for n, v in site_pose(SCENE, name).items()})
         release = release_poses(SCENE, name)
-        assert [dict(p.servo_deg)[name] for p in release] == pytest.approx([6.93, 41.54, 35.77, 30.0], abs=0.01)
+        members = (name,) if isinstance(name, str) else name
+        for member in members:
+            assert [dict(p.servo_deg)[member] for p in release] == pytest.approx([6.93, 41.54, 35.77, 30.0], abs=0.01)
         for pose in release:
-            assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= {name}
+            assert {n for n, v in pose.servo_deg if v != SCENE.sequence.centre_deg} <= set(members)
             model.command(pose.targets_rad())
         np.testing.assert_allclose(model.cell_angles_rad, centre, atol=1e-12)
 
 
 def test_each_well_draws_in_the_ball_resting_at_the_sites_one_row_up_and_down(sites):
     """On the 11x15 bench the servos of a column are 113 mm apart and their wells' basins reach each
-    other's sites steeply; along a row (150 mm) the slopes are marginal and not counted."""
+    other's sites steeply; along a row (150 mm) a single servo's slopes are marginal and not counted,
+    but a whole column's valley draws in the middle site of the next column."""
     reaches = {s.name: set(s.reaches) for s in sites}
-    for column in ("left", "centre", "right"):
-        assert reaches[f"row0_{column}"] == reaches[f"row2_{column}"] == {f"row1_{column}"}
-        assert reaches[f"row1_{column}"] == {f"row0_{column}", f"row2_{column}"}
+    for column, index in (("left", 3), ("centre", 7), ("right", 11)):
+        single = {n for n in reaches[f"row1_{column}"] if not n.endswith("servos")}
+        assert single == {f"row0_{column}", f"row2_{column}"}
+        for row in ("row0", "row2"):
+            assert f"row1_{column}" in reaches[f"{row}_{column}"]
+            assert not {n for n in reaches[f"{row}_{column}"] if not n.endswith("servos")} - {f"row1_{column}"}
+        assert f"column {index} servos" in reaches[f"row1_{column}"]
+    assert {"row1_left", "row1_right"} <= reaches["column 7 servos"]
+    assert "row1_centre" in reaches["column 3 servos"] and "row1_centre" in reaches["column 11 servos"]
     assert [s.name for s in route(sites, "row0_centre", "row2_centre")] == ["row0_centre", "row1_centre",
                                                                           "row2_centre"]
     assert [s.name for s in route(sites, "row1_left", "row1_left")] == ["row1_left"]
-    assert route(sites, "row0_left", "row0_right") is None
+    across = [s.name for s in route(sites, "row0_left", "row0_right")]
+    assert across[0] == "row0_left" and across[-1] == "row0_right" and "column 7 servos" in across
 
 
-@pytest.mark.parametrize("start, goal", [("row1_centre", "row0_centre"), ("row0_left", "row1_left")])
+@pytest.mark.parametrize("start, goal", [("row1_centre", "row0_centre"), ("row0_left", "row1_left"),
+                                         ("row1_left", "column 7 servos")])
 def test_a_ball_resting_at_a_site_rolls_into_the_well_that_reaches_it(sites, start, goal):
     """The ball's integrator on the goal's static surface, released at rest 5 mm from the start's
     bottom: it comes to rest within its stiction zone of the goal's bottom."""

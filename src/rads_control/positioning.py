@@ -32,7 +32,8 @@ ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a 
 leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
 and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball has
-rested within ``tolerance_m`` of its bottom for ``dwell_s`` (a ball swinging through the deep
+rested within ``via_m`` of its bottom for ``dwell_s`` (a valley's bottom is long: the ball may
+rest a little off the lowest point) (a ball swinging through the deep
 well is slow at each turn), the positioner runs the site's release poses (each for
 ``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
 site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
@@ -108,6 +109,7 @@ class PositionerConfig:
     settle_s: float = 4.0
     release_step_s: float = 0.5
     dwell_s: float = 1.0
+    via_m: float = 0.015
 
     def __post_init__(self):
         for name, value in vars(self).items():
@@ -291,13 +293,14 @@ class Positioner:
         if self.holding is not None:
             to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
             at_rest = speed < c.rolling_speed
-            resting_here = to_site <= c.tolerance_m and at_rest
+            resting_here = to_site <= (c.via_m if self._chain else c.tolerance_m) and at_rest
             self._resting_since = min(self._resting_since, t) if resting_here else math.inf
             if self._chain and t - self._resting_since >= c.dwell_s:  # rested at a site on the way: on to the next
                 self._release, self._release_start = self.holding.release, t
                 self._progress_t = t  # a site on the way is progress, however far it is from the target
                 return self._hold(t, d)
-            resting_off = to_site > c.tolerance_m and at_rest and t - self._hold_start > c.settle_s
+            resting_off = (to_site > (c.via_m if self._chain else c.tolerance_m) and at_rest
+                           and t - self._hold_start > c.settle_s)
             if (to_site > c.capture_m and not self._transit) or resting_off:
                 self.holding, self._chain, self._transit = None, [], False
                 if resting_off:  # the well did not take it: waves for a while

@@ -17,6 +17,12 @@ centre surface from around the other site's rest point ends at this site's botto
 there is at least ``TRANSFER_SLOPE_MARGIN`` times the ball's stiction slope (along a row, 150 mm,
 the slopes are 0.021-0.033: marginal, and the skin's branch decides; those are not counted).
 
+Servos opened together make wider wells: on the 11x15 bench the three servos of a lattice column
+at 60 deg sink a valley along it whose bottom, at the middle row, draws in a ball resting at the
+middle site of the next column (150 mm away; slopes 0.057-0.074 warm-started, 0.078 from rest),
+where a single servo's well does not.  So the sites include such groups (``servo_groups``), and
+the column valleys carry a ball across columns.
+
 Leaving a site needs a release first.  With backlash the cells around an opened servo stay open
 after it closes (rings of cells: 41.5 and 36.9 deg around a servo back at 30 from 60), so a
 ring-shaped well stays around the old one and holds the ball.  The release swings the old servo
@@ -42,7 +48,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
@@ -104,32 +110,53 @@ def _centre_deg(scene: Scene) -> float:
     return math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
 
 
-def site_pose(scene: Scene, name: str) -> dict[str, float]:
-    """The pose (deg) that makes the well at servo ``name``: it at its upper limit, every other
-    expanding servo at the sequence's centre (within its limits)."""
-    centre = _centre_deg(scene)
+def _members(names: str | Sequence[str]) -> tuple[str, ...]:
+    return (names,) if isinstance(names, str) else tuple(names)
+
+
+def site_pose(scene: Scene, names: str | Sequence[str]) -> dict[str, float]:
+    """The pose (deg) that makes the well of servo ``names`` (or of several servos together): each of
+    them at its upper limit, every other expanding servo at the sequence's centre (within its limits)."""
+    members, centre = _members(names), _centre_deg(scene)
     pose = {}
     for actuator in scene.expanding_actuators:
         low, high = scene.expanding_limits_deg(actuator)
-        pose[actuator.name] = float(high if actuator.name == name else min(max(centre, low), high))
+        pose[actuator.name] = float(high if actuator.name in members else min(max(centre, low), high))
     return pose
 
 
-def release_poses(scene: Scene, name: str) -> tuple[Pose, ...]:
-    """The poses that take the rings of open cells left around servo ``name`` back to the centre
-    (see the module docstring), the servo's angles within its limits, every other servo at the centre."""
-    pose = site_pose(scene, name)
-    opened, centre = pose[name], _centre_deg(scene)
+def release_poses(scene: Scene, names: str | Sequence[str], label: str | None = None) -> tuple[Pose, ...]:
+    """The poses that take the rings of open cells left around servo ``names`` (one or several, which
+    swing together) back to the centre (see the module docstring), within the servos' limits, every
+    other servo at the centre.  ``label``: the well's name in the poses' names (default the servo's)."""
+    members = _members(names)
+    pose = site_pose(scene, members)
+    opened, centre = max(pose[m] for m in members), _centre_deg(scene)
     tolerance = math.degrees(scene.cell.tolerance_rad)
     rings = max(0, math.ceil((opened - centre) / tolerance) - 1)
-    low, high = scene.expanding_limits_deg(scene.actuator(name))
     angles = [centre + (-1) ** (rings - k + 1) * k * tolerance for k in range(rings, 0, -1)]
     if angles:  # the last swing back to the centre in two halves: the ball rides out the old well's end
         angles.append((angles[-1] + centre) / 2)
     angles.append(centre)
-    return tuple(Pose(f"release {name} {i + 1}/{len(angles)}",
-                      tuple(dict(pose, **{name: float(min(max(angle, low), high))}).items()))
+    limits = {m: scene.expanding_limits_deg(scene.actuator(m)) for m in members}
+    return tuple(Pose(f"release {label or members[0]} {i + 1}/{len(angles)}",
+                      tuple(dict(pose, **{m: float(min(max(angle, limits[m][0]), limits[m][1]))
+                                          for m in members}).items()))
                  for i, angle in enumerate(angles))
+
+
+def servo_groups(scene: Scene) -> dict[str, tuple[str, ...]]:
+    """The wells to try: each expanding servo alone (by its name), then the servos that share a
+    lattice column (``column C servos``) and those that share a lattice row (``row R servos``), where
+    there are two or more."""
+    servos = scene.expanding_actuators
+    groups = {a.name: (a.name,) for a in servos}
+    for axis, word in ((1, "column"), (0, "row")):
+        for index in sorted({a.cell[axis] for a in servos}):
+            members = tuple(a.name for a in servos if a.cell[axis] == index)
+            if len(members) > 1:
+                groups[f"{word} {index} servos"] = members
+    return groups
 
 
 def pose_centres_m(scene: Scene, pose_deg: dict[str, float], surface: SurfaceModel | None = None) -> np.ndarray:
@@ -165,25 +192,28 @@ def descent_ends(surface: CentreSurface, starts_xy_m: np.ndarray, stop_slope: fl
 
 
 def hold_sites(scene: Scene) -> list[HoldSite]:
-    """Every expanding servo's hold site (see the module docstring), in the scene's servo order."""
+    """The hold sites (see the module docstring): every expanding servo's, in the scene's servo
+    order, then those of the groups of ``servo_groups``."""
     if scene.ball is None or scene.sequence is None or not scene.expanding_actuators:
         raise HoldSiteError(f"scene {scene.name!r}: hold sites need a ball, a sequence and expanding servos")
     surface = SurfaceModel(scene, "net")
     around = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
     wells = []
-    for actuator in scene.expanding_actuators:
-        pose = site_pose(scene, actuator.name)
+    groups = servo_groups(scene)
+    for name, members in groups.items():
+        pose = site_pose(scene, members)
         centres = pose_centres_m(scene, pose, surface)
         centre = CentreSurface.static(centres, scene.ball.radius_m)
 
         def height(xy: np.ndarray) -> float:
             return float(centre.evaluate(xy[0], xy[1], 0.0).h[0])
 
-        start = centres[actuator.cell[0], actuator.cell[1], :2]  # the servo's cell, as solved
+        cell = scene.actuator(members[len(members) // 2]).cell
+        start = centres[cell[0], cell[1], :2]  # the (middle) servo's cell, as solved
         bottom = minimize(height, start, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-10}).x
         rim = centre.evaluate(bottom[0] + RIM_M * np.cos(around), bottom[1] + RIM_M * np.sin(around),
                               np.zeros_like(around)).h
-        wells.append((actuator.name, pose, centre, bottom, float(rim.min() - height(bottom))))
+        wells.append((name, pose, centre, bottom, float(rim.min() - height(bottom))))
     stiction = BallParameters.from_scene(scene.ball).rest_slope
     spokes = np.linspace(0.0, 2 * math.pi, DESCENT_STARTS, endpoint=False)
     ring = DESCENT_START_M * np.column_stack([np.cos(spokes), np.sin(spokes)])
@@ -200,7 +230,7 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
             if steep and np.hypot(*(ends - bottom).T).max() <= DESCENT_START_M:
                 reaches.append(other)
         sites.append(HoldSite(name, tuple(pose.items()), (float(bottom[0]), float(bottom[1])), depth,
-                              release_poses(scene, name), tuple(reaches)))
+                              release_poses(scene, groups[name], name), tuple(reaches)))
     return sites
 
 
