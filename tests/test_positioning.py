@@ -252,6 +252,34 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     assert positioner.update(13.0).setting is c
 
 
+def test_a_ball_that_rests_at_another_site_on_the_way_goes_on_from_there():
+    """a -> b -> c is the chain; the ball drawn out of a comes to rest at d (a valley's far end, say),
+    from which d -> c leads on: the positioner holds it at d and carries it on, no waves."""
+    release = (Pose("release", (("x", 30.0),)),)
+    a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, release, ())
+    b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, release, ("a",))
+    c = HoldSite("c", (("c", 60.0),), (0.10, 0.42), 0.012, release, ("b", "d"))
+    d = HoldSite("d", (("d", 60.0),), (0.16, 0.31), 0.012, release, ())
+    positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, settle_s=4.0), sites=[a, b, c, d])
+    positioner.set_target(0.0, c.rest_xy_m)
+    resting(positioner, 1.0, (0.10, 0.20))
+    assert positioner.update(1.0).setting is a
+    resting(positioner, 1.2, (0.10, 0.20))
+    positioner.update(1.2)
+    resting(positioner, 2.2, (0.10, 0.20))
+    assert positioner.update(2.2).setting == release[0]
+    resting(positioner, 2.7, (0.10, 0.20))
+    assert positioner.update(2.7).setting is b
+    resting(positioner, 7.0, (0.16, 0.31), seconds=4.0)  # at rest at d, 60 mm from b, beyond settle_s
+    assert positioner.update(7.0).setting == release[0]  # b released ...
+    resting(positioner, 7.5, (0.16, 0.31))
+    assert positioner.update(7.5).setting is d  # ... and d holds it
+    resting(positioner, 7.7, (0.16, 0.31))
+    positioner.update(7.7)
+    resting(positioner, 8.7, (0.16, 0.31))
+    assert positioner.update(8.7).setting == release[0]  # rested at d: on to c
+
+
 def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
     a = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, (Pose("release a", (("a", 30.0),)),))
     b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, (), ("a",))

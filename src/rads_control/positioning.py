@@ -38,8 +38,10 @@ well is slow at each turn), the positioner runs the site's release poses (each f
 ``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
 site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
 (a ball drawn over from the site before may swing further through the deep well: that pose it
-keeps); if the ball comes to rest off the site for ``settle_s``, it goes back to waves for
-``min_window_s`` before it tries a well again.
+keeps); if the ball comes to rest off the site for ``settle_s``, it releases that site and goes on
+from the site the ball rests at, if that is another one with a chain to the target's (a column's
+valley may let it roll to its far end), and otherwise goes back to waves for ``min_window_s``
+before it tries a well again.
 
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no
@@ -173,6 +175,7 @@ class Positioner:
         self._release_start = 0.0
         self._transit = False  # the ball came from the site before: it may swing past capture_m
         self._resting_since = math.inf  # since when the ball rests at the site held
+        self._left: Optional[HoldSite] = None  # the site the ball was last carried away from
         self._hold_start = 0.0
         self._hold_after = -math.inf  # no hold before this time (the last one did not take the ball)
 
@@ -185,7 +188,7 @@ class Positioner:
         near = [s for s in self.sites if np.hypot(*(target - s.rest_xy_m)) <= self.config.tolerance_m]
         self.site = min(near, key=lambda s: np.hypot(*(target - s.rest_xy_m))) if near else None
         self.holding, self._hold_after = None, -math.inf
-        self._chain, self._release, self._transit = [], (), False
+        self._chain, self._release, self._transit, self._left = [], (), False, None
         self._best, self._progress_t = math.inf, t
         if self.status in (REACHED, IDLE, STALLED):
             self.status = MOVING
@@ -296,16 +299,22 @@ class Positioner:
             resting_here = to_site <= (c.via_m if self._chain else c.tolerance_m) and at_rest
             self._resting_since = min(self._resting_since, t) if resting_here else math.inf
             if self._chain and t - self._resting_since >= c.dwell_s:  # rested at a site on the way: on to the next
-                self._release, self._release_start = self.holding.release, t
+                self._release, self._release_start, self._left = self.holding.release, t, self.holding
                 self._progress_t = t  # a site on the way is progress, however far it is from the target
                 return self._hold(t, d)
             resting_off = (to_site > (c.via_m if self._chain else c.tolerance_m) and at_rest
                            and t - self._hold_start > c.settle_s)
             if (to_site > c.capture_m and not self._transit) or resting_off:
+                left = self.holding
                 self.holding, self._chain, self._transit = None, [], False
-                if resting_off:  # the well did not take it: waves for a while
-                    self._hold_after = t + c.min_window_s
-                return False
+                chain = self._chain_from_ball() if resting_off else None
+                if chain is None or chain[0] in (left, self._left):  # not the transfer that just failed
+                    if resting_off:  # the well did not take it: waves for a while
+                        self._hold_after = t + c.min_window_s
+                    return False
+                # it rests at another site (a valley's far end, say): release the one left, then on from there
+                self._release, self._release_start, self._left, self._chain = left.release, t, left, chain
+                return self._hold(t, d)
         elif speed <= c.capture_speed and t >= self._hold_after and (chain := self._chain_from_ball()):
             self._close_window(t)
             self.holding, self._chain, self.active, self._hold_start = chain[0], chain[1:], None, t
