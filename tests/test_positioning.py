@@ -252,6 +252,19 @@ def test_it_carries_the_ball_from_well_to_well_releasing_each_site_on_the_way():
     assert positioner.update(13.0).setting is c
 
 
+def carried_from_a_to_b(positioner, a, b):
+    """The ball at rest at site a (0.10, 0.20) from 1.0 s: held there, rested 1 s, a's release (one
+    pose, 0.5 s), then b's pose, at 2.7 s."""
+    resting(positioner, 1.0, (0.10, 0.20))
+    assert positioner.update(1.0).setting is a
+    resting(positioner, 1.2, (0.10, 0.20))
+    positioner.update(1.2)
+    resting(positioner, 2.2, (0.10, 0.20))
+    assert positioner.update(2.2).setting == a.release[0]
+    resting(positioner, 2.7, (0.10, 0.20))
+    assert positioner.update(2.7).setting is b
+
+
 def test_a_ball_that_rests_at_another_site_on_the_way_goes_on_from_there():
     """a -> b -> c is the chain; the ball drawn out of a comes to rest at d (a valley's far end, say),
     from which d -> c leads on: the positioner holds it at d and carries it on, no waves."""
@@ -262,14 +275,7 @@ def test_a_ball_that_rests_at_another_site_on_the_way_goes_on_from_there():
     d = HoldSite("d", (("d", 60.0),), (0.16, 0.31), 0.012, release, ())
     positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, settle_s=4.0), sites=[a, b, c, d])
     positioner.set_target(0.0, c.rest_xy_m)
-    resting(positioner, 1.0, (0.10, 0.20))
-    assert positioner.update(1.0).setting is a
-    resting(positioner, 1.2, (0.10, 0.20))
-    positioner.update(1.2)
-    resting(positioner, 2.2, (0.10, 0.20))
-    assert positioner.update(2.2).setting == release[0]
-    resting(positioner, 2.7, (0.10, 0.20))
-    assert positioner.update(2.7).setting is b
+    carried_from_a_to_b(positioner, a, b)
     resting(positioner, 7.0, (0.16, 0.31), seconds=4.0)  # at rest at d, 60 mm from b, beyond settle_s
     assert positioner.update(7.0).setting == release[0]  # b released ...
     resting(positioner, 7.5, (0.16, 0.31))
@@ -285,14 +291,7 @@ def test_a_transfer_the_ball_does_not_follow_gives_way_to_waves():
     b = HoldSite("b", (("b", 60.0),), (0.10, 0.31), 0.012, (), ("a",))
     positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, settle_s=4.0), sites=[a, b])
     positioner.set_target(0.0, b.rest_xy_m)
-    resting(positioner, 1.0, (0.10, 0.20))
-    assert positioner.update(1.0).setting is a
-    resting(positioner, 1.2, (0.10, 0.20))
-    positioner.update(1.2)
-    resting(positioner, 2.2, (0.10, 0.20))
-    assert positioner.update(2.2).setting == a.release[0]
-    resting(positioner, 2.7, (0.10, 0.20))
-    assert positioner.update(2.7).setting is b
+    carried_from_a_to_b(positioner, a, b)
     resting(positioner, 6.0, (0.10, 0.20), seconds=3.3)  # it stays at a: not yet settle_s
     assert positioner.update(6.0).setting is b
     resting(positioner, 6.8, (0.10, 0.20))

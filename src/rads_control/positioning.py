@@ -296,14 +296,14 @@ class Positioner:
         if self.holding is not None:
             to_site = float(np.hypot(*(self._fix[1] - self.holding.rest_xy_m)))
             at_rest = speed < c.rolling_speed
-            resting_here = to_site <= (c.via_m if self._chain else c.tolerance_m) and at_rest
+            near_m = c.via_m if self._chain else c.tolerance_m  # at a site on the way, or at the target's
+            resting_here = to_site <= near_m and at_rest
             self._resting_since = min(self._resting_since, t) if resting_here else math.inf
             if self._chain and t - self._resting_since >= c.dwell_s:  # rested at a site on the way: on to the next
                 self._release, self._release_start, self._left = self.holding.release, t, self.holding
                 self._progress_t = t  # a site on the way is progress, however far it is from the target
                 return self._hold(t, d)
-            resting_off = (to_site > (c.via_m if self._chain else c.tolerance_m) and at_rest
-                           and t - self._hold_start > c.settle_s)
+            resting_off = to_site > near_m and at_rest and t - self._hold_start > c.settle_s
             if (to_site > c.capture_m and not self._transit) or resting_off:
                 left = self.holding
                 self.holding, self._chain, self._transit = None, [], False
