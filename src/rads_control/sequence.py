@@ -27,7 +27,7 @@ from typing import Mapping
 
 import numpy as np
 
-from rads_model.scene import Scene, Sequence, check_sequence
+from rads_model.scene import Scene, Sequence, check_sequence, sequence_centre_deg
 from rads_model.schema import SchemaError
 
 
@@ -82,8 +82,7 @@ class Schedule:
                     gains.append(1.0)
         self._lag_s = np.array(phases) / (2 * math.pi) / seq.frequency_hz
         self._gain = np.array(gains)
-        centre_deg = (math.degrees(scene.cell.initial_angle_rad) if seq.centre_deg is None else seq.centre_deg)
-        self.centre_rad = math.radians(centre_deg)
+        self.centre_rad = math.radians(sequence_centre_deg(scene, seq))
         self.amplitude_rad = math.radians(seq.amplitude_deg)
         self.period_s = 1.0 / seq.frequency_hz
         self.cycle_s = self.period_s + seq.hold_s

@@ -56,7 +56,7 @@ from scipy.optimize import minimize
 from .ball import BallParameters
 from .ball_surface import CentreSurface
 from .lattice_model import LatticeModel
-from .scene import Scene
+from .scene import Scene, sequence_centre_deg
 from .surface import SurfaceModel
 
 #: Radius (m) of the circle around a well's bottom on which its depth is measured.
@@ -96,18 +96,13 @@ class HoldSite(Pose):
     """A servo's well: its pose, where a ball rests in it (m, lattice frame), how deep it is (m), the
     poses that release it (first to last) and the sites whose resting ball its well draws in."""
 
-    rest_xy_m: tuple[float, float] = (0.0, 0.0)
-    depth_m: float = 0.0
+    rest_xy_m: tuple[float, float]
+    depth_m: float
     release: tuple[Pose, ...] = ()
     reaches: tuple[str, ...] = ()
 
     def __str__(self) -> str:
         return f"hold at {self.name}"
-
-
-def _centre_deg(scene: Scene) -> float:
-    sequence = scene.sequence
-    return math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
 
 
 def _members(names: str | Sequence[str]) -> tuple[str, ...]:
@@ -117,7 +112,7 @@ def _members(names: str | Sequence[str]) -> tuple[str, ...]:
 def site_pose(scene: Scene, names: str | Sequence[str]) -> dict[str, float]:
     """The pose (deg) that makes the well of servo ``names`` (or of several servos together): each of
     them at its upper limit, every other expanding servo at the sequence's centre (within its limits)."""
-    members, centre = _members(names), _centre_deg(scene)
+    members, centre = _members(names), sequence_centre_deg(scene)
     pose = {}
     for actuator in scene.expanding_actuators:
         low, high = scene.expanding_limits_deg(actuator)
@@ -131,7 +126,7 @@ def release_poses(scene: Scene, names: str | Sequence[str], label: str | None = 
     other servo at the centre.  ``label``: the well's name in the poses' names (default the servo's)."""
     members = _members(names)
     pose = site_pose(scene, members)
-    opened, centre = max(pose[m] for m in members), _centre_deg(scene)
+    opened, centre = max(pose[m] for m in members), sequence_centre_deg(scene)
     tolerance = math.degrees(scene.cell.tolerance_rad)
     rings = max(0, math.ceil((opened - centre) / tolerance) - 1)
     angles = [centre + (-1) ** (rings - k + 1) * k * tolerance for k in range(rings, 0, -1)]

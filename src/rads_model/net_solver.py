@@ -648,14 +648,14 @@ class NetSolver:
         n = self.rows * self.cols
         U = self._state(shape.positions_mm, shape.joint_offsets_mm)
         U[3 * self._held + 2] = shape.positions_mm.reshape(n, 3)[self._held, 2]
-        exact_part, _convex_part = self._terms(U, rest, True)[2]
+        _energy, gradient, (exact_part, _convex_part) = self._terms(U, rest, True)
         solve = self._cholesky.factor(exact_part())
         if solve is None:
             raise NetSolverError("the Hessian at this shape is not positive definite: it is no minimum")
         free = self._free_index
         pitch = np.asarray(pitch_mm, dtype=float)
         rhs = np.zeros((len(free), len(changes)))
-        here = self._terms(U, rest, False)[1][free]
+        here = gradient[free]
         for i, change in enumerate(changes):
             h = PITCH_DIFFERENCE_MM / max(float(np.abs(change).max()), 1e-300)
             rhs[:, i] = (here - self._terms(U, self._rest(pitch + h * change), False)[1][free]) / h

@@ -506,13 +506,20 @@ class Scene:
         raise KeyError(f"scene {self.name!r} has no servo named {name!r}")
 
 
+def sequence_centre_deg(scene: Scene, sequence: Sequence | None = None) -> float:
+    """The angle (deg) a sequence swings the servos about: its ``centre_deg``, by default the cells'
+    initial angle.  ``sequence``: by default the scene's."""
+    sequence = scene.sequence if sequence is None else sequence
+    return math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
+
+
 def check_sequence(scene: Scene, sequence: Sequence, where: str) -> None:
     """A sequence must drive known servos, each once, within their limits, at a pace its bus can take.
 
     Expanding servos outside the rows rest at the sequence centre, which must suit their limits too.
     """
     expanding = {a.name: a for a in scene.expanding_actuators}
-    centre = math.degrees(scene.cell.initial_angle_rad) if sequence.centre_deg is None else sequence.centre_deg
+    centre = sequence_centre_deg(scene, sequence)
     seen = set()
     for i, row in enumerate(sequence.rows):
         for j, name in enumerate(row):
