@@ -70,7 +70,9 @@ def test_shipped_strand_manifest_lists_every_state_with_its_held_locks():
     assert len(manifest.states) == 27 and manifest.table == STRAND
     for name, configuration in manifest.states.items():
         assert configuration.locks_deg == locks_from_strand_name(name), name
-    assert manifest.states["AOM_L3_10_11_12_303030_1"].fallen_out == (10, 11)
+    ten_to_twelve = manifest.states["AOM_L3_10_11_12_303030_1"]
+    assert ten_to_twelve.fallen_out_deg == {10: 30.0, 11: 30.0}
+    assert ten_to_twelve.crowns_deg() == {10: 30.0, 11: 30.0, 12: 30.0}  # placed, so they set the angles
     assert manifest.states["AOM_L3_4_5_6_303030_2"].locks_deg == {4: 30.0, 6: 30.0}
 
 
@@ -181,7 +183,12 @@ def test_malformed_strand_manifests(tmp_path):
     for entry, field, reason in [
         ("  - {name: AOM_L9_1, locks: {}}\n", r"states\[0\].name", "no state 'AOM_L9_1' in markerxyz_public.csv"),
         ("  - {name: AOM_L0_1, locks: {13: 30}}\n", r"states\[0\].locks.13", "cell 13 is outside the lattice"),
-        ("  - {name: AOM_L0_1, locks: {1: 30}, fallen_out: [1]}\n", r"states\[0\].fallen_out", "without a held lock"),
+        ("  - {name: AOM_L0_1, locks: {1: 30}, fallen_out: {1: 30}}\n", r"states\[0\].fallen_out.1",
+         "cannot both hold and fall out"),
+        ("  - {name: AOM_L0_1, locks: {1: 30}, fallen_out: [2]}\n", r"states\[0\].fallen_out",
+         "must be a mapping cell -> angle in deg"),
+        ("  - {name: AOM_L0_1, locks: {}, fallen_out: {2: 75}}\n", r"states\[0\].fallen_out.2",
+         "outside the cell's angle limits"),
         ("  - {name: AOM_L0_1, locks: {}}\n  - {name: AOM_L0_1, locks: {}}\n", r"states\[1\].name", "listed twice"),
         ("  - {name: AOM_L0_1, locks: {}, file: x.csv}\n", r"states\[0\].file", "unknown key"),
     ]:
@@ -203,6 +210,9 @@ def test_strand_states_come_from_the_manifest_else_from_their_names(tmp_path):
     assert found["odd_state"].locks_deg == {5: 30.0}
     assert found["AOM_L3_1_2_3_303030_1"].locks_deg == {1: 30.0, 2: 30.0, 3: 30.0}  # the manifest says all held
     assert found["AOM_L0_1"].locks_deg == {} and found["AOM_L0_1"].source == "file name"
+    (tmp_path / "captures.yaml").unlink()
+    from_names = strand_configurations(table, ["AOM_L3_1_2_3_303030_1"], 12)["AOM_L3_1_2_3_303030_1"]
+    assert from_names.locks_deg == {1: 30.0, 3: 30.0} and from_names.fallen_out_deg == {2: 30.0}
 
 
 # -- the command -------------------------------------------------------------------------------

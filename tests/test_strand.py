@@ -12,8 +12,8 @@ import pytest
 
 from conftest import ROOT
 from rads_model.captures import read_markerxyz
-from rads_model.strand_model import (StrandParameters, cell_angles_deg, locks_from_strand_name, stable_states,
-                                     strand_profile)
+from rads_model.strand_model import (StrandParameters, cell_angles_deg, crowns_from_strand_name,
+                                     locks_from_strand_name, placed_from_strand_name, stable_states, strand_profile)
 
 STRAND = ROOT / "data" / "lock_strand" / "markerxyz_public.csv"
 
@@ -32,6 +32,16 @@ def test_lock_names_and_the_documented_fall_outs():
     assert locks_from_strand_name("AOM_L3_1_2_4_303030_1") == {1: 30.0, 2: 30.0, 4: 30.0}
     for bad in ("AOM_L3_1_4_303030_1", "AOM_L2_1_4_3030", "t1_45_45_40_40_35_30_30_40_45", "AOM_L0_3_1"):
         assert locks_from_strand_name(bad) is None
+
+
+def test_a_crown_that_fell_out_leaves_its_cell_where_it_put_it():
+    """Placed, then fallen out: the play operator keeps the cell open, so the strand is as long as with it held."""
+    assert crowns_from_strand_name("AOM_L3_10_11_12_303030_1") == ({12: 30.0}, {10: 30.0, 11: 30.0})
+    assert placed_from_strand_name("AOM_L3_4_5_6_303030_2") == {4: 30.0, 5: 30.0, 6: 30.0}
+    parameters = StrandParameters(flat_pitch_mm=37.0, pitch_gain_mm_per_deg=0.25, gravity_per_mm=1e-5)
+    held_only = cell_angles_deg({12: 30.0}, parameters)
+    placed = cell_angles_deg(placed_from_strand_name("AOM_L3_10_11_12_303030_1"), parameters)
+    assert np.allclose(placed[9:], 30.0) and held_only[9] < 30.0 - parameters.tolerance_deg
 
 
 def test_locks_open_their_neighbours_within_the_die_off():

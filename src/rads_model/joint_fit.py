@@ -62,7 +62,7 @@ class Bench:
     name: str
     kind: str  # "row" or "strand"
     profiles: dict[str, Profile]
-    locks: dict[str, dict[int, float]]  # rows: column 0-based; strand: cell 1-based -> deg
+    locks: dict[str, dict[int, float]]  # rows: column 0-based; strand: the crowns placed, cell 1-based -> deg
     cells: int
     rows: int = 1
     flat: Optional[str] = None  # the flat capture (rows)
@@ -154,7 +154,7 @@ def strand_bench(table: str | Path, cells: int = 12) -> Bench:
     profiles = {name.removesuffix(".csv"): strand_profile(name, markers)
                 for name, markers in read_markerxyz(table).items()}
     configurations = strand_configurations(table, list(profiles), cells)
-    return Bench(Path(table).stem, "strand", profiles, {n: c.locks_deg for n, c in configurations.items()}, cells)
+    return Bench(Path(table).stem, "strand", profiles, {n: c.crowns_deg() for n, c in configurations.items()}, cells)
 
 
 def fit_gain(benches: Sequence[Bench], fit: dict[str, Sequence[str]], mechanics: MechanicsParameters) -> float:

@@ -17,7 +17,7 @@ Strand states (one ``markerxyz`` table)::
     states:
       - name: AOM_L3_1_2_3_303030_1
         locks: {1: 30, 3: 30}               # the crowns that held, cell (counted from 1) -> deg
-        fallen_out: [2]                     # optional: crowns placed that fell out
+        fallen_out: {2: 30}                 # optional: crowns placed that fell out, cell -> deg
 
 Reading is strict: unknown or duplicate keys, wrong types, missing files or states,
 columns outside the lattice and angles outside the cell's limits raise ``ManifestError``
@@ -98,7 +98,6 @@ class _RowEntry:
 @dataclass(frozen=True)
 class _StrandEntry:
     name: str
-    fallen_out: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -109,10 +108,15 @@ class Configuration:
     locks_deg: dict[int, float]
     source: str  # the manifest's path, or "file name"
     clamp: Clamp = field(default_factory=Clamp)
-    fallen_out: tuple[int, ...] = ()
+    fallen_out_deg: dict[int, float] = field(default_factory=dict)  # crowns placed that fell out (strand)
 
     def locks_0based(self) -> dict[int, float]:
         return {column - 1: angle for column, angle in self.locks_deg.items()}
+
+    def crowns_deg(self) -> dict[int, float]:
+        """Every crown placed, held or fallen out: the play operator keeps a cell whose crown fell
+        out where the crown put it (nothing pushes it back), so both set the cell angles."""
+        return dict(sorted({**self.locks_deg, **self.fallen_out_deg}.items()))
 
 
 @dataclass(frozen=True)
@@ -198,8 +202,12 @@ def _locks(path: Path, where: str, value, lattice: ManifestLattice, what: str) -
     return locks
 
 
-def _entries(path: Path, data: dict, key: str, cls: type, lattice: ManifestLattice, what: str):
-    """(fields, locks, where) per list entry; ``locks`` is required (``{}`` for none)."""
+def _entries(path: Path, data: dict, key: str, cls: type, lattice: ManifestLattice, what: str,
+             mappings: tuple[str, ...] = ()):
+    """(fields, locks, where, entry) per list entry; ``locks`` is required (``{}`` for none).
+
+    ``mappings``: further optional ``{cell: deg}`` keys, left in the raw entry for the caller.
+    """
     items = data.get(key)
     if not isinstance(items, list) or not items:
         raise ManifestError(path, key, f"must be a non-empty list, got {items!r}")
@@ -209,13 +217,14 @@ def _entries(path: Path, data: dict, key: str, cls: type, lattice: ManifestLatti
             raise ManifestError(path, where, f"must be a mapping, got {item!r}")
         if "locks" not in item:
             raise ManifestError(path, f"{where}.locks", "required field is missing (locks: {} for none)")
-        rest = {k: v for k, v in item.items() if k != "locks"}
+        rest = {k: v for k, v in item.items() if k != "locks" and k not in mappings}
         try:
             fields = build(cls, rest, where)
         except SchemaError as error:
-            reason = error.reason.replace("allowed: ", "allowed: locks, ") if "unknown key" in error.reason else error.reason
+            extra = ", ".join(("locks",) + mappings) + ", "
+            reason = error.reason.replace("allowed: ", "allowed: " + extra) if "unknown key" in error.reason else error.reason
             raise ManifestError(path, error.path, reason) from None
-        yield fields, _locks(path, f"{where}.locks", item["locks"], lattice, what), where
+        yield fields, _locks(path, f"{where}.locks", item["locks"], lattice, what), where, item
 
 
 def load_row_manifest(path: str | Path) -> RowFolder:
@@ -236,7 +245,7 @@ def load_row_manifest(path: str | Path) -> RowFolder:
         files[flat_path.stem] = flat_path
         configurations[flat_path.stem] = Configuration(flat_path.stem, {}, str(path))
         listed[flat_path.name] = "flat"
-    for entry, locks, where in _entries(path, data, "captures", _RowEntry, lattice, "column"):
+    for entry, locks, where, _item in _entries(path, data, "captures", _RowEntry, lattice, "column"):
         capture = _capture_file(path, f"{where}.file", entry.file)
         if capture.name in listed:
             raise ManifestError(path, f"{where}.file", f"{entry.file} is listed twice (also {listed[capture.name]})")
@@ -273,16 +282,16 @@ def load_strand_manifest(path: str | Path) -> StrandManifest:
         raise ManifestError(path, "strand", f"no such file {data['strand']!r} in {path.parent}")
     names = {name.removesuffix(".csv") for name in read_markerxyz(table)}
     states = {}
-    for entry, locks, where in _entries(path, data, "states", _StrandEntry, lattice, "cell"):
+    for entry, locks, where, item in _entries(path, data, "states", _StrandEntry, lattice, "cell", ("fallen_out",)):
         if entry.name not in names:
             raise ManifestError(path, f"{where}.name", f"no state {entry.name!r} in {table.name}")
         if entry.name in states:
             raise ManifestError(path, f"{where}.name", f"state {entry.name!r} is listed twice")
-        for cell in entry.fallen_out:
-            if not 1 <= cell <= lattice.cells or cell in locks:
-                raise ManifestError(path, f"{where}.fallen_out", f"cell {cell} must be a cell of the strand "
-                                                                 f"(1..{lattice.cells}) without a held lock")
-        states[entry.name] = Configuration(entry.name, locks, str(path), fallen_out=entry.fallen_out)
+        fallen = _locks(path, f"{where}.fallen_out", item.get("fallen_out", {}), lattice, "cell")
+        for cell in fallen:
+            if cell in locks:
+                raise ManifestError(path, f"{where}.fallen_out.{cell}", "a crown cannot both hold and fall out")
+        states[entry.name] = Configuration(entry.name, locks, str(path), fallen_out_deg=fallen)
     return StrandManifest(path, table, lattice, states)
 
 
@@ -327,7 +336,7 @@ def row_folder(directory: str | Path, lock_columns: tuple[int, ...], cells: int)
 def strand_configurations(table: str | Path, names: list[str], cells: int) -> dict[str, Configuration]:
     """The configuration of every state of a strand table: from the ``captures.yaml`` beside it when
     that describes this table, else (and for states it does not list) from the state names."""
-    from .strand_model import locks_from_strand_name
+    from .strand_model import crowns_from_strand_name
 
     table = Path(table)
     manifest_path = table.parent / MANIFEST_NAME
@@ -343,13 +352,14 @@ def strand_configurations(table: str | Path, names: list[str], cells: int) -> di
         if name in listed:
             configurations[name] = listed[name]
             continue
-        locks = locks_from_strand_name(name)
-        if locks is None:
+        crowns = crowns_from_strand_name(name)
+        if crowns is None:
             raise CaptureError(table, None, f"state {name}: the locks cannot be read from the name (known forms: "
                                             "AOM_L0_k, AOM_L<n>_<cells>_<2-digit angles>_k); describe it in a "
                                             f"{MANIFEST_NAME} manifest beside the table")
-        outside = [c for c in locks if not 1 <= c <= cells]
+        held, fallen = crowns
+        outside = [c for c in {**held, **fallen} if not 1 <= c <= cells]
         if outside:
             raise CaptureError(table, None, f"state {name}: cell {outside[0]} is outside the {cells}-cell strand")
-        configurations[name] = Configuration(name, locks, "file name")
+        configurations[name] = Configuration(name, held, "file name", fallen_out_deg=fallen)
     return configurations

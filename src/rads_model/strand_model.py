@@ -1,8 +1,10 @@
 """The 12-cell strand with lock crowns: the strand view of the one mechanics model (ROS-free).
 
-Cell angles come from the backlash play operator along the strand (the locks pinned at
-their crown angle, every other cell starting at 0 deg), so a lock also opens its
-neighbours within the die-off distance.  Pitch per cell: the pitch law of
+Cell angles come from the backlash play operator along the strand (the crowns pinned at
+their angle, every other cell starting at 0 deg), so a crown also opens its neighbours
+within the die-off distance.  A crown that fell out after it was placed leaves its cell
+where it put it (the play operator has nothing that pushes the cell back): the crowns
+placed, held or not, set the angles.  Pitch per cell: the pitch law of
 ``params/mechanics_v1.yaml`` (``StrandParameters.from_mechanics``; the strand is one row
 wide).  The shape is a chain through the cell-centre markers, its end cells held where
 the bench holds them (the measured end markers: a boundary condition, not a fitted
@@ -56,14 +58,14 @@ class StrandParameters:
                    fitted_on=mechanics.fitted_on)
 
 
-def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
-    """Held lock angle (deg) per cell (1-based) from a strand state name; None if not one."""
+def crowns_from_strand_name(name: str) -> Optional[tuple[dict[int, float], dict[int, float]]]:
+    """The crowns a strand state name places, cell (1-based) -> deg: (held, fallen out); None if not one."""
     match = STRAND_NAME.match(name.removesuffix(".csv"))
     if not match:
         return None
     count = int(match["count"])
     if count == 0:
-        return {} if match["cells"] is None else None
+        return ({}, {}) if match["cells"] is None else None
     cells = tuple(int(c) for c in (match["cells"] or "").split("_") if c)
     digits = match["angles"] or ""
     if len(cells) != count or len(digits) != 2 * count:
@@ -73,12 +75,25 @@ def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
     if held is None:  # the middle crown of three consecutive locks falls out
         held = tuple(c for i, c in enumerate(cells)
                      if not (0 < i < count - 1 and cells[i - 1] == c - 1 and cells[i + 1] == c + 1))
-    return {c: a for c, a in zip(cells, angles) if c in held}
+    return ({c: a for c, a in zip(cells, angles) if c in held},
+            {c: a for c, a in zip(cells, angles) if c not in held})
 
 
-def cell_angles_deg(locks: dict[int, float], parameters: StrandParameters) -> np.ndarray:
-    """Cell angles (deg) from the play operator, locks (cell, 1-based -> deg) pinned, the rest from 0."""
-    return column_angles_deg({c - 1: a for c, a in locks.items()}, parameters.cells, 1, parameters.tolerance_deg)
+def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
+    """Held lock angle (deg) per cell (1-based) from a strand state name; None if not one."""
+    crowns = crowns_from_strand_name(name)
+    return None if crowns is None else crowns[0]
+
+
+def placed_from_strand_name(name: str) -> Optional[dict[int, float]]:
+    """Every crown the name places, held or fallen out, cell (1-based) -> deg; None if not one."""
+    crowns = crowns_from_strand_name(name)
+    return None if crowns is None else dict(sorted({**crowns[0], **crowns[1]}.items()))
+
+
+def cell_angles_deg(crowns: dict[int, float], parameters: StrandParameters) -> np.ndarray:
+    """Cell angles (deg) from the play operator, crowns (cell, 1-based -> deg) pinned, the rest from 0."""
+    return column_angles_deg({c - 1: a for c, a in crowns.items()}, parameters.cells, 1, parameters.tolerance_deg)
 
 
 def _bump_starts(segments: int) -> list[np.ndarray]:
@@ -93,9 +108,12 @@ def _bump_starts(segments: int) -> list[np.ndarray]:
     return starts
 
 
-def stable_states(parameters: StrandParameters, locks: dict[int, float], markers_yz_mm: np.ndarray) -> list[ChainShape]:
-    """Distinct equilibria, lowest energy first, in the markers' frame (y along, z up, mm)."""
-    pitch = parameters.flat_pitch_mm + parameters.pitch_gain_mm_per_deg * cell_angles_deg(locks, parameters)
+def stable_states(parameters: StrandParameters, crowns: dict[int, float], markers_yz_mm: np.ndarray) -> list[ChainShape]:
+    """Distinct equilibria, lowest energy first, in the markers' frame (y along, z up, mm).
+
+    ``crowns``: the crowns placed (held or fallen out), cell (1-based) -> deg.
+    """
+    pitch = parameters.flat_pitch_mm + parameters.pitch_gain_mm_per_deg * cell_angles_deg(crowns, parameters)
     lengths = row_lengths_mm(pitch)
     start, end = markers_yz_mm[0], markers_yz_mm[-1]
     span, rise = float(end[0] - start[0]), float(end[1] - start[1])
@@ -117,41 +135,43 @@ def strand_profile(name: str, markers_mm: np.ndarray) -> Profile:
 
 
 def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
-                  locks: Optional[dict[int, float]] = None) -> tuple[Score, int, int, Score]:
+                  crowns: Optional[dict[int, float]] = None) -> tuple[Score, int, int, Score]:
     """Score against the nearest predicted stable state: (score, its energy rank, states found,
     the score of the lowest-energy state: the one the model ranks most likely).
 
-    ``locks``: held lock angle per cell (1-based); by default read from the state name.
+    ``crowns``: the crowns placed (held or fallen out) per cell (1-based), deg; by default read
+    from the state name.
     """
-    locks = locks_from_strand_name(name) if locks is None else locks
-    if locks is None:
+    crowns = placed_from_strand_name(name) if crowns is None else crowns
+    if crowns is None:
         raise ValueError(f"{name}: not a strand state name (AOM_L0_k or AOM_L3_a_b_c_303030_k)")
-    states = stable_states(parameters, locks, np.column_stack([profile.along_mm, profile.height_mm]))
+    states = stable_states(parameters, crowns, np.column_stack([profile.along_mm, profile.height_mm]))
     scores = [score(name, profile, s.heights_at(profile.along_mm)) for s in states]
     rank = int(np.argmin([s.rms_mm for s in scores]))
     return scores[rank], rank, len(states), scores[0]
 
 
 def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
-                    locks_by_name: Optional[dict[str, dict[int, float]]] = None,
+                    crowns_by_name: Optional[dict[str, dict[int, float]]] = None,
                     fitting: Optional[Sequence[Profile]] = None) -> Validation:
     """Every state: the model's nearest state and both baselines (mean of the fitting states).
 
-    ``locks_by_name``: held lock angle per cell (1-based) per state; by default read from the names.
-    ``fitting``: the states of the mean baseline (default: those of ``profiles`` the parameters name).
+    ``crowns_by_name``: the crowns placed (held or fallen out) per cell (1-based), deg, per state; by
+    default read from the names.  ``fitting``: the states of the mean baseline (default: those of
+    ``profiles`` the parameters name).
     """
     if fitting is None:
         fitting = [profiles[n] for n in parameters.fitted_on if n in profiles]
-    known = locks_by_name or {}
+    known = crowns_by_name or {}
     report = Validation()
     for name, profile in profiles.items():
-        locks = known[name] if name in known else locks_from_strand_name(name)
-        if locks is None:
+        crowns = known[name] if name in known else placed_from_strand_name(name)
+        if crowns is None:
             report.skipped.append(name)
             continue
-        model, rank, count, top = nearest_state(parameters, name, profile, locks)
+        model, rank, count, top = nearest_state(parameters, name, profile, crowns)
         # the paper's relations: its pitch law, a circular arc between the held end markers
-        arc = float(row_lengths_mm(paper_pitch_mm(cell_angles_deg(locks, parameters))).sum())
+        arc = float(row_lengths_mm(paper_pitch_mm(cell_angles_deg(crowns, parameters))).sum())
         along, height = profile.along_mm, profile.height_mm
         paper = (circular_arc(along, along[0], along[-1], arc)
                  + np.interp(along, [along[0], along[-1]], [height[0], height[-1]]))
