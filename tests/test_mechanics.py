@@ -36,7 +36,9 @@ def test_a_lock_opens_a_diamond_of_cells_and_a_row_pitch_is_its_columns_mean():
 
 
 def _fit_command(out) -> list[str]:
+    # the March folder is a bench of its own, fitted on nothing: the header must name both folders
     return ["fit-mechanics", "--captures", str(DATA / "optitrack" / "multiform"),
+            "--captures", str(DATA / "optitrack" / "march_2024"),
             "--strand", str(DATA / "lock_strand" / "markerxyz_public.csv"),
             "--fit", f"multiform/{T4}", "markerxyz_public/AOM_L3_1_4_7_303030_1", "markerxyz_public/AOM_L0_1",
             "--grid", "small", "--out", str(out)]
@@ -48,6 +50,7 @@ def test_the_joint_fit_is_reproduced_by_the_command_in_its_header(tmp_path, caps
     header = first.read_text().splitlines()
     command = shlex.split(header[1].removeprefix("# "))
     assert command[:2] == ["rads", "fit-mechanics"] and command[-2:] == ["--out", str(first)]
+    assert command.count("--captures") == 2
     assert any("captures.yaml" in line for line in header[:4])  # the data provenance
     again = tmp_path / "again.yaml"
     assert main(command[1:-1] + [str(again)]) == 0
