@@ -137,7 +137,7 @@ def _validate_bench(args, parameters):
     with progress_bar(len(bench.profiles), quiet=args.json, desc="[validate]", unit="capture") as bar:
         report = bench.score(parameters, list(bench.profiles), fitting, reference=reference,
                              flat_pitch_mm=args.flat_pitch_mm, progress=step(bar))
-    flat = args.flat_pitch_mm or bench.flat_pitch_mm(fitting)
+    flat = args.flat_pitch_mm or bench.flat_pitch_mm(fitting, parameters)
     source = ("--flat-pitch-mm" if args.flat_pitch_mm else f"measured on {bench.flat}" if bench.kind == "row"
               and flat else "measured on the fitted unlocked states" if flat else "the parameters' default")
     listed = sum(1 for n in bench.profiles if n in bench.locks)

@@ -5,11 +5,12 @@ strand table.  Measured, not fitted: each lattice's flat pitch (its flat capture
 the strand, its unlocked fitting states).  Fitted on the fitting captures of all
 benches at once:
 
-1. for each neighbour tolerance of the grid, the pitch gain by least squares on the arc
-   lengths (a chain of cells is as long as its pitches say), each bench weighted equally;
-2. the tolerance, the dead band, the weight to bending ratio and the row benches' start
-   clamp, by a grid search on the mean over benches of the mean height RMS (a strand
-   state: its nearest predicted stable state).
+1. for each neighbour tolerance and marker offset of the grid, the pitch gain by least
+   squares on the neutral arc lengths (a chain of cells is as long as its pitches say; the
+   markers' arc is longer by the offset times the chain's turn), each bench weighted equally;
+2. the tolerance, the marker offset, the dead band, the weight to bending ratio and the row
+   benches' start clamp, by a grid search on the mean over benches of the mean height RMS
+   (a strand state: its nearest predicted stable state).
 
 ``leave_one_bench_out`` and ``leave_one_capture_out`` refit without the held-out data and
 score it, next to the paper's relations and the no-physics mean of the fitting captures
@@ -28,23 +29,25 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .captures import Profile, chord_profile, read_markerxyz, read_motive_csv
-from .manifest import Clamp, row_folder, strand_configurations
+from .manifest import Clamp, row_folder, strand_configurations, strand_manifest_of
 from .mechanics import PAPER_TOLERANCE_DEG, ROW_BENCH_ROWS, MechanicsParameters, column_angles_deg
 from .profile_solver import SolverError
 from .row_model import RowParameters, Validation, predict_profile, score, validate
 from .strand_model import StrandParameters, nearest_state, strand_profile, validate_strand
 
-#: The search grid: the play operator's neighbour tolerance (deg; the pitch gain is fitted for each),
-#: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
+#: The search grid: the play operator's neighbour tolerance (deg) and the markers' offset above the
+#: cells' neutral plane (mm; the pitch gain is fitted for each pair), the dead band (deg), log10 of the
+#: weight to bending ratio (1/mm) and the row benches' start clamp (deg).
 #: The tolerance stays the paper's arcsin(2b/L) (the scenes' backlash gives the same): fitted over
 #: (9, 11.5, 14) deg it chased the fitting benches and every bench held out got worse.
 GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
+        "marker_offset_mm": (0.0, 4.0, 6.0, 8.0, 10.0),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
         "log_gravity": (-5.5, -5.0, -4.5),
         "clamp_start_deg": (26.0, 30.0, 34.0, 38.0)}
 #: A small grid for quick checks (tests).
-SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "dead_band_deg": (0.0, 8.0), "log_gravity": (-5.0,),
-              "clamp_start_deg": (26.0, 30.0)}
+SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "marker_offset_mm": (0.0, 8.0), "dead_band_deg": (0.0, 8.0),
+              "log_gravity": (-5.0,), "clamp_start_deg": (26.0, 30.0)}
 #: A fold: what was held out, the parameters fitted without it, its scores.
 Fold = tuple[str, MechanicsParameters, Validation]
 #: Cost of a case whose equilibrium cannot be found, mm.
@@ -68,21 +71,34 @@ class Bench:
     flat: Optional[str] = None  # the flat capture (rows)
     clamps: dict[str, Clamp] = field(default_factory=dict)
     side_mm: float = 35.0
+    marker_offset_mm: Optional[float] = None  # the markers above the cells' neutral plane; None: the parameters'
 
-    def flat_pitch_mm(self, fit_names: Sequence[str]) -> Optional[float]:
+    def offset_mm(self, mechanics: MechanicsParameters) -> float:
+        return mechanics.marker_offset_mm if self.marker_offset_mm is None else self.marker_offset_mm
+
+    def neutral_arc_mm(self, name: str, mechanics: MechanicsParameters) -> float:
+        """The capture's chain length on the cells' neutral plane: the markers' arc less what their
+        offset adds where the chain turns (the offset times the turn from end to end)."""
+        profile = self.profiles[name]
+        slopes = np.arctan2(np.diff(profile.height_mm), np.diff(profile.along_mm))
+        return profile.arc_mm - self.offset_mm(mechanics) * float(slopes[0] - slopes[-1])
+
+    def flat_pitch_mm(self, fit_names: Sequence[str], mechanics: MechanicsParameters) -> Optional[float]:
         """Measured: the flat capture's per-cell arc (rows), the unlocked fitting states' (strand)."""
         names = ([self.flat] if self.kind == "row" and self.flat in self.profiles
                  else [n for n in fit_names if self.kind == "strand" and not self.locks[n]])
         if not names:
             return None
-        return float(np.mean([self.profiles[n].arc_mm / (len(self.profiles[n].along_mm) - 1) for n in names]))
+        return float(np.mean([self.neutral_arc_mm(n, mechanics) / (len(self.profiles[n].along_mm) - 1)
+                              for n in names]))
 
     def view(self, mechanics: MechanicsParameters, name: str, flat_pitch_mm: Optional[float]):
+        offset = self.offset_mm(mechanics)
         if self.kind == "strand":
-            return StrandParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm)
+            return StrandParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm, offset)
         clamp = self.clamps.get(name, Clamp())
         return RowParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm, self.rows, clamp.start_deg,
-                                            clamp.end_deg)
+                                            clamp.end_deg, marker_offset_mm=offset)
 
     def angle_sum_deg(self, mechanics: MechanicsParameters, name: str) -> float:
         """The chain's length beyond flat, per mm of pitch gain: end cells count half."""
@@ -101,7 +117,7 @@ class Bench:
         ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean baseline (default the
         fitting ones; a strand's mean is over its fitting states); ``progress()`` after each capture.
         """
-        flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from) \
+        flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from, mechanics) \
             or mechanics.flat_pitch_mm
         fitted = dataclasses.replace(mechanics, fitted_on=tuple(fitting))
         mean_of = [self.profiles[n] for n in fitting] if reference is None else list(reference)
@@ -146,7 +162,7 @@ def row_bench(directory: str | Path, cells: int = 11, rows: int = ROW_BENCH_ROWS
     configurations = folder.configurations
     return Bench(Path(directory).name, "row", profiles, {n: c.locks_0based() for n, c in configurations.items()},
                  cells, rows, folder.flat, {n: c.clamp for n, c in configurations.items()},
-                 folder.lattice.side_mm if folder.lattice is not None else 35.0)
+                 folder.lattice.side_mm if folder.lattice is not None else 35.0, folder.marker_offset_mm)
 
 
 def strand_bench(table: str | Path, cells: int = 12) -> Bench:
@@ -154,7 +170,9 @@ def strand_bench(table: str | Path, cells: int = 12) -> Bench:
     profiles = {name.removesuffix(".csv"): strand_profile(name, markers)
                 for name, markers in read_markerxyz(table).items()}
     configurations = strand_configurations(table, list(profiles), cells)
-    return Bench(Path(table).stem, "strand", profiles, {n: c.crowns_deg() for n, c in configurations.items()}, cells)
+    manifest = strand_manifest_of(table)
+    return Bench(Path(table).stem, "strand", profiles, {n: c.crowns_deg() for n, c in configurations.items()}, cells,
+                 marker_offset_mm=manifest.marker_offset_mm if manifest is not None else None)
 
 
 def fit_gain(benches: Sequence[Bench], fit: dict[str, Sequence[str]], mechanics: MechanicsParameters) -> float:
@@ -162,11 +180,11 @@ def fit_gain(benches: Sequence[Bench], fit: dict[str, Sequence[str]], mechanics:
     numerator = denominator = 0.0
     for bench in benches:
         names = fit.get(bench.name, ())
-        flat = bench.flat_pitch_mm(names)
+        flat = bench.flat_pitch_mm(names, mechanics)
         if not names or flat is None:
             continue
         x = np.array([bench.angle_sum_deg(mechanics, n) for n in names])
-        y = np.array([bench.profiles[n].arc_mm - flat * (bench.cells - 1) for n in names])
+        y = np.array([bench.neutral_arc_mm(n, mechanics) - flat * (bench.cells - 1) for n in names])
         numerator += float(x @ y) / len(names)
         denominator += float(x @ x) / len(names)
     if denominator == 0:
@@ -189,41 +207,42 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
     used = [b for b in benches if fit.get(b.name)]
     base = start or MechanicsParameters(pitch_gain_mm_per_deg=0.2, dead_band_deg=0.0, gravity_per_mm=1e-5,
                                         clamp_start_deg=28.0)
-    flats = {b.name: b.flat_pitch_mm(fit[b.name]) or base.flat_pitch_mm for b in used}
     rows = [b for b in used if b.kind == "row"]
     strands = [b for b in used if b.kind == "strand"]
 
-    def bench_cost(bench: Bench, mechanics: MechanicsParameters) -> float:
+    def bench_cost(bench: Bench, mechanics: MechanicsParameters, flats: dict[str, float]) -> float:
         return float(np.mean([bench.model_rms_mm(mechanics, n, flats[bench.name]) for n in fit[bench.name]]))
 
     best = None
-    for tolerance in grid["tolerance_deg"]:
-        spread = dataclasses.replace(base, tolerance_deg=float(tolerance))
+    for tolerance, offset in itertools.product(grid["tolerance_deg"], grid["marker_offset_mm"]):
+        spread = dataclasses.replace(base, tolerance_deg=float(tolerance), marker_offset_mm=float(offset))
         spread = dataclasses.replace(spread, pitch_gain_mm_per_deg=fit_gain(used, fit, spread))
+        flats = {b.name: b.flat_pitch_mm(fit[b.name], spread) or base.flat_pitch_mm for b in used}
 
         def trial(band: float, log_gravity: float, clamp: float) -> MechanicsParameters:
             return dataclasses.replace(spread, dead_band_deg=band, gravity_per_mm=float(10.0 ** log_gravity),
                                        clamp_start_deg=clamp)
 
         # the strand does not depend on the clamp: its cost is computed once per (band, gravity)
-        strand_costs = {(band, g): [bench_cost(b, trial(band, g, 0.0)) for b in strands]
+        strand_costs = {(band, g): [bench_cost(b, trial(band, g, 0.0), flats) for b in strands]
                         for band, g in itertools.product(grid["dead_band_deg"], grid["log_gravity"])}
         for band, g, clamp in itertools.product(grid["dead_band_deg"], grid["log_gravity"], grid["clamp_start_deg"]):
             mechanics = trial(band, g, clamp)
-            cost = float(np.mean([bench_cost(b, mechanics) for b in rows] + strand_costs[(band, g)]))
+            cost = float(np.mean([bench_cost(b, mechanics, flats) for b in rows] + strand_costs[(band, g)]))
             if best is None or cost < best[0]:
-                best = (cost, mechanics)
+                flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
+                best = (cost, dataclasses.replace(mechanics, flat_pitch_mm=flat))
             if progress is not None:
                 progress()
     cost, mechanics = best
     fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
-    flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
-    return dataclasses.replace(mechanics, fitted_on=fitted_on, flat_pitch_mm=flat), cost
+    return dataclasses.replace(mechanics, fitted_on=fitted_on), cost
 
 
 def grid_points(grid: dict) -> int:
     """The number of parameter sets one fit of ``fit_mechanics`` tries on ``grid``."""
-    return math.prod(len(grid[k]) for k in ("tolerance_deg", "dead_band_deg", "log_gravity", "clamp_start_deg"))
+    return math.prod(len(grid[k]) for k in ("tolerance_deg", "marker_offset_mm", "dead_band_deg", "log_gravity",
+                                            "clamp_start_deg"))
 
 
 def fitted_names(mechanics: MechanicsParameters, bench: Bench) -> list[str]:

@@ -4,6 +4,7 @@ Row captures (a folder of Motive CSV files)::
 
     lattice: {cells: 11, side_mm: 35.0}     # or scene: path/to/scene.yaml (its columns and cell)
     up_axis: y                              # optional, the capture's vertical axis (Motive: y)
+    marker_offset_mm: 8.0                   # optional: markers above the cells' neutral plane (default: the parameters')
     flat: flat_20240414.csv                 # optional: a flat capture of the same lattice
     captures:
       - file: t1_45_45_40_40_35_30_30_40_45.csv
@@ -41,8 +42,8 @@ from .schema import SchemaError, build
 
 MANIFEST_NAME = "captures.yaml"
 AXES = {"x": 0, "y": 1, "z": 2}
-ROW_KEYS = ("lattice", "scene", "up_axis", "flat", "captures")
-STRAND_KEYS = ("lattice", "scene", "strand", "states")
+ROW_KEYS = ("lattice", "scene", "up_axis", "flat", "marker_offset_mm", "captures")
+STRAND_KEYS = ("lattice", "scene", "strand", "marker_offset_mm", "states")
 
 
 class ManifestError(ValueError):
@@ -130,6 +131,7 @@ class RowFolder:
     flat: Optional[str]
     files: dict[str, Path]
     configurations: dict[str, Configuration]
+    marker_offset_mm: Optional[float] = None  # None: the parameters'
 
 
 @dataclass(frozen=True)
@@ -138,6 +140,7 @@ class StrandManifest:
     table: Path
     lattice: ManifestLattice
     states: dict[str, Configuration]
+    marker_offset_mm: Optional[float] = None  # None: the parameters'
 
 
 # -- reading -----------------------------------------------------------------------------
@@ -174,6 +177,15 @@ def _lattice(path: Path, data: dict) -> ManifestLattice:
         raise ManifestError(path, "scene", str(error)) from None
     return ManifestLattice(scene.lattice.cols, scene.cell.side_mm, scene.cell.angle_min_deg, scene.cell.angle_max_deg,
                            scene.lattice.rows)
+
+
+def _marker_offset(path: Path, data: dict) -> Optional[float]:
+    value = data.get("marker_offset_mm")
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 100:
+        raise ManifestError(path, "marker_offset_mm", f"must be a height in [0, 100) mm, got {value!r}")
+    return float(value)
 
 
 def _unknown_keys(path: Path, data: dict, allowed: tuple[str, ...]) -> None:
@@ -253,7 +265,7 @@ def load_row_manifest(path: str | Path) -> RowFolder:
         files[capture.stem] = capture
         configurations[capture.stem] = Configuration(capture.stem, locks, str(path), entry.clamp)
     return RowFolder(path.parent, path, lattice, AXES[up], None if flat is None else Path(flat).stem, files,
-                     configurations)
+                     configurations, _marker_offset(path, data))
 
 
 def _capture_file(path: Path, where: str, name) -> Path:
@@ -292,7 +304,7 @@ def load_strand_manifest(path: str | Path) -> StrandManifest:
             if cell in locks:
                 raise ManifestError(path, f"{where}.fallen_out.{cell}", "a crown cannot both hold and fall out")
         states[entry.name] = Configuration(entry.name, locks, str(path), fallen_out_deg=fallen)
-    return StrandManifest(path, table, lattice, states)
+    return StrandManifest(path, table, lattice, states, _marker_offset(path, data))
 
 
 # -- a folder or table: the manifest first, the file names second --------------------------
@@ -330,7 +342,17 @@ def row_folder(directory: str | Path, lock_columns: tuple[int, ...], cells: int)
     ordered = sorted(configurations)
     return RowFolder(directory, manifest if listed else None, listed.lattice if listed else None,
                      listed.up_axis if listed else AXES["y"], flat, {n: files[n] for n in ordered},
-                     {n: configurations[n] for n in ordered})
+                     {n: configurations[n] for n in ordered}, listed.marker_offset_mm if listed else None)
+
+
+def strand_manifest_of(table: str | Path) -> Optional[StrandManifest]:
+    """The ``captures.yaml`` beside a strand table when it describes that table, else None."""
+    table = Path(table)
+    manifest_path = table.parent / MANIFEST_NAME
+    if not manifest_path.is_file() or "states" not in _read(manifest_path):
+        return None  # none, or a row manifest (describing other files)
+    manifest = load_strand_manifest(manifest_path)
+    return manifest if manifest.table.resolve() == table.resolve() else None
 
 
 def strand_configurations(table: str | Path, names: list[str], cells: int) -> dict[str, Configuration]:
@@ -339,14 +361,10 @@ def strand_configurations(table: str | Path, names: list[str], cells: int) -> di
     from .strand_model import crowns_from_strand_name
 
     table = Path(table)
-    manifest_path = table.parent / MANIFEST_NAME
+    manifest = strand_manifest_of(table)
     listed: dict[str, Configuration] = {}
-    if manifest_path.is_file():
-        data = _read(manifest_path)
-        if "states" in data:  # a strand manifest (a row manifest beside it describes other files)
-            manifest = load_strand_manifest(manifest_path)
-            if manifest.table.resolve() == table.resolve():
-                listed, cells = manifest.states, manifest.lattice.cells
+    if manifest is not None:
+        listed, cells = manifest.states, manifest.lattice.cells
     configurations = {}
     for name in names:
         if name in listed:

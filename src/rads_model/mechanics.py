@@ -6,7 +6,9 @@ neighbour tolerance), one pitch law (``flat pitch + pitch_gain x cell angle``: a
 cell's pitch), joints free within one dead band and elastic beyond, one weight to
 bending ratio.  What differs between benches is a bench property, never a separate
 model: its cells and rows, its flat pitch (measured on its flat capture), how its ends
-are held (a clamp angle, or free to rotate), the table.
+are held (a clamp angle, or free to rotate), the table, how high above the cells'
+neutral plane its markers sit (``marker_offset_mm``: the markers' spacing grows by the
+offset times the bend where the chain arches, so it sets where a capture's markers are).
 
 A row of markers in a lattice several rows wide is the 1 x N view of the lattice: the
 locks sit in the marker row and open the cells of the neighbouring rows through the
@@ -48,6 +50,7 @@ class MechanicsParameters:
     gravity_per_mm: float  # weight to bending stiffness ratio
     clamp_start_deg: float  # the row benches' low-x end leaves the table at this angle (a bench default)
     flat_pitch_mm: float = 37.0  # flat pitch of a lattice with no flat capture
+    marker_offset_mm: float = 0.0  # the captures' markers above the cells' neutral plane (a bench default)
     tolerance_deg: float = PAPER_TOLERANCE_DEG  # play operator: neighbour tolerance
     net_stretch: float = 1e4  # net bar stiffness relative to bending (not calibrated: no 2D capture)
     net_shear: float = 1e-2  # net diagonals relative to the bars (not calibrated)
@@ -58,7 +61,8 @@ class MechanicsParameters:
     note: str = "-"
 
     def __post_init__(self):
-        for name in ("pitch_gain_mm_per_deg", "dead_band_deg", "gravity_per_mm", "flat_pitch_mm", "tolerance_deg"):
+        for name in ("pitch_gain_mm_per_deg", "dead_band_deg", "gravity_per_mm", "flat_pitch_mm", "tolerance_deg",
+                     "marker_offset_mm"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")

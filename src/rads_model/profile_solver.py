@@ -10,7 +10,10 @@ segments (including the clamp angles at both ends), f is the paper's
 dead-zone coupling (bends within the backlash band cost nothing), y_i the
 node heights and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
-(y_i >= the lower end).  Solved with SLSQP (scipy); a run that does not converge to
+(y_i >= the lower end).  The nodes are the cells' centres on their neutral plane; a
+capture's markers sit ``marker_offset_mm`` above it, along each cell's normal (the
+bisector of its two segments; at a clamped end the clamp's, at a pinned end its
+segment's), so the held ends and the predicted heights are the markers'.  Solved with SLSQP (scipy); a run that does not converge to
 ``tolerance`` raises ``SolverError``.  ``previous`` warm-starts a stream of
 solves by following the previous equilibrium; a cold solve returns the lowest-energy
 equilibrium found from several starts.
@@ -18,6 +21,7 @@ equilibrium found from several starts.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
@@ -38,14 +42,21 @@ class SolverError(RuntimeError):
 
 @dataclass(frozen=True)
 class ChainShape:
-    x_mm: np.ndarray  # node positions along the chord, lattice end first
-    y_mm: np.ndarray  # node heights above the table
+    x_mm: np.ndarray  # node positions along the chord, lattice end first (the first marker at 0)
+    y_mm: np.ndarray  # node heights (the first marker at 0)
     angles_rad: np.ndarray  # segment angles
     energy: float
     iterations: int
+    marker_x_mm: np.ndarray  # the markers above the nodes (the nodes themselves without an offset)
+    marker_y_mm: np.ndarray
 
     def heights_at(self, along_mm: np.ndarray) -> np.ndarray:
-        return np.interp(along_mm, self.x_mm, self.y_mm)
+        """The markers' heights at positions along the chord."""
+        return np.interp(along_mm, self.marker_x_mm, self.marker_y_mm)
+
+    def shifted(self, dx_mm: float, dy_mm: float) -> "ChainShape":
+        return dataclasses.replace(self, x_mm=self.x_mm + dx_mm, y_mm=self.y_mm + dy_mm,
+                                   marker_x_mm=self.marker_x_mm + dx_mm, marker_y_mm=self.marker_y_mm + dy_mm)
 
 
 def _dead_zone(bend: np.ndarray, band: float) -> np.ndarray:
@@ -57,30 +68,53 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
                 end_height_mm: float = 0.0,
                 previous: Optional[ChainShape] = None, tolerance: float = 1e-10,
                 max_iterations: int = 500, starts: Optional[Sequence[np.ndarray]] = None,
-                all_states: bool = False):
+                all_states: bool = False, marker_offset_mm: float = 0.0):
     """Equilibrium of the held chain; see the module docstring for the energy.
 
-    A clamp angle of None leaves that end free to rotate (pinned).  ``starts``: segment
+    A clamp angle of None leaves that end free to rotate (pinned).  ``end_to_end_mm`` and
+    ``end_height_mm`` place the last marker relative to the first.  ``starts``: segment
     angles to start the cold solves from (default: three generic shapes).  With
     ``all_states`` the result is every distinct equilibrium found, lowest energy first.
     """
     lengths = np.asarray(lengths_mm, dtype=float)
-    values = [end_to_end_mm, dead_band_rad, gravity_per_mm, end_height_mm]
+    values = [end_to_end_mm, dead_band_rad, gravity_per_mm, end_height_mm, marker_offset_mm]
     values += [v for v in (clamp_start_rad, clamp_end_rad) if v is not None]
     if lengths.ndim != 1 or len(lengths) < 2 or not np.isfinite(lengths).all() or (lengths <= 0).any():
         raise ValueError(f"lengths_mm must be >= 2 positive finite lengths, got {lengths_mm!r}")
     if not all(np.isfinite(v) for v in values):
         raise ValueError(f"chain parameters must be finite, got {values}")
-    if end_to_end_mm <= 0 or math.hypot(end_to_end_mm, end_height_mm) > lengths.sum():
+    if end_to_end_mm <= 0 or math.hypot(end_to_end_mm, end_height_mm) > lengths.sum() + 2 * marker_offset_mm:
         raise ValueError(f"end_to_end_mm {end_to_end_mm:.2f} must lie in (0, {lengths.sum():.2f}] "
                          "(the chain cannot stretch)")
-    if dead_band_rad < 0 or gravity_per_mm < 0:
-        raise ValueError("dead_band_rad and gravity_per_mm must be >= 0")
+    if dead_band_rad < 0 or gravity_per_mm < 0 or marker_offset_mm < 0:
+        raise ValueError("dead_band_rad, gravity_per_mm and marker_offset_mm must be >= 0")
+    h = marker_offset_mm
 
     def nodes(psi):
         x = np.concatenate([[0.0], np.cumsum(lengths * np.cos(psi))])
         y = np.concatenate([[0.0], np.cumsum(lengths * np.sin(psi))])
         return x, y
+
+    def normals(psi):
+        """Each cell's orientation: the bisector of its segments, the clamp at a clamped end."""
+        first = psi[0] if clamp_start_rad is None else clamp_start_rad
+        last = psi[-1] if clamp_end_rad is None else clamp_end_rad
+        return np.concatenate([[first], (psi[:-1] + psi[1:]) / 2, [last]])
+
+    def end_to_end(psi):
+        """The last marker relative to the first."""
+        x, y = nodes(psi)
+        phi = normals(psi)[[0, -1]]
+        return np.array([x[-1] - h * (math.sin(phi[1]) - math.sin(phi[0])),
+                         y[-1] + h * (math.cos(phi[1]) - math.cos(phi[0]))])
+
+    def end_to_end_jacobian(psi):
+        jacobian = np.vstack([-lengths * np.sin(psi), lengths * np.cos(psi)])
+        if clamp_start_rad is None:  # the first marker turns with the first segment
+            jacobian[:, 0] += h * np.array([math.cos(psi[0]), math.sin(psi[0])])
+        if clamp_end_rad is None:
+            jacobian[:, -1] -= h * np.array([math.cos(psi[-1]), math.sin(psi[-1])])
+        return jacobian
 
     head = [] if clamp_start_rad is None else [clamp_start_rad]
     tail = [] if clamp_end_rad is None else [clamp_end_rad]
@@ -105,9 +139,8 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
         return weight * lengths * np.cos(psi) * below + torque[index] - torque[index + 1]
 
     constraints = [
-        {"type": "eq", "fun": lambda psi: np.array([nodes(psi)[0][-1] - end_to_end_mm,
-                                                    nodes(psi)[1][-1] - end_height_mm]),
-         "jac": lambda psi: np.vstack([-lengths * np.sin(psi), lengths * np.cos(psi)])},
+        {"type": "eq", "fun": lambda psi: end_to_end(psi) - [end_to_end_mm, end_height_mm],
+         "jac": end_to_end_jacobian},
         {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - min(0.0, end_height_mm),
          "jac": lambda psi: lower * (lengths * np.cos(psi))},
     ]
@@ -125,10 +158,9 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
         result = minimize(lambda psi: scale * energy(psi), start, jac=lambda psi: scale * energy_gradient(psi),
                           method="SLSQP", constraints=constraints, options={"maxiter": budget, "ftol": tolerance})
         result.fun = energy(result.x)
-        x, y = nodes(result.x)
-        closure = max(abs(x[-1] - end_to_end_mm), abs(y[-1] - end_height_mm))
+        closure = float(np.abs(end_to_end(result.x) - [end_to_end_mm, end_height_mm]).max())
         if result.success and closure <= 1e-3:
-            candidates.append((result.fun, result, x, y))
+            candidates.append((result.fun, result))
             if warm:
                 break
         else:
@@ -136,7 +168,15 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     if not candidates:
         raise SolverError("chain equilibrium did not converge from any start: " + "; ".join(messages))
     candidates.sort(key=lambda c: c[0])
-    shapes = [ChainShape(x, y, result.x, float(result.fun), int(result.nit)) for _e, result, x, y in candidates]
+
+    def shape(result) -> ChainShape:
+        x, y = nodes(result.x)
+        phi = normals(result.x)
+        marker_x, marker_y = x - h * np.sin(phi), y + h * np.cos(phi)
+        return ChainShape(x - marker_x[0], y - marker_y[0], result.x, float(result.fun), int(result.nit),
+                          marker_x - marker_x[0], marker_y - marker_y[0])
+
+    shapes = [shape(result) for _e, result in candidates]
     if not all_states:
         return shapes[0]
     distinct: list[ChainShape] = []

@@ -40,12 +40,13 @@ class RowParameters:
     rows: int = ROW_BENCH_ROWS  # the lattice's rows (the marker row in the middle)
     tolerance_deg: float = PAPER_TOLERANCE_DEG  # the play operator's neighbour tolerance
     fitted_on: tuple[str, ...] = ()
+    marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 11, flat_pitch_mm: Optional[float] = None,
                        rows: int = ROW_BENCH_ROWS, clamp_start_deg: Optional[float] = None,
                        clamp_end_deg: Optional[float] = None, lock_columns: Optional[tuple[int, ...]] = None,
-                       ) -> "RowParameters":
+                       marker_offset_mm: float = 0.0) -> "RowParameters":
         """The row bench's view: the shared constants and the bench's own (None: the defaults)."""
         return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
                    pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg,
@@ -53,7 +54,8 @@ class RowParameters:
                    gravity_per_mm=mechanics.gravity_per_mm, clamp_end_deg=clamp_end_deg or 0.0,
                    dead_band_deg=mechanics.dead_band_deg, cells=cells,
                    lock_columns=tuple(range(1, cells - 1)) if lock_columns is None else lock_columns, rows=rows,
-                   tolerance_deg=mechanics.tolerance_deg, fitted_on=mechanics.fitted_on)
+                   tolerance_deg=mechanics.tolerance_deg, fitted_on=mechanics.fitted_on,
+                   marker_offset_mm=marker_offset_mm)
 
     def pitches_mm(self, locks_deg: dict[int, float]) -> np.ndarray:
         """Each column's pitch along the row (locks: column, 0-based -> deg)."""
@@ -72,12 +74,17 @@ def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, 
 
 def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_mm: float,
             end_height_mm: float = 0.0, previous: Optional[ChainShape] = None) -> ChainShape:
-    """Row shape with its first cell at (0, 0) and its last held at (end_to_end, end_height)."""
+    """Row shape with its first marker at (0, 0) and its last held at (end_to_end, end_height)."""
     lengths = row_lengths_mm(parameters.pitches_mm(locks_deg))
-    span = min(end_to_end_mm, math.sqrt(max(lengths.sum() ** 2 - end_height_mm ** 2, 0.0)) - 1e-9)
-    return solve_chain(lengths, span, math.radians(parameters.clamp_start_deg),
-                       math.radians(parameters.clamp_end_deg), math.radians(parameters.dead_band_deg),
-                       parameters.gravity_per_mm, end_height_mm, previous)
+    h = parameters.marker_offset_mm
+    start, end = math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg)
+    # the clamps fix the end cells' normals: the nodes' span and rise follow from the markers'
+    node_span = end_to_end_mm + h * (math.sin(end) - math.sin(start))
+    node_rise = end_height_mm - h * (math.cos(end) - math.cos(start))
+    reach = math.sqrt(max(lengths.sum() ** 2 - node_rise ** 2, 0.0)) - 1e-9
+    span = min(node_span, reach) - h * (math.sin(end) - math.sin(start))  # a taut row when too short
+    return solve_chain(lengths, span, start, end, math.radians(parameters.dead_band_deg),
+                       parameters.gravity_per_mm, end_height_mm, previous, marker_offset_mm=h)
 
 
 def predict_profile(parameters: RowParameters, locks_deg: dict[int, float], profile: Profile,

@@ -47,15 +47,16 @@ class StrandParameters:
     cells: int = 12
     tolerance_deg: float = PAPER_TOLERANCE_DEG  # b/L = 0.1
     fitted_on: tuple[str, ...] = ()
+    marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 12,
-                       flat_pitch_mm: Optional[float] = None) -> "StrandParameters":
-        """The strand bench's view: the shared constants, the strand's cells and flat pitch."""
+                       flat_pitch_mm: Optional[float] = None, marker_offset_mm: float = 0.0) -> "StrandParameters":
+        """The strand bench's view: the shared constants, the strand's cells, flat pitch and markers."""
         return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
                    pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg, gravity_per_mm=mechanics.gravity_per_mm,
                    dead_band_deg=mechanics.dead_band_deg, cells=cells, tolerance_deg=mechanics.tolerance_deg,
-                   fitted_on=mechanics.fitted_on)
+                   fitted_on=mechanics.fitted_on, marker_offset_mm=marker_offset_mm)
 
 
 def crowns_from_strand_name(name: str) -> Optional[tuple[dict[int, float], dict[int, float]]]:
@@ -122,8 +123,8 @@ def stable_states(parameters: StrandParameters, crowns: dict[int, float], marker
                           f"({math.hypot(span, rise):.1f} mm apart)")
     states = solve_chain(lengths, span, None, None, math.radians(parameters.dead_band_deg),
                          parameters.gravity_per_mm, rise, starts=_bump_starts(len(lengths)), all_states=True,
-                         tolerance=1e-8)
-    return [dataclasses.replace(s, x_mm=s.x_mm + start[0], y_mm=s.y_mm + start[1]) for s in states]
+                         tolerance=1e-8, marker_offset_mm=parameters.marker_offset_mm)
+    return [s.shifted(start[0], start[1]) for s in states]
 
 
 def strand_profile(name: str, markers_mm: np.ndarray) -> Profile:
