@@ -12,6 +12,7 @@ from rads.cli import main
 from rads_model.captures import CaptureError, CaptureNameError, locks_from_capture_name
 from rads_model.manifest import (ManifestError, load_row_manifest, load_strand_manifest, row_folder,
                                  strand_configurations)
+from rads_model.mechanics import load_mechanics
 from rads_model.strand_model import locks_from_strand_name
 
 DATA = ROOT / "data"
@@ -102,6 +103,20 @@ def test_a_manifest_describes_captures_names_cannot(march):
     assert bump.locks_deg == {4: 45.0, 6: 30.0} and bump.locks_0based() == {3: 45.0, 5: 30.0}
     assert bump.clamp.start_deg == 20.0 and bump.clamp.end_deg is None
     assert folder.flat == "flat_20240319" and folder.configurations["flat_20240319"].locks_deg == {}
+    assert folder.marker_offset_mm is None  # not given: the parameters' offset
+
+
+def test_a_manifest_sets_its_markers_offset_for_the_model(march):
+    from rads_model.joint_fit import row_bench
+
+    parameters = load_mechanics()
+    _manifest(march, f"lattice: {{cells: 11}}\nmarker_offset_mm: 0\ncaptures:\n  - {{file: {LOCKED}, locks: {{4: 45}}}}\n")
+    bench = row_bench(march)
+    assert bench.marker_offset_mm == 0.0
+    assert bench.view(parameters, LOCKED.removesuffix(".csv"), 37.0).marker_offset_mm == 0.0
+    (march / "captures.yaml").unlink()
+    assert row_bench(march).view(parameters, LOCKED.removesuffix(".csv"), 37.0).marker_offset_mm == \
+        parameters.marker_offset_mm
 
 
 def test_captures_a_manifest_does_not_list_fall_back_to_their_names(march):
@@ -168,6 +183,9 @@ GOOD_ENTRY = f"  - file: {LOCKED}\n    locks: {{4: 45}}\n"
     ("lattice: {cells: 11}\ncaptures:\n  - {file: " + LOCKED + ", locks: {}, clamp: {start_deg: 95}}\n",
      r"captures\[0\].clamp.start_deg", r"must lie in \(-90, 90\)"),
     ("lattice: {cells: 11}\nup_axis: w\ncaptures:\n" + GOOD_ENTRY, "up_axis", "must be one of x, y, z"),
+    ("lattice: {cells: 11}\nmarker_offset_mm: -2\ncaptures:\n" + GOOD_ENTRY, "marker_offset_mm",
+     r"must be a height in \[0, 100\) mm, got -2"),
+    ("lattice: {cells: 11}\nmarker_offset_mm: high\ncaptures:\n" + GOOD_ENTRY, "marker_offset_mm", "got 'high'"),
     ("lattice: {cells: 11}\ncaptures:\n  - {file: " + LOCKED + ", locks: {4: 45}\n", "line", "invalid YAML"),
     ("- just\n- a list\n", "<root>", "must be a mapping"),
 ])

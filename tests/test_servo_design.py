@@ -52,8 +52,6 @@ def test_a_reachable_height_map_is_recovered():
     assert all(lower <= angle <= upper for angle in design.servo_deg.values())
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: with the calibrated 8 deg dead band the fit stops in a "
-                   "local minimum at 0.51 mm RMS (0.32-0.38 mm with the earlier dead band or Jacobian)")
 def test_a_reachable_height_map_is_recovered_within_half_a_mm():
     scene, goal, _ = _reachable_map()
     assert design_servos(scene, lambda _x, _y: goal).rms_mm < 0.5

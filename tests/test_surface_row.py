@@ -77,6 +77,30 @@ def test_solver_holds_the_ends_and_the_table_and_keeps_length():
     np.testing.assert_allclose(np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm)), lengths, rtol=1e-9)
 
 
+@pytest.mark.parametrize("clamps", [(None, None), (math.radians(30), 0.0)])
+def test_markers_above_the_neutral_plane_are_held_and_ride_on_the_cells(clamps):
+    """The held ends are the markers'; each marker sits the offset above its node along the cell's
+    normal (the bisector of its segments, the clamp's at a clamped end); no offset: the nodes."""
+    lengths, offset = np.full(10, 40.0), 8.0
+    shape = solve_chain(lengths, 370.0, *clamps, gravity_per_mm=1e-5, end_height_mm=5.0, marker_offset_mm=offset)
+    assert (shape.marker_x_mm[0], shape.marker_y_mm[0]) == (0.0, 0.0)
+    assert shape.marker_x_mm[-1] == pytest.approx(370.0, abs=1e-3)
+    assert shape.marker_y_mm[-1] == pytest.approx(5.0, abs=1e-3)
+    np.testing.assert_allclose(np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm)), lengths, rtol=1e-9)
+    psi = shape.angles_rad
+    first = psi[0] if clamps[0] is None else clamps[0]
+    last = psi[-1] if clamps[1] is None else clamps[1]
+    normal = np.concatenate([[first], (psi[:-1] + psi[1:]) / 2, [last]])
+    np.testing.assert_allclose(shape.marker_x_mm - shape.x_mm, -offset * np.sin(normal), atol=1e-9)
+    np.testing.assert_allclose(shape.marker_y_mm - shape.y_mm, offset * np.cos(normal), atol=1e-9)
+    # an arch's markers lie on its outside: their path is longer than the chain by about offset x turn
+    marker_arc = np.hypot(np.diff(shape.marker_x_mm), np.diff(shape.marker_y_mm)).sum()
+    assert marker_arc - lengths.sum() == pytest.approx(offset * (normal[0] - normal[-1]), abs=1.0)
+    plain = solve_chain(lengths, 370.0, *clamps, gravity_per_mm=1e-5, end_height_mm=5.0)
+    np.testing.assert_array_equal(plain.marker_y_mm, plain.y_mm)
+    assert shape.heights_at(np.array([185.0]))[0] != pytest.approx(plain.heights_at(np.array([185.0]))[0], abs=1.0)
+
+
 def test_mirrored_scene_gives_the_mirrored_shape():
     lengths = np.full(10, 40.0)
     shape = solve_chain(lengths, 380.0, math.radians(30), 0.0)

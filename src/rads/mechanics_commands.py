@@ -59,7 +59,7 @@ def _summary_line(label: str, report) -> str:
 
 def cmd_fit_mechanics(args) -> int:
     from rads_model.joint_fit import (GRID, SMALL_GRID, fit_mechanics, grid_points, leave_one_bench_out,
-                                      leave_one_capture_out)
+                                      leave_one_capture_out, paired_marker_offset_mm)
     from rads_model.mechanics import save_mechanics
 
     benches = _benches(args)
@@ -101,6 +101,11 @@ def cmd_fit_mechanics(args) -> int:
         if names:
             report(_summary_line(f"fit {bench.name} ({len(names)} captures)",
                                  bench.score(parameters, names, [])))
+    for bench in benches:  # an independent check of the fitted marker offset
+        measured = paired_marker_offset_mm(bench)
+        if measured is not None:
+            report(f"marker offset {parameters.marker_offset_mm:g} mm fitted; {measured:.2f} mm measured on the "
+                   f"spacings of {bench.name}'s states with the same locks")
     provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
                         | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
     command = ("rads fit-mechanics" + "".join(f" --captures {d}" for d in args.captures or [])

@@ -96,7 +96,8 @@ class Bench:
         offset = self.offset_mm(mechanics)
         if self.kind == "strand":
             return StrandParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm, offset)
-        clamp = self.clamps.get(name, Clamp())
+        # the flat capture lies on the table: its ends leave it at 0 deg, not at the bench's clamp
+        clamp = self.clamps.get(name, Clamp()) if name != self.flat else Clamp(0.0, 0.0)
         return RowParameters.from_mechanics(mechanics, self.cells, flat_pitch_mm, self.rows, clamp.start_deg,
                                             clamp.end_deg, marker_offset_mm=offset)
 
@@ -148,6 +149,32 @@ class Bench:
         except (SolverError, ValueError):
             return FAILED_MM
         return score(name, profile, heights).rms_mm
+
+
+def paired_marker_offset_mm(bench: Bench) -> Optional[float]:
+    """The markers' height above the neutral plane, measured on captures with the same locks in
+    different shapes (a strand's states): the same cells, so their marker spacings differ only by
+    the offset times the cells' bends.  Least squares over every segment; None without such pairs."""
+    groups: dict[tuple, list[str]] = {}
+    for name in sorted(bench.profiles):
+        groups.setdefault(tuple(sorted(bench.locks[name].items())), []).append(name)
+    bends, lengths = [], []
+    for names in groups.values():
+        segments = [_marker_segments(bench.profiles[n]) for n in names]
+        for (length_a, bend_a), (length_b, bend_b) in itertools.combinations(segments, 2):
+            lengths.append(length_a - length_b)
+            bends.append(bend_a - bend_b)
+    if not bends:
+        return None
+    bend, length = np.concatenate(bends), np.concatenate(lengths)
+    return float(bend @ length / (bend @ bend))
+
+
+def _marker_segments(profile: Profile) -> tuple[np.ndarray, np.ndarray]:
+    """Each marker segment's length and the mean bend (rad, positive: arching) at its two ends."""
+    steps = np.diff(np.column_stack([profile.along_mm, profile.height_mm]), axis=0)
+    turns = np.concatenate([[0.0], -np.diff(np.arctan2(steps[:, 1], steps[:, 0])), [0.0]])
+    return np.hypot(steps[:, 0], steps[:, 1]), (turns[:-1] + turns[1:]) / 2
 
 
 def row_bench(directory: str | Path, cells: int = 11, rows: int = ROW_BENCH_ROWS) -> Bench:
