@@ -83,7 +83,8 @@ EXTREMES = {"huge backlash": dict(tolerance_deg=90.0, dead_band_deg=60.0),
             "no backlash": dict(tolerance_deg=1e-9, dead_band_deg=0.0),
             "weightless": dict(gravity_per_mm=0.0),
             "heavy": dict(gravity_per_mm=1e-2),
-            "stiff": dict(dead_band_deg=0.0, gravity_per_mm=1e-9)}
+            "stiff": dict(dead_band_deg=0.0, gravity_per_mm=1e-9),
+            "markers far above the cells": dict(marker_offset_mm=20.0)}
 
 
 @pytest.fixture(scope="module")
@@ -97,21 +98,41 @@ def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_
 
     mechanics = dataclasses.replace(BASE, **EXTREMES[case])
     locks = {1: 48.0, 3: 40.0, 6: 22.0}
-    row = RowParameters.from_mechanics(mechanics, 11)
+    row = RowParameters.from_mechanics(mechanics, 11, marker_offset_mm=mechanics.marker_offset_mm)
     shape = predict(row, locks, 360.0)
     lengths = np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm))
     pitch = row.pitches_mm(locks)
     assert np.allclose(lengths, (pitch[:-1] + pitch[1:]) / 2, atol=1e-6)
-    assert abs(shape.x_mm[-1] - 360.0) < 1e-3 and abs(shape.y_mm[-1]) < 1e-3
-    assert shape.y_mm.min() >= -1e-3 and np.isfinite(shape.energy)
-    strand = StrandParameters.from_mechanics(mechanics, 12)
+    assert abs(shape.marker_x_mm[-1] - 360.0) < 1e-3 and abs(shape.marker_y_mm[-1]) < 1e-3  # the held markers
+    assert shape.y_mm.min() >= min(shape.y_mm[[0, -1]]) - 1e-3 and np.isfinite(shape.energy)  # the table
+    strand = StrandParameters.from_mechanics(mechanics, 12, marker_offset_mm=mechanics.marker_offset_mm)
     states = stable_states(strand, {4: 30.0, 9: 30.0}, np.array([[0.0, 0.0], [400.0, 0.0]]))
-    assert states and all(s.y_mm.min() >= -1e-3 for s in states)
+    assert states and all(s.y_mm.min() >= min(s.y_mm[[0, -1]]) - 1e-3 for s in states)
+    assert all(abs(s.marker_x_mm[-1] - 400.0) < 1e-3 and abs(s.marker_y_mm[-1]) < 1e-3 for s in states)
     assert [s.energy for s in states] == sorted(s.energy for s in states)
     if case == "huge backlash":  # the locks open no neighbour: only their own columns are longer
         assert np.count_nonzero(pitch > mechanics.flat_pitch_mm) == 3
     if case == "no backlash":  # every cell of the lattice follows the locks
         assert np.all(pitch > mechanics.flat_pitch_mm + 0.25 * 20)
+
+
+def test_the_marker_offset_is_measured_on_states_that_share_their_locks():
+    """Two shapes of the same chain, their markers 7 mm above it: the spacings give the offset back."""
+    import dataclasses
+
+    from rads_model.captures import Profile
+    from rads_model.joint_fit import Bench, paired_marker_offset_mm
+
+    strand = dataclasses.replace(StrandParameters.from_mechanics(BASE, 12), marker_offset_mm=7.0)
+    profiles, locks = {}, {}
+    for index, (span, rise) in enumerate([(400.0, 0.0), (380.0, 15.0)]):
+        state = stable_states(strand, {4: 30.0}, np.array([[0.0, 10.0], [span, 10.0 + rise]]))[0]
+        profiles[f"s{index}"] = Profile(f"s{index}", state.marker_x_mm, state.marker_y_mm, 0, span)
+        locks[f"s{index}"] = {4: 30.0}
+    bench = Bench("synthetic", "strand", profiles, locks, 12)
+    assert paired_marker_offset_mm([bench]) == pytest.approx(7.0, rel=0.1)
+    unpaired = Bench("one", "strand", {"s0": profiles["s0"]}, {"s0": {4: 30.0}}, 12)
+    assert paired_marker_offset_mm([unpaired]) is None
 
 
 def test_heavy_rows_sag_below_light_ones():

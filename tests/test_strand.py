@@ -85,6 +85,23 @@ def test_strand_that_cannot_reach_its_ends_is_a_clear_error():
         stable_states(short, {}, np.array([[0.0, 0.0], [390.0, 0.0]]))
 
 
+def test_a_state_of_the_model_relaxes_to_itself_and_a_measured_one_is_scored_apart():
+    """The relaxed score is the model's own equilibrium reached from the measured shape: zero for a
+    state the model predicts; on a measured state, how far the model lets it move."""
+    from rads_model.captures import Profile
+    from rads_model.strand_model import relaxed_from_measured
+
+    parameters = StrandParameters(flat_pitch_mm=37.3, pitch_gain_mm_per_deg=0.26, gravity_per_mm=1e-5,
+                                  dead_band_deg=8.0, marker_offset_mm=6.0)
+    crowns = {4: 30.0, 9: 30.0}
+    state = stable_states(parameters, crowns, np.array([[0.0, 20.0], [390.0, 20.0]]))[0]
+    own = Profile("own", state.marker_x_mm, state.marker_y_mm, 0, 390.0)
+    assert relaxed_from_measured(parameters, "own", own, crowns).rms_mm < 0.5
+    measured = strand_profile("AOM_L3_3_8_11_303030_1", read_markerxyz(STRAND)["AOM_L3_3_8_11_303030_1.csv"])
+    placed = placed_from_strand_name(measured.name)
+    assert relaxed_from_measured(parameters, measured.name, measured, placed).rms_mm > 3.0
+
+
 def test_validate_strand_command(tmp_path):
     result = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(STRAND), "--json"],
                             capture_output=True, text=True, timeout=300)
@@ -92,11 +109,16 @@ def test_validate_strand_command(tmp_path):
     report = json.loads(result.stdout)
     assert len(report["captures"]) == 27
     first = report["captures"][0]
-    assert {"name", "rms_mm", "max_mm", "arc_pct", "state_rank", "states"} <= set(first)
+    assert {"name", "rms_mm", "max_mm", "arc_pct", "state_rank", "states", "relaxed_rms_mm"} <= set(first)
     summary = report["summary"]
     assert summary["held_out"] + summary["fitted"] == 27 and summary["fitted"] > 0
     # the model beats the paper's relations by far on the states it was not fitted on
     assert summary["model"]["mean_rms_mm"] < summary["paper_baseline"]["mean_rms_mm"] / 2
+    one = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(STRAND), "--max-states", "1",
+                          "--json"], capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0, one.stderr
+    for capture in json.loads(one.stdout)["captures"]:  # one state predicted: the lowest-energy one
+        assert capture["states"] == 1 and capture["rms_mm"] == capture["top_state_rms_mm"]
     table = subprocess.run([sys.executable, "-m", "rads.cli", "validate", "--strand", str(STRAND)],
                            capture_output=True, text=True, timeout=300)
     assert table.returncode == 0 and "AOM_L3_1_4_7_303030_2" in table.stdout and "mean_baseline" in table.stdout

@@ -17,7 +17,7 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .foxglove_options import add_foxglove_options, foxglove_port
-from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, seconds_list
+from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, positive_int, seconds_list
 from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate
@@ -383,6 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--reference", help="folder holding the fitting captures (for the no-physics mean)")
     validate.add_argument("--flat-pitch-mm", type=positive_float,
                           help="flat pitch of this bench, if not the one measured on its flat capture")
+    validate.add_argument("--max-states", type=positive_int, metavar="N",
+                          help="--strand: predict only the N lowest-energy stable states (default: all found)")
     validate.add_argument("--json", action="store_true", help="one JSON object on stdout")
     validate.set_defaults(handler=cmd_validate)
 

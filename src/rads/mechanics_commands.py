@@ -101,11 +101,10 @@ def cmd_fit_mechanics(args) -> int:
         if names:
             report(_summary_line(f"fit {bench.name} ({len(names)} captures)",
                                  bench.score(parameters, names, [])))
-    for bench in benches:  # an independent check of the fitted marker offset
-        measured = paired_marker_offset_mm(bench)
-        if measured is not None:
-            report(f"marker offset {parameters.marker_offset_mm:g} mm fitted; {measured:.2f} mm measured on the "
-                   f"spacings of {bench.name}'s states with the same locks")
+    measured = paired_marker_offset_mm(benches, fit)  # an independent check of the fitted offset
+    report(f"marker offset {parameters.marker_offset_mm:g} mm fitted; measured on the marker spacings of captures "
+           "with the same locks: " + (f"{measured:.2f} mm (fitting captures), {paired_marker_offset_mm(benches):.2f} "
+                                      "mm (all)" if measured is not None else "no such captures"))
     provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
                         | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
     command = ("rads fit-mechanics" + "".join(f" --captures {d}" for d in args.captures or [])
@@ -141,7 +140,7 @@ def _validate_bench(args, parameters):
         reference = [other.profiles[n] for n in fitted_names(parameters, other)]
     with progress_bar(len(bench.profiles), quiet=args.json, desc="[validate]", unit="capture") as bar:
         report = bench.score(parameters, list(bench.profiles), fitting, reference=reference,
-                             flat_pitch_mm=args.flat_pitch_mm, progress=step(bar))
+                             flat_pitch_mm=args.flat_pitch_mm, progress=step(bar), max_states=args.max_states)
     flat = args.flat_pitch_mm or bench.flat_pitch_mm(fitting, parameters)
     source = ("--flat-pitch-mm" if args.flat_pitch_mm else f"measured on {bench.flat}" if bench.kind == "row"
               and flat else "measured on the fitted unlocked states" if flat else "the parameters' default")
@@ -154,6 +153,8 @@ def _validate_bench(args, parameters):
 def cmd_validate(args) -> int:
     from rads_model.mechanics import load_mechanics
 
+    if args.max_states is not None and not args.strand:
+        raise UsageError("--max-states applies to --strand only")
     if args.strand and (args.reference or args.flat_pitch_mm):
         raise UsageError("--reference and --flat-pitch-mm apply to --captures only (a strand file holds its "
                          "fitting states itself)")
@@ -168,18 +169,19 @@ def cmd_validate(args) -> int:
     print(f"parameters {params_path} (fitted on {len(parameters.fitted_on)} captures)")
     for note in notes:
         print(note)
-    state = " state top rms" if args.strand else ""
+    state = " state top rms relaxed" if args.strand else ""
     print(f"{'capture':<34} {'set':<5} {'rms mm':>7} {'max mm':>7} {'arc %':>6}{state} | {'paper rms':>9} | "
           f"{'mean rms':>8}")
     for r in report.rows:
         m, p, b = r["model"], r["paper"], r["mean"]
         mean_text = f"{b['rms_mm']:8.2f}" if b else f"{'-':>8}"
-        matched = f" {m['state_rank'] + 1:>2}/{m['states']} {m['top_state_rms_mm']:7.2f}" if args.strand else ""
+        matched = (f" {m['state_rank'] + 1:>2}/{m['states']} {m['top_state_rms_mm']:7.2f} {m['relaxed_rms_mm']:7.2f}"
+                   if args.strand else "")
         print(f"{r['name']:<34} {'fit' if r['in_fit'] else 'test':<5} {m['rms_mm']:7.2f} {m['max_mm']:7.2f} "
               f"{m['arc_pct']:6.2f}{matched} | {p['rms_mm']:9.2f} | {mean_text}")
     if args.strand:
         print("state: energy rank of the nearest predicted stable state / stable states found; top rms: the "
-              "lowest-energy state's")
+              "lowest-energy state's; relaxed: the equilibrium the model relaxes to from the measured shape")
     summary = report.summary()
     print(f"over the {summary['held_out']} captures not used for fitting:")
     for key in ("model", "paper_baseline", "mean_baseline"):

@@ -5,12 +5,16 @@ strand table.  Measured, not fitted: each lattice's flat pitch (its flat capture
 the strand, its unlocked fitting states).  Fitted on the fitting captures of all
 benches at once:
 
-1. for each neighbour tolerance and marker offset of the grid, the pitch gain by least
-   squares on the neutral arc lengths (a chain of cells is as long as its pitches say; the
-   markers' arc is longer by the offset times the chain's turn), each bench weighted equally;
-2. the tolerance, the marker offset, the dead band, the weight to bending ratio and the row
+1. for each neighbour tolerance and markers' offset above the cells' neutral plane of the
+   grid, the pitch gain by least squares on the neutral arc lengths (a chain of cells is as
+   long as its pitches say; the markers' arc is longer by the offset times the chain's
+   turn), each bench weighted equally;
+2. the tolerance, the offset, the dead band, the weight to bending ratio and the row
    benches' start clamp, by a grid search on the mean over benches of the mean height RMS
    (a strand state: its nearest predicted stable state).
+
+``paired_marker_offset_mm`` measures the offset independently, on captures that share their
+locks (the strand's states): the fit reports both.
 
 ``leave_one_bench_out`` and ``leave_one_capture_out`` refit without the held-out data and
 score it, next to the paper's relations and the no-physics mean of the fitting captures
@@ -35,11 +39,12 @@ from .profile_solver import SolverError
 from .row_model import RowParameters, Validation, predict_profile, score, validate
 from .strand_model import StrandParameters, nearest_state, strand_profile, validate_strand
 
-#: The search grid: the play operator's neighbour tolerance (deg) and the markers' offset above the
-#: cells' neutral plane (mm; the pitch gain is fitted for each pair), the dead band (deg), log10 of the
-#: weight to bending ratio (1/mm) and the row benches' start clamp (deg).
+#: The search grid: the play operator's neighbour tolerance (deg; the pitch gain is fitted for each),
+#: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
 #: The tolerance stays the paper's arcsin(2b/L) (the scenes' backlash gives the same): fitted over
 #: (9, 11.5, 14) deg it chased the fitting benches and every bench held out got worse.
+#: The markers' offset (mm) is fitted: set to the 10.4 mm measured on the fitting strand states'
+#: spacings, the row captures held out came to 3.37 mm mean RMS (worst max 12.6), against 2.89 (8.47).
 GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
         "marker_offset_mm": (0.0, 4.0, 6.0, 8.0, 10.0),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
@@ -111,12 +116,14 @@ class Bench:
 
     def score(self, mechanics: MechanicsParameters, names: Sequence[str], fitting: Sequence[str] = (),
               flat_from: Optional[Sequence[str]] = None, reference: Optional[Sequence[Profile]] = None,
-              flat_pitch_mm: Optional[float] = None, progress: Optional[Callable[[], None]] = None) -> Validation:
+              flat_pitch_mm: Optional[float] = None, progress: Optional[Callable[[], None]] = None,
+              max_states: Optional[int] = None) -> Validation:
         """The model and both baselines on ``names``, ``fitting`` (of this bench) marked as fitted.
 
         ``flat_from``: the captures whose flat pitch is measured (default ``fitting``), unless
         ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean baseline (default the
-        fitting ones; a strand's mean is over its fitting states); ``progress()`` after each capture.
+        fitting ones; a strand's mean is over its fitting states); ``progress()`` after each capture;
+        ``max_states``: a strand's predicted states, the lowest in energy (default: all found).
         """
         flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from, mechanics) \
             or mechanics.flat_pitch_mm
@@ -127,7 +134,7 @@ class Bench:
             parameters = self.view(fitted, name, flat)
             profiles = {name: self.profiles[name]}
             if self.kind == "strand":
-                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting])
+                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting], max_states)
                 report.rows.extend(one.rows)
             else:
                 one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)
@@ -151,19 +158,23 @@ class Bench:
         return score(name, profile, heights).rms_mm
 
 
-def paired_marker_offset_mm(bench: Bench) -> Optional[float]:
-    """The markers' height above the neutral plane, measured on captures with the same locks in
-    different shapes (a strand's states): the same cells, so their marker spacings differ only by
-    the offset times the cells' bends.  Least squares over every segment; None without such pairs."""
-    groups: dict[tuple, list[str]] = {}
-    for name in sorted(bench.profiles):
-        groups.setdefault(tuple(sorted(bench.locks[name].items())), []).append(name)
+def paired_marker_offset_mm(benches: Sequence[Bench], fit: Optional[dict[str, Sequence[str]]] = None,
+                            ) -> Optional[float]:
+    """The markers' height above the cells' neutral plane, measured on captures with the same locks
+    in different shapes (a strand's states): the same cells, so their marker spacings differ only by
+    the offset times the cells' bends.  Least squares over every segment of every such pair among
+    ``fit`` (bench name -> capture names; default all captures); None without such pairs."""
     bends, lengths = [], []
-    for names in groups.values():
-        segments = [_marker_segments(bench.profiles[n]) for n in names]
-        for (length_a, bend_a), (length_b, bend_b) in itertools.combinations(segments, 2):
-            lengths.append(length_a - length_b)
-            bends.append(bend_a - bend_b)
+    for bench in benches:
+        names = sorted(bench.profiles) if fit is None else sorted(fit.get(bench.name, ()))
+        groups: dict[tuple, list[str]] = {}
+        for name in names:
+            groups.setdefault(tuple(sorted(bench.locks[name].items())), []).append(name)
+        for group in groups.values():
+            segments = [_marker_segments(bench.profiles[n]) for n in group]
+            for (length_a, bend_a), (length_b, bend_b) in itertools.combinations(segments, 2):
+                lengths.append(length_a - length_b)
+                bends.append(bend_a - bend_b)
     if not bends:
         return None
     bend, length = np.concatenate(bends), np.concatenate(lengths)
@@ -240,7 +251,7 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
     def bench_cost(bench: Bench, mechanics: MechanicsParameters, flats: dict[str, float]) -> float:
         return float(np.mean([bench.model_rms_mm(mechanics, n, flats[bench.name]) for n in fit[bench.name]]))
 
-    best = None
+    best = None  # a bench whose manifest sets its markers' offset keeps it: the grid's is the others'
     for tolerance, offset in itertools.product(grid["tolerance_deg"], grid["marker_offset_mm"]):
         spread = dataclasses.replace(base, tolerance_deg=float(tolerance), marker_offset_mm=float(offset))
         spread = dataclasses.replace(spread, pitch_gain_mm_per_deg=fit_gain(used, fit, spread))

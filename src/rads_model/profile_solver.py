@@ -10,7 +10,7 @@ segments (including the clamp angles at both ends), f is the paper's
 dead-zone coupling (bends within the backlash band cost nothing), y_i the
 node heights and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
-(y_i >= the lower end).  The nodes are the cells' centres on their neutral plane; a
+(y_i >= the lower end's node).  The nodes are the cells' centres on their neutral plane; a
 capture's markers sit ``marker_offset_mm`` above it, along each cell's normal (the
 bisector of its two segments; at a clamped end the clamp's, at a pinned end its
 segment's), so the held ends and the predicted heights are the markers'.  Solved with SLSQP (scipy); a run that does not converge to
@@ -125,6 +125,10 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     scale = 1.0 / (1.0 + weight * lengths.sum())
     below = n - 1 - np.arange(n)  # interior nodes after each segment (a segment lifts those)
     lower = np.tril(np.ones((n - 1, n)))  # node k (1..n-1) is lifted by segments j < k
+    node_rise = end_height_mm  # the last node above the first (exact with both ends clamped)
+    if clamp_start_rad is not None and clamp_end_rad is not None:
+        node_rise -= h * (math.cos(clamp_end_rad) - math.cos(clamp_start_rad))
+    start_is_lower = node_rise >= 0  # the table: no cell centre below the lower end's
 
     def energy(psi):
         bends = np.diff(np.concatenate([head, psi, tail]))
@@ -141,8 +145,8 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     constraints = [
         {"type": "eq", "fun": lambda psi: end_to_end(psi) - [end_to_end_mm, end_height_mm],
          "jac": end_to_end_jacobian},
-        {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - min(0.0, end_height_mm),
-         "jac": lambda psi: lower * (lengths * np.cos(psi))},
+        {"type": "ineq", "fun": lambda psi: nodes(psi)[1][1:-1] - (0.0 if start_is_lower else nodes(psi)[1][-1]),
+         "jac": lambda psi: (lower - (0.0 if start_is_lower else 1.0)) * (lengths * np.cos(psi))},
     ]
     ramp = np.linspace(1.0, -1.0, len(lengths))
     cold_starts = list(starts) if starts is not None else [

@@ -109,10 +109,12 @@ def _bump_starts(segments: int) -> list[np.ndarray]:
     return starts
 
 
-def stable_states(parameters: StrandParameters, crowns: dict[int, float], markers_yz_mm: np.ndarray) -> list[ChainShape]:
+def stable_states(parameters: StrandParameters, crowns: dict[int, float], markers_yz_mm: np.ndarray,
+                  starts: Optional[Sequence[np.ndarray]] = None) -> list[ChainShape]:
     """Distinct equilibria, lowest energy first, in the markers' frame (y along, z up, mm).
 
-    ``crowns``: the crowns placed (held or fallen out), cell (1-based) -> deg.
+    ``crowns``: the crowns placed (held or fallen out), cell (1-based) -> deg; ``starts``: segment
+    angles to start from (default: the bumps).
     """
     pitch = parameters.flat_pitch_mm + parameters.pitch_gain_mm_per_deg * cell_angles_deg(crowns, parameters)
     lengths = row_lengths_mm(pitch)
@@ -122,7 +124,7 @@ def stable_states(parameters: StrandParameters, crowns: dict[int, float], marker
         raise SolverError(f"the strand ({lengths.sum():.1f} mm of chain) cannot reach its held ends "
                           f"({math.hypot(span, rise):.1f} mm apart)")
     states = solve_chain(lengths, span, None, None, math.radians(parameters.dead_band_deg),
-                         parameters.gravity_per_mm, rise, starts=_bump_starts(len(lengths)), all_states=True,
+                         parameters.gravity_per_mm, rise, starts=starts or _bump_starts(len(lengths)), all_states=True,
                          tolerance=1e-8, marker_offset_mm=parameters.marker_offset_mm)
     return [s.shifted(start[0], start[1]) for s in states]
 
@@ -136,30 +138,41 @@ def strand_profile(name: str, markers_mm: np.ndarray) -> Profile:
 
 
 def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
-                  crowns: Optional[dict[int, float]] = None) -> tuple[Score, int, int, Score]:
-    """Score against the nearest predicted stable state: (score, its energy rank, states found,
+                  crowns: Optional[dict[int, float]] = None,
+                  max_states: Optional[int] = None) -> tuple[Score, int, int, Score]:
+    """Score against the nearest predicted stable state: (score, its energy rank, states predicted,
     the score of the lowest-energy state: the one the model ranks most likely).
 
     ``crowns``: the crowns placed (held or fallen out) per cell (1-based), deg; by default read
-    from the state name.
+    from the state name.  ``max_states``: predict only that many states, the lowest in energy.
     """
     crowns = placed_from_strand_name(name) if crowns is None else crowns
     if crowns is None:
         raise ValueError(f"{name}: not a strand state name (AOM_L0_k or AOM_L3_a_b_c_303030_k)")
-    states = stable_states(parameters, crowns, np.column_stack([profile.along_mm, profile.height_mm]))
+    states = stable_states(parameters, crowns, np.column_stack([profile.along_mm, profile.height_mm]))[:max_states]
     scores = [score(name, profile, s.heights_at(profile.along_mm)) for s in states]
     rank = int(np.argmin([s.rms_mm for s in scores]))
     return scores[rank], rank, len(states), scores[0]
 
 
+def relaxed_from_measured(parameters: StrandParameters, name: str, profile: Profile,
+                          crowns: dict[int, float]) -> Score:
+    """The equilibrium the model relaxes to from the measured shape itself: a bound on what any start
+    can reach.  Far from the measured state, the state is not an equilibrium of the model."""
+    markers = np.column_stack([profile.along_mm, profile.height_mm])
+    steps = np.diff(markers, axis=0)
+    state = stable_states(parameters, crowns, markers, starts=[np.arctan2(steps[:, 1], steps[:, 0])])[0]
+    return score(name, profile, state.heights_at(profile.along_mm))
+
+
 def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
                     crowns_by_name: Optional[dict[str, dict[int, float]]] = None,
-                    fitting: Optional[Sequence[Profile]] = None) -> Validation:
+                    fitting: Optional[Sequence[Profile]] = None, max_states: Optional[int] = None) -> Validation:
     """Every state: the model's nearest state and both baselines (mean of the fitting states).
 
     ``crowns_by_name``: the crowns placed (held or fallen out) per cell (1-based), deg, per state; by
     default read from the names.  ``fitting``: the states of the mean baseline (default: those of
-    ``profiles`` the parameters name).
+    ``profiles`` the parameters name).  ``max_states``: as ``nearest_state``.
     """
     if fitting is None:
         fitting = [profiles[n] for n in parameters.fitted_on if n in profiles]
@@ -170,7 +183,8 @@ def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
         if crowns is None:
             report.skipped.append(name)
             continue
-        model, rank, count, top = nearest_state(parameters, name, profile, crowns)
+        model, rank, count, top = nearest_state(parameters, name, profile, crowns, max_states)
+        relaxed = relaxed_from_measured(parameters, name, profile, crowns)
         # the paper's relations: its pitch law, a circular arc between the held end markers
         arc = float(row_lengths_mm(paper_pitch_mm(cell_angles_deg(crowns, parameters))).sum())
         along, height = profile.along_mm, profile.height_mm
@@ -178,7 +192,8 @@ def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
                  + np.interp(along, [along[0], along[-1]], [height[0], height[-1]]))
         report.rows.append({"name": name, "in_fit": name in parameters.fitted_on,
                             "model": dict(model.as_dict(), state_rank=rank, states=count,
-                                          top_state_rms_mm=round(top.rms_mm, 3)),
+                                          top_state_rms_mm=round(top.rms_mm, 3),
+                                          relaxed_rms_mm=round(relaxed.rms_mm, 3)),
                             "paper": score(name, profile, paper).as_dict(),
                             "mean": score(name, profile, mean_baseline(profile, fitting)).as_dict() if fitting else None})
     return report
