@@ -70,6 +70,15 @@ def test_the_joint_fit_is_reproduced_by_the_command_in_its_header(tmp_path, caps
     assert not any(c["in_fit"] for c in report["captures"])
 
 
+def test_a_held_marker_offset_is_kept_and_named_in_the_header(tmp_path, capsys):
+    held = tmp_path / "held.yaml"
+    assert main(_fit_command(held) + ["--marker-offset-mm", "5"]) == 0
+    assert load_mechanics(held).marker_offset_mm == 5.0
+    assert "--marker-offset-mm 5 --out" in held.read_text().splitlines()[1]
+    assert main(_fit_command(tmp_path / "x.yaml") + ["--marker-offset-mm", "-1"]) == 2
+    assert "--marker-offset-mm: must be a height in [0, 100) mm" in capsys.readouterr().err
+
+
 def test_fit_names_an_unknown_capture(tmp_path, capsys):
     command = _fit_command(tmp_path / "x.yaml")
     command[command.index("--fit") + 1] = "multiform/t9_nothing"

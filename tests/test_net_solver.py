@@ -354,3 +354,20 @@ def test_pitch_response_refuses_a_saddle():
         net.pitch_response(flat, pitch, np.ones((1, 5, 9)))
     with pytest.raises(ValueError, match=r"\(k, 5, 9\)"):
         net.pitch_response(flat, pitch, np.ones((5, 9)))
+
+
+def test_a_net_creeping_towards_a_saddle_goes_down_its_negative_curvature_to_a_minimum():
+    """The ball bench with one column of servos open: from the cold start the convex steps crept
+    towards a saddle (largest force 3e-7 after 1000 iterations); the solver now steps down the
+    Hessian's most negative curvature and converges to a minimum (its Hessian positive definite)."""
+    from rads_model.hold_sites import servo_groups, site_pose
+    from rads_model.surface import pitch_mm
+
+    scene = load_scene(SCENES / "lattice_11x15_ball.yaml")
+    surface = SurfaceModel(scene, "net")
+    model = LatticeModel(scene)
+    model.command({name: math.radians(deg) for name, deg in site_pose(scene, servo_groups(scene)["column 7 servos"]).items()})
+    pitch = pitch_mm(scene, model.cell_angles_rad)
+    shape = surface.net.solve(pitch, start_heights_mm=surface._cold_start_mm(), held_heights_mm=[], tolerance=1e-8)
+    assert shape.iterations < 100
+    surface.net.pitch_response(shape, pitch, np.ones((1,) + pitch.shape))  # raises at a saddle

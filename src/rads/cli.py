@@ -352,8 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit = commands.add_parser(
         "fit-mechanics", help="fit the one mechanics model on every bench together",
         description="Jointly fit the one parameter set of the mechanics model (pitch gain from the arc lengths; "
-                    "neighbour tolerance, dead band, weight to bending ratio and the row benches' start clamp by a "
-                    "grid search) on the "
+                    "neighbour tolerance, markers' offset, dead band, weight to bending ratio and the row benches' "
+                    "start clamp by a grid search) on the "
                     "named captures of row capture folders and a strand table, and write it with the command and "
                     "the data it came from.  Each lattice's flat pitch is measured (its flat capture; the strand's "
                     "unlocked fitting states).")
@@ -362,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--fit", nargs="+", required=True,
                      help="captures to fit on, as BENCH/NAME (BENCH: the folder's or table's name without suffix)")
     fit.add_argument("--grid", choices=("full", "small"), default="full", help="search grid (small: a quick check)")
+    fit.add_argument("--marker-offset-mm", type=float, metavar="MM",
+                     help="hold the markers' height above the cells' neutral plane (default: fitted on the grid)")
     fit.add_argument("--leave-out", action="store_true",
                      help="first refit leaving out each bench, then each row capture, and score what was left out")
     fit.add_argument("--out", required=True, help="parameter file to write")

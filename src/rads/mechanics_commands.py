@@ -65,6 +65,10 @@ def cmd_fit_mechanics(args) -> int:
     benches = _benches(args)
     fit = _fit_names(args, benches)
     grid = SMALL_GRID if args.grid == "small" else GRID
+    if args.marker_offset_mm is not None:
+        if not 0 <= args.marker_offset_mm < 100:
+            raise UsageError(f"--marker-offset-mm: must be a height in [0, 100) mm, got {args.marker_offset_mm}")
+        grid = dict(grid, marker_offset_mm=(args.marker_offset_mm,))
     lines = []
     by_name = {b.name: b for b in benches}
     held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
@@ -109,7 +113,9 @@ def cmd_fit_mechanics(args) -> int:
                         | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
     command = ("rads fit-mechanics" + "".join(f" --captures {d}" for d in args.captures or [])
                + (f" --strand {args.strand}" if args.strand else "") + f" --fit {' '.join(args.fit)}"
-               + (f" --grid {args.grid}" if args.grid != "full" else "") + (" --leave-out" if args.leave_out else "")
+               + (f" --grid {args.grid}" if args.grid != "full" else "")
+               + (f" --marker-offset-mm {args.marker_offset_mm:g}" if args.marker_offset_mm is not None else "")
+               + (" --leave-out" if args.leave_out else "")
                + f" --out {args.out}")
     header = "\n".join([
         "The one mechanics model's parameters (rads_model.mechanics), fitted by:", command,

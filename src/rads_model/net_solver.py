@@ -57,7 +57,9 @@ from dataclasses import dataclass, field
 from typing import Mapping, NamedTuple, Optional
 
 import numpy as np
-from scipy.sparse import csr_matrix
+from scipy.linalg import eigh
+from scipy.sparse import csc_matrix, csr_matrix
+from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigsh
 
 from .sparse_cholesky import SparseCholesky
 
@@ -72,6 +74,14 @@ ROUNDOFF = 1e-13
 REUSE_BELOW = 0.25
 #: After a convex step, retry exact Newton once the largest force has fallen by this factor.
 EXACT_BELOW = 0.5
+#: Convex steps in a row that do not halve the largest force while the Hessian is indefinite and the
+#: force is within ``SADDLE_FORCES`` times the tolerance: the net creeps towards a saddle, and the next
+#: step goes down its most negative curvature instead.
+STALL_STEPS = 5
+SADDLE_FORCES = 1e3
+#: Up to this many unknowns the lowest curvature comes from a dense eigensolver (tens of ms), above it
+#: from Lanczos (ARPACK).
+DENSE_EIGEN_SIZE = 2000
 HELD = ("pinned", "suspended", "clamped")
 #: After a full Newton step lowers the energy, these multiples of it are tried while they lower it
 #: further (inside the trust region): a net sliding along one of its mechanisms (a row's cells
@@ -557,6 +567,7 @@ class NetSolver:
         try_exact, previous_force = True, math.inf
         reuse = None  # the last positive definite factorization, kept while it keeps converging fast
         shift = 1e-9
+        slow = 0  # convex steps in a row that did not halve the largest force
         for iteration in range(max_iterations + 1):
             g = gradient[free]
             max_force = float(np.abs(g).max())
@@ -578,6 +589,10 @@ class NetSolver:
                     if solve is not None:
                         accepted = self._line_search(U, solve(-g), g, energy, rest)
                         reuse = solve if accepted is not None else None
+                if accepted is None and slow >= STALL_STEPS and max_force < SADDLE_FORCES * tolerance:
+                    # creeping towards a saddle: leave it downhill
+                    accepted = self._negative_curvature_step(U, exact_part(), g, energy, rest)
+                    slow = 0
                 if accepted is None:  # indefinite here: the convex part of the Hessian, shifted, descends
                     convex = convex_part()
                     scale = float(convex[self._cholesky.diagonal_slots].mean())
@@ -590,13 +605,31 @@ class NetSolver:
                             accepted = self._line_search(U, solve(-g), g, energy, rest)
                         shift = shift * 100 if accepted is None else max(shift / 10, 1e-12)
                     try_exact = max_force < EXACT_BELOW * previous_force
+                    slow = 0 if try_exact else slow + 1
                 else:
-                    try_exact = True
+                    try_exact, slow = True, 0
             previous_force = max_force
             U, energy, gradient, later = accepted
             energies.append(energy)
         raise NetSolverError(f"did not converge in {max_iterations} iterations: largest force {max_force:.3g} "
                              f"> tolerance {tolerance:.3g}")
+
+    def _negative_curvature_step(self, U, hessian_data: np.ndarray, g: np.ndarray, energy: float, rest: _Rest):
+        """A step down the Hessian's most negative curvature (the way off a saddle), as ``_line_search``
+        returns it, or None where the Hessian has none."""
+        hessian = csc_matrix((hessian_data, self._indices, self._indptr), shape=(self._size, self._size))
+        if self._size <= DENSE_EIGEN_SIZE:
+            values, vectors = eigh(hessian.toarray(), subset_by_index=[0, 0])
+        else:
+            try:
+                values, vectors = eigsh(hessian, k=1, which="SA", tol=1e-6)
+            except (ArpackNoConvergence, ArpackError):
+                return None
+        if values[0] >= 0:
+            return None
+        direction = vectors[:, 0] * (-1.0 if float(vectors[:, 0] @ g) > 0 else 1.0)
+        return self._line_search(U, direction * (self._max_step_mm / float(np.abs(direction).max())), g, energy,
+                                 rest)
 
     def _line_search(self, U, step, g, energy, rest: _Rest, halvings: int = 30):
         """(unknowns, energy, gradient, Hessian to come) after a step along ``step`` that lowers the
