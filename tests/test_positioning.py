@@ -165,6 +165,19 @@ def test_at_a_hold_site_it_holds_the_ball_in_the_well_until_it_leaves_the_basin(
     assert isinstance(decision.setting, Setting) and decision.status == MOVING
 
 
+def test_of_sites_sharing_a_rest_point_the_deepest_well_holds_the_ball():
+    """A servo, its column and its row of servos can make wells at the same spot (their rest points
+    apart by a fraction of a millimetre): the target and the capture go to the deepest, not to
+    whichever the solver's last digits put nearest."""
+    shallow = HoldSite("column", (("a", 60.0), ("b", 60.0)), (0.2002, 0.20), 0.010)
+    deep = HoldSite("row", (("c", 60.0), ("d", 60.0)), (0.2004, 0.20), 0.0135)
+    positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3), sites=[SITE, shallow, deep])
+    positioner.set_target(0.0, SITE.rest_xy_m)
+    assert positioner.site == deep
+    resting(positioner, 1.0, (0.23, 0.20))
+    assert positioner.update(1.0).setting == deep
+
+
 def test_a_ball_lost_in_a_well_keeps_the_sites_pose():
     positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3, lost_after_s=1.0), sites=[SITE])
     positioner.set_target(0.0, SITE.rest_xy_m)

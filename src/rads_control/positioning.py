@@ -134,6 +134,12 @@ class Decision(NamedTuple):
     changed: bool
 
 
+def _nearest_then_deepest(site: HoldSite, xy: np.ndarray) -> tuple[float, float]:
+    """Sort key: the distance from ``xy`` to the site's rest point to the millimetre, then the deeper
+    well first (several poses share a rest point: a servo, its column and its row of servos)."""
+    return round(float(np.hypot(*(xy - site.rest_xy_m))) * 1e3), -site.depth_m
+
+
 def default_candidates(rows: int, frequency_hz: float, amplitude_deg: float) -> list[Candidate]:
     """Every firing order of ``rows`` rows at one frequency and amplitude, nothing known of them."""
     return [Candidate(Setting(order, float(frequency_hz), float(amplitude_deg)))
@@ -186,7 +192,7 @@ class Positioner:
             raise PositioningError(f"target must be a finite (x, y) in metres, got {xy!r}")
         self.target = target
         near = [s for s in self.sites if np.hypot(*(target - s.rest_xy_m)) <= self.config.tolerance_m]
-        self.site = min(near, key=lambda s: np.hypot(*(target - s.rest_xy_m))) if near else None
+        self.site = min(near, key=lambda s: _nearest_then_deepest(s, target)) if near else None
         self.holding, self._hold_after = None, -math.inf
         self._chain, self._release, self._transit, self._left = [], (), False, None
         self._best, self._progress_t = math.inf, t
@@ -330,9 +336,9 @@ class Positioner:
     def _chain_from_ball(self) -> Optional[list[HoldSite]]:
         """The sites from the nearest one within ``capture_m`` of the ball that has a chain to the
         target's, to the target's; None if there is none."""
-        near = sorted((float(np.hypot(*(self._fix[1] - s.rest_xy_m))), i) for i, s in enumerate(self.sites))
-        for distance, i in near:
-            if distance > self.config.capture_m:
+        near = sorted(range(len(self.sites)), key=lambda i: _nearest_then_deepest(self.sites[i], self._fix[1]))
+        for i in near:
+            if np.hypot(*(self._fix[1] - self.sites[i].rest_xy_m)) > self.config.capture_m:
                 break
             chain = route(self.sites, self.sites[i].name, self.site.name)
             if chain is not None:

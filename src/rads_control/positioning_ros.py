@@ -114,7 +114,7 @@ class PositioningLink:
         self._held_since = math.nan
         site = self.positioner.site
         self.node.get_logger().info(f"positioning: target ({xy[0] * 1e3:.1f}, {xy[1] * 1e3:.1f}) mm"
-                                    + (f", {site.name}'s hold site" if site else ""))
+                                    + (f", hold site '{site.name}'" if site else ""))
 
     def on_control(self) -> None:
         t = self.now_s()
