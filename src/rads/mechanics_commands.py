@@ -106,7 +106,8 @@ def cmd_fit_mechanics(args) -> int:
             report(_summary_line(f"fit {bench.name} ({len(names)} captures)",
                                  bench.score(parameters, names, [])))
     measured = paired_marker_offset_mm(benches, fit)  # an independent check of the fitted offset
-    report(f"marker offset {parameters.marker_offset_mm:g} mm fitted; measured on the marker spacings of captures "
+    how = "held" if args.marker_offset_mm is not None else "fitted"
+    report(f"marker offset {parameters.marker_offset_mm:g} mm {how}; measured on the marker spacings of captures "
            "with the same locks: " + (f"{measured:.2f} mm (fitting captures), {paired_marker_offset_mm(benches):.2f} "
                                       "mm (all)" if measured is not None else "no such captures"))
     provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
