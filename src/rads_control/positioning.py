@@ -31,7 +31,8 @@ ball there with the well instead of stopping, and carries it there from well to 
 ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a chain of sites
 leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
-and the ball rolls in and comes to rest at the bottom.  At a site on the way, once the ball has
+and the ball rolls in and comes to rest at the bottom.  Of sites whose rest points lie within a
+millimetre of each other (a servo, its column and its row of servos), the deepest well is taken.  At a site on the way, once the ball has
 rested within ``via_m`` of its bottom for ``dwell_s`` (a valley's bottom is long: the ball may
 rest a little off the lowest point) (a ball swinging through the deep
 well is slow at each turn), the positioner runs the site's release poses (each for

@@ -77,7 +77,7 @@ EXACT_BELOW = 0.5
 #: Convex steps in a row that do not halve the largest force while the Hessian is indefinite and the
 #: force is within ``SADDLE_FORCES`` times the tolerance: the net creeps towards a saddle, and the next
 #: step goes down its most negative curvature instead.
-STALL_STEPS = 5
+STALL_STEPS = 10
 SADDLE_FORCES = 1e3
 #: Up to this many unknowns the lowest curvature comes from a dense eigensolver (tens of ms), above it
 #: from Lanczos (ARPACK).
