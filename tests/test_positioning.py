@@ -165,17 +165,32 @@ def test_at_a_hold_site_it_holds_the_ball_in_the_well_until_it_leaves_the_basin(
     assert isinstance(decision.setting, Setting) and decision.status == MOVING
 
 
-def test_of_sites_sharing_a_rest_point_the_deepest_well_holds_the_ball():
+def test_of_sites_sharing_a_rest_point_the_one_opening_fewest_servos_holds_the_ball():
     """A servo, its column and its row of servos can make wells at the same spot (their rest points
-    apart by a fraction of a millimetre): the target and the capture go to the deepest, not to
-    whichever the solver's last digits put nearest."""
-    shallow = HoldSite("column", (("a", 60.0), ("b", 60.0)), (0.2002, 0.20), 0.010)
-    deep = HoldSite("row", (("c", 60.0), ("d", 60.0)), (0.2004, 0.20), 0.0135)
-    positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3), sites=[SITE, shallow, deep])
-    positioner.set_target(0.0, SITE.rest_xy_m)
-    assert positioner.site == deep
-    resting(positioner, 1.0, (0.23, 0.20))
-    assert positioner.update(1.0).setting == deep
+    apart by a fraction of a millimetre): the target and the capture go to the pose that opens the
+    fewest servos, then to the deeper well, not to whichever the solver's last digits put nearest."""
+    column = HoldSite("column", (("a", 60.0), ("b", 60.0)), (0.2002, 0.20), 0.010, opened=("a", "b"))
+    row = HoldSite("row", (("c", 60.0), ("d", 60.0)), (0.2004, 0.20), 0.0135, opened=("c", "d"))
+    for sites, expected in (([column, row, SITE], SITE), ([column, row], row)):
+        positioner = Positioner(compass()[0], PositionerConfig(coast_decel=1e3), sites=sites)
+        positioner.set_target(0.0, (0.2003, 0.20))
+        assert positioner.site == expected
+        resting(positioner, 1.0, (0.23, 0.20))
+        assert positioner.update(1.0).setting == expected
+
+
+def test_a_ball_resting_just_off_the_targets_well_is_not_sent_to_a_neighbouring_site():
+    """At rest 9 mm from the target's site (beyond the 8 mm tolerance, within via_m) and nearer a
+    neighbouring site whose well leads back: that is the target's well, not a transfer."""
+    target_site = HoldSite("a", (("a", 60.0),), (0.10, 0.20), 0.012, (Pose("release a", (("a", 30.0),)),), ("b",))
+    neighbour = HoldSite("b", (("b", 60.0),), (0.10, 0.216), 0.011, (Pose("release b", (("b", 30.0),)),), ("a",))
+    config = PositionerConfig(coast_decel=1e3, settle_s=2.0)
+    positioner = Positioner(compass()[0], config, sites=[target_site, neighbour])
+    positioner.set_target(0.0, target_site.rest_xy_m)
+    resting(positioner, 1.0, (0.10, 0.203))
+    assert positioner.update(1.0).setting == target_site
+    resting(positioner, 4.0, (0.10, 0.209), seconds=3.0)  # the well leaves it 9 mm off
+    assert positioner.update(4.0).setting not in (neighbour, *target_site.release)
 
 
 def test_a_ball_lost_in_a_well_keeps_the_sites_pose():

@@ -84,14 +84,13 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
         new_target_at = wait_status("moving", reached_at)
         assert any("target (250.0, 150.0) mm" in s.message for s in status_since(new_target_at - 1.0))
 
-        # a target at the middle hold site, the ball at rest in its basin: the deepest of the sites
-        # there (row1_centre, its column of servos, its row of servos) holds it: its row of servos
-        # fully open, every other servo at the centre
+        # a target at the middle hold site, the ball at rest in its basin: of the sites there (row1_centre,
+        # its column of servos, its row of servos) the one opening the fewest servos holds it:
+        # row1_centre fully open, every other servo at the centre
         where["xy"] = (0.265, 0.16)
         targets.publish(point(0.265, 0.1893, node))
         pose = np.full(len(names[-1]), CENTRE)
-        for servo in ("row1_left", "row1_centre", "row1_right"):
-            pose[names[-1].index(servo)] = math.radians(60.0)  # fully open
+        pose[names[-1].index("row1_centre")] = math.radians(60.0)  # fully open
         peer.spin_until(lambda: any(np.allclose(c, pose, atol=1e-12) for t, c in commands if t > new_target_at),
                         20, "the hold site's pose")
         where["xy"] = (0.2651, 0.1890)  # rolled in
@@ -127,6 +126,6 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
     assert re.search(r"closed loop: regime map \S+/scenes/lattice_11x15_ball\.regimes\.csv \(16 settings\)", output)
     assert re.search(r"positioning: reached: ball \(200\.5, 150\.2\) mm, target \(200\.0, 150\.0\) mm, 0\.5 mm off",
                      output), output
-    assert "positioning: target (265.0, 189.3) mm, hold site 'row 5 servos'" in output
+    assert "positioning: target (265.0, 189.3) mm, hold site 'row1_centre'" in output
     assert "positioning: lost" in output
     assert "positioning: target (260.0, 170.0) mm" in output

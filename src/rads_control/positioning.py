@@ -32,7 +32,8 @@ ball is within ``capture_m`` of a site and slower than ``capture_speed``, and a 
 leads from that site to the target's (``hold_sites.route``: each site's well draws in a ball
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
 and the ball rolls in and comes to rest at the bottom.  Of sites whose rest points lie within a
-millimetre of each other (a servo, its column and its row of servos), the deepest well is taken.  At a site on the way, once the ball has
+millimetre of each other (a servo, its column and its row of servos), the one that opens the
+fewest servos is taken (its release leaves the least backlash), then the deepest.  At a site on the way, once the ball has
 rested within ``via_m`` of its bottom for ``dwell_s`` (a valley's bottom is long: the ball may
 rest a little off the lowest point) (a ball swinging through the deep
 well is slow at each turn), the positioner runs the site's release poses (each for
@@ -135,10 +136,11 @@ class Decision(NamedTuple):
     changed: bool
 
 
-def _nearest_then_deepest(site: HoldSite, xy: np.ndarray) -> tuple[float, float]:
-    """Sort key: the distance from ``xy`` to the site's rest point to the millimetre, then the deeper
-    well first (several poses share a rest point: a servo, its column and its row of servos)."""
-    return round(float(np.hypot(*(xy - site.rest_xy_m))) * 1e3), -site.depth_m
+def _nearest_then_simplest(site: HoldSite, xy: np.ndarray) -> tuple[float, int, float]:
+    """Sort key: the distance from ``xy`` to the site's rest point to the millimetre, then the fewest
+    servos opened, then the deeper well (several poses share a rest point: a servo, its column and its
+    row of servos; the fewer cells a pose opens, the less backlash its release leaves behind)."""
+    return round(float(np.hypot(*(xy - site.rest_xy_m))) * 1e3), max(len(site.opened), 1), -site.depth_m
 
 
 def default_candidates(rows: int, frequency_hz: float, amplitude_deg: float) -> list[Candidate]:
@@ -193,7 +195,7 @@ class Positioner:
             raise PositioningError(f"target must be a finite (x, y) in metres, got {xy!r}")
         self.target = target
         near = [s for s in self.sites if np.hypot(*(target - s.rest_xy_m)) <= self.config.tolerance_m]
-        self.site = min(near, key=lambda s: _nearest_then_deepest(s, target)) if near else None
+        self.site = min(near, key=lambda s: _nearest_then_simplest(s, target)) if near else None
         self.holding, self._hold_after = None, -math.inf
         self._chain, self._release, self._transit, self._left = [], (), False, None
         self._best, self._progress_t = math.inf, t
@@ -314,7 +316,8 @@ class Positioner:
             if (to_site > c.capture_m and not self._transit) or resting_off:
                 left = self.holding
                 self.holding, self._chain, self._transit = None, [], False
-                chain = self._chain_from_ball() if resting_off else None
+                # resting within via_m of the site held is resting at it: no transfer to a neighbour
+                chain = self._chain_from_ball() if resting_off and to_site > c.via_m else None
                 if chain is None or chain[0] in (left, self._left):  # not the transfer that just failed
                     if resting_off:  # the well did not take it: waves for a while
                         self._hold_after = t + c.min_window_s
@@ -337,7 +340,7 @@ class Positioner:
     def _chain_from_ball(self) -> Optional[list[HoldSite]]:
         """The sites from the nearest one within ``capture_m`` of the ball that has a chain to the
         target's, to the target's; None if there is none."""
-        near = sorted(range(len(self.sites)), key=lambda i: _nearest_then_deepest(self.sites[i], self._fix[1]))
+        near = sorted(range(len(self.sites)), key=lambda i: _nearest_then_simplest(self.sites[i], self._fix[1]))
         for i in near:
             if np.hypot(*(self._fix[1] - self.sites[i].rest_xy_m)) > self.config.capture_m:
                 break

@@ -94,12 +94,14 @@ class Pose:
 @dataclass(frozen=True)
 class HoldSite(Pose):
     """A servo's well: its pose, where a ball rests in it (m, lattice frame), how deep it is (m), the
-    poses that release it (first to last) and the sites whose resting ball its well draws in."""
+    poses that release it (first to last), the sites whose resting ball its well draws in and the
+    servos it opens (none given: one)."""
 
     rest_xy_m: tuple[float, float]
     depth_m: float
     release: tuple[Pose, ...] = ()
     reaches: tuple[str, ...] = ()
+    opened: tuple[str, ...] = ()
 
     def __str__(self) -> str:
         return f"hold at {self.name}"
@@ -225,7 +227,7 @@ def hold_sites(scene: Scene) -> list[HoldSite]:
             if steep and np.hypot(*(ends - bottom).T).max() <= DESCENT_START_M:
                 reaches.append(other)
         sites.append(HoldSite(name, tuple(pose.items()), (float(bottom[0]), float(bottom[1])), depth,
-                              release_poses(scene, groups[name], name), tuple(reaches)))
+                              release_poses(scene, groups[name], name), tuple(reaches), groups[name]))
     return sites
 
 
