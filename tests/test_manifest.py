@@ -110,7 +110,8 @@ def test_a_manifest_sets_its_markers_offset_for_the_model(march):
     from rads_model.joint_fit import row_bench
 
     parameters = load_mechanics()
-    _manifest(march, f"lattice: {{cells: 11}}\nmarker_offset_mm: 0\ncaptures:\n  - {{file: {LOCKED}, locks: {{4: 45}}}}\n")
+    _manifest(march, f"lattice: {{cells: 11}}\nmarker_offset_mm: 0\ncaptures:\n"
+                     f"  - {{file: {LOCKED}, locks: {{4: 45}}}}\n")
     bench = row_bench(march)
     assert bench.marker_offset_mm == 0.0
     assert bench.view(parameters, LOCKED.removesuffix(".csv"), 37.0).marker_offset_mm == 0.0

@@ -357,7 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "named captures of row capture folders and a strand table, and write it with the command and "
                     "the data it came from.  Each lattice's flat pitch is measured (its flat capture; the strand's "
                     "unlocked fitting states).")
-    fit.add_argument("--captures", nargs="+", action="extend", help="folders of Motive CSV row captures (one bench each)")
+    fit.add_argument("--captures", nargs="+", action="extend",
+                     help="folders of Motive CSV row captures (one bench each; repeatable)")
     fit.add_argument("--strand", help="markerxyz file of strand states (one bench)")
     fit.add_argument("--fit", nargs="+", required=True,
                      help="captures to fit on, as BENCH/NAME (BENCH: the folder's or table's name without suffix)")

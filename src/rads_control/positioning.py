@@ -33,17 +33,19 @@ leads from that site to the target's (``hold_sites.route``: each site's well dra
 resting at the one before), it commands that site's pose (a ``HoldSite`` in place of a setting),
 and the ball rolls in and comes to rest at the bottom.  Of sites whose rest points lie within a
 millimetre of each other (a servo, its column and its row of servos), the one that opens the
-fewest servos is taken (its release leaves the least backlash), then the deepest.  At a site on the way, once the ball has
-rested within ``via_m`` of its bottom for ``dwell_s`` (a valley's bottom is long: the ball may
-rest a little off the lowest point) (a ball swinging through the deep
-well is slow at each turn), the positioner runs the site's release poses (each for
-``release_step_s``: they clear the open cells backlash leaves around its servo) and then the next
-site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within ``capture_m``
-(a ball drawn over from the site before may swing further through the deep well: that pose it
-keeps); if the ball comes to rest off the site for ``settle_s``, it releases that site and goes on
-from the site the ball rests at, if that is another one with a chain to the target's (a column's
-valley may let it roll to its far end), and otherwise goes back to waves for ``min_window_s``
-before it tries a well again.
+fewest servos is taken (its release leaves the least backlash), then the deepest.
+
+At a site on the way, once the ball has rested within ``via_m`` of its bottom for ``dwell_s``
+(a valley's bottom is long: the ball may rest a little off the lowest point; a ball swinging
+through the deep well is slow at each turn), the positioner runs the site's release poses (each
+for ``release_step_s``: they clear the open cells backlash leaves around its servo) and then the
+next site's pose, whose well draws the ball over.  It keeps a pose while the ball stays within
+``capture_m`` (a ball drawn over from the site before may swing further through the deep well:
+that pose it keeps).  If the ball comes to rest off the site for ``settle_s`` and farther than
+``via_m`` from it, it releases that site and goes on from the site the ball rests at, if that is
+another one with a chain to the target's (a column's valley may let it roll to its far end);
+otherwise (and for a ball at rest nearer than ``via_m``, in the same well) it goes back to waves
+for ``min_window_s`` before it tries a well again.
 
 Status: ``reached`` (within tolerance, stopped), ``moving``, ``stalled`` (moving, but the
 distance has not shrunk by ``stall_progress_m`` for ``stall_s``; it keeps trying), ``lost`` (no

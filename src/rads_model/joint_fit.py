@@ -43,8 +43,8 @@ from .strand_model import StrandParameters, nearest_state, strand_profile, valid
 #: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
 #: The tolerance stays the paper's arcsin(2b/L) (the scenes' backlash gives the same): fitted over
 #: (9, 11.5, 14) deg it chased the fitting benches and every bench held out got worse.
-#: The markers' offset (mm) is fitted: set to the 10.4 mm measured on the fitting strand states'
-#: spacings, the row captures held out came to 3.37 mm mean RMS (worst max 12.6), against 2.89 (8.47).
+#: The markers' offset (mm) is fitted rather than set to the 10.4 mm the fitting strand states' spacings
+#: measure: held at 10 mm the row captures held out come to 3.99 mm mean RMS (worst 12.7), fitted 3.51 (9.56).
 GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
         "marker_offset_mm": (0.0, 4.0, 6.0, 8.0, 10.0),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
@@ -134,7 +134,8 @@ class Bench:
             parameters = self.view(fitted, name, flat)
             profiles = {name: self.profiles[name]}
             if self.kind == "strand":
-                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting], max_states)
+                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting],
+                                      max_states)
                 report.rows.extend(one.rows)
             else:
                 one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)

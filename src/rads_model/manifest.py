@@ -4,7 +4,7 @@ Row captures (a folder of Motive CSV files)::
 
     lattice: {cells: 11, side_mm: 35.0}     # or scene: path/to/scene.yaml (its columns and cell)
     up_axis: y                              # optional, the capture's vertical axis (Motive: y)
-    marker_offset_mm: 8.0                   # optional: markers above the cells' neutral plane (default: the parameters')
+    marker_offset_mm: 8.0                   # optional: markers above the cells' neutral plane (default: fitted)
     flat: flat_20240414.csv                 # optional: a flat capture of the same lattice
     captures:
       - file: t1_45_45_40_40_35_30_30_40_45.csv
@@ -234,7 +234,9 @@ def _entries(path: Path, data: dict, key: str, cls: type, lattice: ManifestLatti
             fields = build(cls, rest, where)
         except SchemaError as error:
             extra = ", ".join(("locks",) + mappings) + ", "
-            reason = error.reason.replace("allowed: ", "allowed: " + extra) if "unknown key" in error.reason else error.reason
+            reason = error.reason
+            if "unknown key" in reason:
+                reason = reason.replace("allowed: ", "allowed: " + extra)
             raise ManifestError(path, error.path, reason) from None
         yield fields, _locks(path, f"{where}.locks", item["locks"], lattice, what), where, item
 

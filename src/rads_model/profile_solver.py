@@ -10,11 +10,11 @@ segments (including the clamp angles at both ends), f is the paper's
 dead-zone coupling (bends within the backlash band cost nothing), y_i the
 node heights and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
-(y_i >= the lower end's node).  The nodes are the cells' centres on their neutral plane; a
-capture's markers sit ``marker_offset_mm`` above it, along each cell's normal (the
-bisector of its two segments; at a clamped end the clamp's, at a pinned end its
-segment's), so the held ends and the predicted heights are the markers'.  Solved with SLSQP (scipy); a run that does not converge to
-``tolerance`` raises ``SolverError``.  ``previous`` warm-starts a stream of
+(y_i >= the lower end's node).  The nodes are the cells' centres on their neutral
+plane; a capture's markers sit ``marker_offset_mm`` above it, along each cell's
+normal (the bisector of its two segments; at a clamped end the clamp's, at a pinned
+end its segment's), so the held ends and the predicted heights are the markers'.
+Solved with SLSQP (scipy); a run that does not converge to ``tolerance`` raises ``SolverError``.  ``previous`` warm-starts a stream of
 solves by following the previous equilibrium; a cold solve returns the lowest-energy
 equilibrium found from several starts.
 """

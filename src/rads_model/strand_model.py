@@ -195,5 +195,6 @@ def validate_strand(profiles: dict[str, Profile], parameters: StrandParameters,
                                           top_state_rms_mm=round(top.rms_mm, 3),
                                           relaxed_rms_mm=round(relaxed.rms_mm, 3)),
                             "paper": score(name, profile, paper).as_dict(),
-                            "mean": score(name, profile, mean_baseline(profile, fitting)).as_dict() if fitting else None})
+                            "mean": (score(name, profile, mean_baseline(profile, fitting)).as_dict()
+                                     if fitting else None)})
     return report
