@@ -17,7 +17,8 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .foxglove_options import add_foxglove_options, foxglove_port
-from .cli_common import DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, positive_int, seconds_list
+from .cli_common import (DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, positive_int,
+                         seconds_list)
 from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
 from .mechanics_commands import cmd_design, cmd_fit_mechanics, cmd_validate

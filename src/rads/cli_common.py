@@ -16,13 +16,16 @@ class UsageError(ValueError):
     """A malformed command-line value."""
 
 
-def positive_int(text: str) -> int:
+def positive_int(text: str, unit: str = "") -> int:
+    """A whole number > 0 (an argparse type); ``unit`` names what it counts in the messages."""
+    of = f" of {unit}" if unit else ""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number{of}") from None
     if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive {'number' + of if unit else 'whole number'}, "
+                                         f"got {text!r}")
     return value
 
 

@@ -6,17 +6,11 @@ from __future__ import annotations
 import argparse
 import math
 
-from .cli_common import UsageError
+from .cli_common import UsageError, positive_int
 
 
 def _bytes(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of bytes") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number of bytes, got {text!r}")
-    return value
+    return positive_int(text, "bytes")
 
 
 def _seconds(text: str) -> float:
