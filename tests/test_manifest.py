@@ -13,7 +13,7 @@ from rads_model.captures import CaptureError, CaptureNameError, locks_from_captu
 from rads_model.manifest import (ManifestError, load_row_manifest, load_strand_manifest, row_folder,
                                  strand_configurations)
 from rads_model.mechanics import load_mechanics
-from rads_model.strand_model import locks_from_strand_name
+from rads_model.strand_model import crowns_from_strand_name
 
 DATA = ROOT / "data"
 MARCH = DATA / "optitrack" / "march_2024"
@@ -70,7 +70,7 @@ def test_shipped_strand_manifest_lists_every_state_with_its_held_locks():
     manifest = load_strand_manifest(DATA / "lock_strand" / "captures.yaml")
     assert len(manifest.states) == 27 and manifest.table == STRAND
     for name, configuration in manifest.states.items():
-        assert configuration.locks_deg == locks_from_strand_name(name), name
+        assert configuration.locks_deg == crowns_from_strand_name(name)[0], name
     ten_to_twelve = manifest.states["AOM_L3_10_11_12_303030_1"]
     assert ten_to_twelve.fallen_out_deg == {10: 30.0, 11: 30.0}
     assert ten_to_twelve.crowns_deg() == {10: 30.0, 11: 30.0, 12: 30.0}  # placed, so they set the angles

@@ -13,9 +13,14 @@ import pytest
 from conftest import ROOT
 from rads_model.captures import read_markerxyz
 from rads_model.strand_model import (StrandParameters, cell_angles_deg, crowns_from_strand_name,
-                                     locks_from_strand_name, placed_from_strand_name, stable_states, strand_profile)
+                                     placed_from_strand_name, stable_states, strand_profile)
 
 STRAND = ROOT / "data" / "lock_strand" / "markerxyz_public.csv"
+
+
+def held(name):
+    """The crowns a state name says held (its fallen-out ones apart)."""
+    return crowns_from_strand_name(name)[0]
 
 
 @pytest.fixture(scope="module")
@@ -24,14 +29,14 @@ def states():
 
 
 def test_lock_names_and_the_documented_fall_outs():
-    assert locks_from_strand_name("AOM_L0_2.csv") == {}
-    assert locks_from_strand_name("AOM_L3_1_4_7_303030_1") == {1: 30.0, 4: 30.0, 7: 30.0}
-    assert locks_from_strand_name("AOM_L3_1_2_3_303030_2") == {1: 30.0, 3: 30.0}  # the middle crown falls out
-    assert locks_from_strand_name("AOM_L3_4_5_6_303030_1") == {4: 30.0, 6: 30.0}
-    assert locks_from_strand_name("AOM_L3_10_11_12_303030_1") == {12: 30.0}  # only 12 holds
-    assert locks_from_strand_name("AOM_L3_1_2_4_303030_1") == {1: 30.0, 2: 30.0, 4: 30.0}
+    assert held("AOM_L0_2.csv") == {}
+    assert held("AOM_L3_1_4_7_303030_1") == {1: 30.0, 4: 30.0, 7: 30.0}
+    assert held("AOM_L3_1_2_3_303030_2") == {1: 30.0, 3: 30.0}  # the middle crown falls out
+    assert held("AOM_L3_4_5_6_303030_1") == {4: 30.0, 6: 30.0}
+    assert held("AOM_L3_10_11_12_303030_1") == {12: 30.0}  # only 12 holds
+    assert held("AOM_L3_1_2_4_303030_1") == {1: 30.0, 2: 30.0, 4: 30.0}
     for bad in ("AOM_L3_1_4_303030_1", "AOM_L2_1_4_3030", "t1_45_45_40_40_35_30_30_40_45", "AOM_L0_3_1"):
-        assert locks_from_strand_name(bad) is None
+        assert crowns_from_strand_name(bad) is None
 
 
 def test_a_crown_that_fell_out_leaves_its_cell_where_it_put_it():
@@ -57,7 +62,7 @@ def test_a_heavy_strand_has_distinct_stable_states_ordered_by_energy(states):
     """Where the weight matters the same locks give several equilibria (the solver finds and ranks them)."""
     heavy = StrandParameters(flat_pitch_mm=37.3, pitch_gain_mm_per_deg=0.26, gravity_per_mm=4e-5)
     profile = strand_profile("AOM_L3_1_4_7_303030_1", states["AOM_L3_1_4_7_303030_1.csv"])
-    found = stable_states(heavy, locks_from_strand_name(profile.name),
+    found = stable_states(heavy, held(profile.name),
                           np.column_stack([profile.along_mm, profile.height_mm]))
     assert len(found) >= 2
     energies = [s.energy for s in found]

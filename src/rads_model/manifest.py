@@ -24,7 +24,7 @@ Reading is strict: unknown or duplicate keys, wrong types, missing files or stat
 columns outside the lattice and angles outside the cell's limits raise ``ManifestError``
 naming the file, the field and the reason.  Captures a manifest does not list are read
 from the authors' file names (``captures.locks_from_capture_name``, strand names through
-``strand_model.locks_from_strand_name``), fully or not at all.
+``strand_model.crowns_from_strand_name``), fully or not at all.
 """
 
 from __future__ import annotations

@@ -14,9 +14,9 @@ the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
 plane; a capture's markers sit ``marker_offset_mm`` above it, along each cell's
 normal (the bisector of its two segments; at a clamped end the clamp's, at a pinned
 end its segment's), so the held ends and the predicted heights are the markers'.
-Solved with SLSQP (scipy); a run that does not converge to ``tolerance`` raises ``SolverError``.  ``previous`` warm-starts a stream of
-solves by following the previous equilibrium; a cold solve returns the lowest-energy
-equilibrium found from several starts.
+Solved with SLSQP (scipy); a run that does not converge to ``tolerance`` raises
+``SolverError``.  ``previous`` warm-starts a stream of solves by following the previous
+equilibrium; a cold solve returns the lowest-energy equilibrium found from several starts.
 """
 
 from __future__ import annotations

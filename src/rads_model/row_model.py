@@ -78,11 +78,11 @@ def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_m
     lengths = row_lengths_mm(parameters.pitches_mm(locks_deg))
     h = parameters.marker_offset_mm
     start, end = math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg)
-    # the clamps fix the end cells' normals: the nodes' span and rise follow from the markers'
-    node_span = end_to_end_mm + h * (math.sin(end) - math.sin(start))
+    # the clamps fix the end cells' normals, so the nodes' span and rise differ from the markers' by constants
+    shift = h * (math.sin(end) - math.sin(start))
     node_rise = end_height_mm - h * (math.cos(end) - math.cos(start))
     reach = math.sqrt(max(lengths.sum() ** 2 - node_rise ** 2, 0.0)) - 1e-9
-    span = min(node_span, reach) - h * (math.sin(end) - math.sin(start))  # a taut row when too short
+    span = min(end_to_end_mm + shift, reach) - shift  # a taut row when the chain is too short
     return solve_chain(lengths, span, start, end, math.radians(parameters.dead_band_deg),
                        parameters.gravity_per_mm, end_height_mm, previous, marker_offset_mm=h)
 

@@ -80,12 +80,6 @@ def crowns_from_strand_name(name: str) -> Optional[tuple[dict[int, float], dict[
             {c: a for c, a in zip(cells, angles) if c not in held})
 
 
-def locks_from_strand_name(name: str) -> Optional[dict[int, float]]:
-    """Held lock angle (deg) per cell (1-based) from a strand state name; None if not one."""
-    crowns = crowns_from_strand_name(name)
-    return None if crowns is None else crowns[0]
-
-
 def placed_from_strand_name(name: str) -> Optional[dict[int, float]]:
     """Every crown the name places, held or fallen out, cell (1-based) -> deg; None if not one."""
     crowns = crowns_from_strand_name(name)
