@@ -143,6 +143,18 @@ def test_the_marker_offset_is_measured_on_states_that_share_their_locks():
     unpaired = Bench("one", "strand", {"s0": profiles["s0"]}, {"s0": {4: 30.0}}, 12)
     assert paired_marker_offset_mm([unpaired]) is None
 
+    # a bench whose fitting captures pair up is scored with the offset they measure, not the parameters'
+    measured = bench.measured(["s0", "s1"])
+    assert measured.marker_offset_mm == pytest.approx(paired_marker_offset_mm([bench]))
+    assert bench.measured(["s0"]) is bench  # no pair among the fitting captures
+    manifest_set = dataclasses.replace(bench, marker_offset_mm=3.0)
+    assert manifest_set.measured(["s0", "s1"]) is manifest_set  # a manifest's offset wins
+
+    def rms_mm(scored: Bench) -> float:
+        report = scored.score(dataclasses.replace(BASE, marker_offset_mm=0.0), ["s1"], ["s0", "s1"])
+        return report.rows[0]["model"]["rms_mm"]
+    assert rms_mm(bench) == rms_mm(measured) < rms_mm(dataclasses.replace(bench, marker_offset_mm=0.0))
+
 
 def test_heavy_rows_sag_below_light_ones():
     import dataclasses

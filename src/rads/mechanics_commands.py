@@ -104,12 +104,16 @@ def cmd_fit_mechanics(args) -> int:
         names = fit.get(bench.name, [])
         if names:
             report(_summary_line(f"fit {bench.name} ({len(names)} captures)",
-                                 bench.score(parameters, names, [])))
-    measured = paired_marker_offset_mm(benches, fit)  # an independent check of the fitted offset
+                                 bench.score(parameters, names, [], flat_from=names)))
     how = "held" if args.marker_offset_mm is not None else "fitted"
-    report(f"marker offset {parameters.marker_offset_mm:g} mm {how}; measured on the marker spacings of captures "
-           "with the same locks: " + (f"{measured:.2f} mm (fitting captures), {paired_marker_offset_mm(benches):.2f} "
-                                      "mm (all)" if measured is not None else "no such captures"))
+    measured = []  # benches whose captures pair up measure their own markers' offset
+    for bench in benches:
+        if bench.marker_offset_mm is None and bench.measured(fit.get(bench.name, [])) is not bench:
+            measured.append(f"{bench.name} {bench.measured(fit[bench.name]).marker_offset_mm:.2f} mm (fitting "
+                            f"captures; {paired_marker_offset_mm([bench]):.2f} mm on all)")
+    report(f"marker offset {parameters.marker_offset_mm:g} mm {how}"
+           + (f" (the other benches); measured on the marker spacings of captures with the same locks: "
+              + ", ".join(measured) if measured else ""))
     provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
                         | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
     command = ("rads fit-mechanics" + "".join(f" --captures {d}" for d in args.captures or [])

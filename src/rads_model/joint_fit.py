@@ -13,8 +13,10 @@ benches at once:
    benches' start clamp, by a grid search on the mean over benches of the mean height RMS
    (a strand state: its nearest predicted stable state).
 
-``paired_marker_offset_mm`` measures the offset independently, on captures that share their
-locks (the strand's states): the fit reports both.
+Also measured, not fitted: the markers' offset of a bench whose fitting captures share their
+locks in different shapes (the strand's states; ``paired_marker_offset_mm``).  The markers are
+mounted bench by bench, so the grid's offset is that of the other benches (the rows').  A
+bench's manifest may set its offset; that value wins over both.
 
 ``leave_one_bench_out`` and ``leave_one_capture_out`` refit without the held-out data and
 score it, next to the paper's relations and the no-physics mean of the fitting captures
@@ -43,8 +45,8 @@ from .strand_model import StrandParameters, nearest_state, strand_profile, valid
 #: the dead band (deg), log10 of the weight to bending ratio (1/mm) and the row benches' start clamp (deg).
 #: The tolerance stays the paper's arcsin(2b/L) (the scenes' backlash gives the same): fitted over
 #: (9, 11.5, 14) deg it chased the fitting benches and every bench held out got worse.
-#: The markers' offset (mm) is fitted rather than set to the 10.4 mm the fitting strand states' spacings
-#: measure: held at 10 mm the row captures held out come to 3.99 mm mean RMS (worst 12.7), fitted 3.51 (9.56).
+#: The markers' offset (mm) on the grid is that of the benches whose captures never share their locks
+#: (the rows'); a bench whose fitting captures pair up measures its own (``Bench.measured``).
 GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
         "marker_offset_mm": (0.0, 4.0, 6.0, 8.0, 10.0),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
@@ -80,6 +82,14 @@ class Bench:
 
     def offset_mm(self, mechanics: MechanicsParameters) -> float:
         return mechanics.marker_offset_mm if self.marker_offset_mm is None else self.marker_offset_mm
+
+    def measured(self, fit_names: Sequence[str]) -> "Bench":
+        """This bench with its markers' offset measured on the pairs among ``fit_names`` (captures with
+        the same locks), unless its manifest sets one or it has no such pairs."""
+        if self.marker_offset_mm is not None:
+            return self
+        offset = paired_marker_offset_mm([self], {self.name: fit_names})
+        return self if offset is None else dataclasses.replace(self, marker_offset_mm=offset)
 
     def neutral_arc_mm(self, name: str, mechanics: MechanicsParameters) -> float:
         """The capture's chain length on the cells' neutral plane: the markers' arc less what their
@@ -120,13 +130,17 @@ class Bench:
               max_states: Optional[int] = None) -> Validation:
         """The model and both baselines on ``names``, ``fitting`` (of this bench) marked as fitted.
 
-        ``flat_from``: the captures whose flat pitch is measured (default ``fitting``), unless
-        ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean baseline (default the
-        fitting ones; a strand's mean is over its fitting states); ``progress()`` after each capture;
+        ``flat_from``: the captures whose flat pitch and paired markers' offset are measured (default
+        ``fitting``), unless ``flat_pitch_mm`` is given; ``reference``: the row profiles of the mean
+        baseline (default the fitting ones; a strand's mean is over its fitting states);
+        ``progress()`` after each capture;
         ``max_states``: a strand's predicted states, the lowest in energy (default: all found).
         """
-        flat = flat_pitch_mm or self.flat_pitch_mm(fitting if flat_from is None else flat_from, mechanics) \
-            or mechanics.flat_pitch_mm
+        measured_from = fitting if flat_from is None else flat_from
+        bench = self.measured(measured_from)  # the markers' offset, too, is measured on those captures
+        if bench is not self:
+            return bench.score(mechanics, names, fitting, flat_from, reference, flat_pitch_mm, progress, max_states)
+        flat = flat_pitch_mm or self.flat_pitch_mm(measured_from, mechanics) or mechanics.flat_pitch_mm
         fitted = dataclasses.replace(mechanics, fitted_on=tuple(fitting))
         mean_of = [self.profiles[n] for n in fitting] if reference is None else list(reference)
         report = Validation()
@@ -243,7 +257,7 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
                if b not in by_name or n not in by_name[b].profiles]
     if unknown:
         raise JointFitError(f"no such bench or capture: {', '.join(unknown)}")
-    used = [b for b in benches if fit.get(b.name)]
+    used = [b.measured(fit[b.name]) for b in benches if fit.get(b.name)]
     base = start or MechanicsParameters(pitch_gain_mm_per_deg=0.2, dead_band_deg=0.0, gravity_per_mm=1e-5,
                                         clamp_start_deg=28.0)
     rows = [b for b in used if b.kind == "row"]
@@ -252,11 +266,15 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
     def bench_cost(bench: Bench, mechanics: MechanicsParameters, flats: dict[str, float]) -> float:
         return float(np.mean([bench.model_rms_mm(mechanics, n, flats[bench.name]) for n in fit[bench.name]]))
 
-    best = None  # a bench whose manifest sets its markers' offset keeps it: the grid's is the others'
-    for tolerance, offset in itertools.product(grid["tolerance_deg"], grid["marker_offset_mm"]):
+    def spread_of(tolerance: float, offset: float) -> tuple[MechanicsParameters, dict[str, float]]:
+        """The parameters with this tolerance and offset and the gain they give; each bench's flat pitch."""
         spread = dataclasses.replace(base, tolerance_deg=float(tolerance), marker_offset_mm=float(offset))
         spread = dataclasses.replace(spread, pitch_gain_mm_per_deg=fit_gain(used, fit, spread))
-        flats = {b.name: b.flat_pitch_mm(fit[b.name], spread) or base.flat_pitch_mm for b in used}
+        return spread, {b.name: b.flat_pitch_mm(fit[b.name], spread) or base.flat_pitch_mm for b in used}
+
+    best = None  # a bench whose manifest sets its markers' offset keeps it: the grid's is the others'
+    for tolerance, offset in itertools.product(grid["tolerance_deg"], grid["marker_offset_mm"]):
+        spread, flats = spread_of(tolerance, offset)
 
         def trial(band: float, log_gravity: float, clamp: float) -> MechanicsParameters:
             return dataclasses.replace(spread, dead_band_deg=band, gravity_per_mm=float(10.0 ** log_gravity),
@@ -269,11 +287,12 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
             mechanics = trial(band, g, clamp)
             cost = float(np.mean([bench_cost(b, mechanics, flats) for b in rows] + strand_costs[(band, g)]))
             if best is None or cost < best[0]:
-                flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
-                best = (cost, dataclasses.replace(mechanics, flat_pitch_mm=flat))
+                best = (cost, mechanics, flats)
             if progress is not None:
                 progress()
-    cost, mechanics = best
+    cost, mechanics, flats = best
+    flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
+    mechanics = dataclasses.replace(mechanics, flat_pitch_mm=flat)
     fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
     return dataclasses.replace(mechanics, fitted_on=fitted_on), cost
 
