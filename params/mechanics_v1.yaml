@@ -1,28 +1,28 @@
 # The one mechanics model's parameters (rads_model.mechanics), fitted by:
 # rads fit-mechanics --captures data/optitrack/multiform --captures data/optitrack/march_2024 --strand data/lock_strand/markerxyz_public.csv --fit multiform/t1_45_45_40_40_35_30_30_40_45 multiform/t3_45_45_40_40_38_22_30_40_45 multiform/t4_48_45_40_40_38_22_30_40_45 multiform/t5_48_45_42_40_38_22_25_40_45 multiform/t6_48_45_42_40_38_22_25_38_45 march_2024/lock45_column4_20240319 markerxyz_public/AOM_L3_1_4_7_303030_1 markerxyz_public/AOM_L3_1_4_7_303030_2 markerxyz_public/AOM_L3_2_5_7_303030_1 markerxyz_public/AOM_L3_2_5_7_303030_2 markerxyz_public/AOM_L3_3_4_9_303030_1 markerxyz_public/AOM_L3_3_4_9_303030_2 markerxyz_public/AOM_L3_4_5_6_303030_1 markerxyz_public/AOM_L3_4_5_6_303030_2 markerxyz_public/AOM_L0_1 --leave-out --out params/mechanics_v1.yaml
 # Data: the RADs authors' public captures (TransformativeRoboticsLab/Auxetic-Backlash-Model), described by data/lock_strand/captures.yaml, data/optitrack/march_2024/captures.yaml, data/optitrack/multiform/captures.yaml.
-# Grid {'tolerance_deg': (11.536959032815489,), 'marker_offset_mm': (0.0, 4.0, 6.0, 8.0, 10.0), 'dead_band_deg': (0.0, 4.0, 8.0, 12.0), 'log_gravity': (-5.5, -5.0, -4.5), 'clamp_start_deg': (26.0, 30.0, 34.0, 38.0)}; cost (mean over benches of the fitting captures' mean height RMS) 3.38 mm.
+# Grid {'tolerance_deg': (11.536959032815489,), 'marker_offset_mm': (0.0, 4.0, 6.0, 8.0, 10.0), 'dead_band_deg': (0.0, 4.0, 8.0, 12.0), 'log_gravity': (-5.5, -5.0, -4.5), 'clamp_start_deg': (22.0, 26.0, 30.0, 34.0, 38.0)}; cost (mean over benches of the fitting captures' mean height RMS) 3.35 mm.
 # held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)
-# bench multiform (gain 0.240, band 8)            4.51   17.19 | paper  15.07 | mean      -
-# bench march_2024 (gain 0.217, band 8)           2.44    7.57 | paper  11.84 | mean      -
-# bench markerxyz_public (gain 0.220, band 8)     5.63   25.16 | paper  52.75 | mean      - | 4.1 states, top-ranked 12.00
-# capture multiform/t1_45_45_40_40_35_30_30_40_45    3.27    6.48 | paper  15.81 | mean   2.09
-# capture multiform/t3_45_45_40_40_38_22_30_40_45    3.47    4.64 | paper  15.99 | mean   1.05
-# capture multiform/t4_48_45_40_40_38_22_30_40_45    3.09    5.87 | paper  14.53 | mean   1.30
-# capture multiform/t5_48_45_42_40_38_22_25_40_45    2.84    5.48 | paper  15.18 | mean   2.01
-# capture multiform/t6_48_45_42_40_38_22_25_38_45    2.83    5.06 | paper  15.72 | mean   1.84
-# capture march_2024/lock45_column4_20240319      3.48    7.57 | paper  21.34 | mean      -
-# leave-one-capture-out over 6 row captures: mean RMS 3.16 mm, worst max 7.57 mm
-# fit multiform (5 captures)                      2.87    6.50 | paper  15.45 | mean      -
-# fit march_2024 (1 captures)                     1.77    3.82 | paper  21.34 | mean      -
-# fit markerxyz_public (9 captures)               5.51   17.29 | paper  53.81 | mean      - | 3.9 states, top-ranked 11.24
-# marker offset 6 mm fitted (the other benches); measured on the marker spacings of captures with the same locks: markerxyz_public 10.36 mm (fitting captures; 9.82 mm on all)
-pitch_gain_mm_per_deg: 0.2248519764873672
+# bench multiform (gain 0.242, band 8)            2.62    6.51 | paper  15.07 | mean      -
+# bench march_2024 (gain 0.218, band 8)           2.16    6.56 | paper  11.84 | mean      -
+# bench markerxyz_public (gain 0.218, band 8)     5.73   24.96 | paper  52.75 | mean      - | 4.1 states, top-ranked 11.89
+# capture multiform/t1_45_45_40_40_35_30_30_40_45    3.32    6.56 | paper  15.81 | mean   2.09
+# capture multiform/t3_45_45_40_40_38_22_30_40_45    3.54    4.75 | paper  15.99 | mean   1.05
+# capture multiform/t4_48_45_40_40_38_22_30_40_45    3.05    5.64 | paper  14.53 | mean   1.30
+# capture multiform/t5_48_45_42_40_38_22_25_40_45    2.53    4.42 | paper  15.18 | mean   2.01
+# capture multiform/t6_48_45_42_40_38_22_25_38_45    2.89    5.18 | paper  15.72 | mean   1.84
+# capture march_2024/lock45_column4_20240319      2.92    6.56 | paper  21.34 | mean      -
+# leave-one-capture-out over 6 row captures: mean RMS 3.04 mm, worst max 6.56 mm
+# fit multiform (5 captures)                      2.88    6.55 | paper  15.45 | mean      -
+# fit march_2024 (1 captures)                     1.69    3.29 | paper  21.34 | mean      -
+# fit markerxyz_public (9 captures)               5.48   17.29 | paper  53.81 | mean      - | 3.8 states, top-ranked 13.27
+# marker offset 5.3269 mm fitted (the other benches); measured on the marker spacings of captures with the same locks: markerxyz_public 10.36 mm (fitting captures; 9.82 mm on all)
+pitch_gain_mm_per_deg: 0.22645905634525745
 dead_band_deg: 8.0
 gravity_per_mm: 1.0e-05
-clamp_start_deg: 26.0
-flat_pitch_mm: 36.642962815462994
-marker_offset_mm: 6.0
+clamp_start_deg: 25.4716796875
+flat_pitch_mm: 36.642961500205
+marker_offset_mm: 5.326904296875
 tolerance_deg: 11.536959032815489
 net_stretch: 10000.0
 net_shear: 0.01

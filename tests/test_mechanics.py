@@ -187,3 +187,30 @@ def test_a_manifest_gives_the_rows_of_the_lattice(tmp_path):
     # one row: the lock's neighbours open fully; in 8 rows the column mean is smaller
     lock = "lock45_column4_20240319"
     assert narrow.angle_sum_deg(BASE, lock) > 2 * wide.angle_sum_deg(BASE, lock)
+
+
+def test_the_grids_best_is_refined_continuously_within_the_grids_ranges():
+    """The rows' markers' offset and clamp trade against each other: the fit refines the grid's best
+    between grid points (a cost whose minimum lies off the grid), and never beyond the grid's range."""
+    import dataclasses
+
+    from rads_model.joint_fit import _refined
+
+    grid = {"marker_offset_mm": (0.0, 4.0, 8.0), "clamp_start_deg": (26.0, 30.0)}
+
+    def spread_of(tolerance, offset):
+        return dataclasses.replace(BASE, tolerance_deg=tolerance, marker_offset_mm=offset), {"bench": 37.0}
+
+    def refine(best_offset, best_clamp):
+        def cost_of(trial, _flats):
+            return (trial.marker_offset_mm - best_offset) ** 2 + 0.1 * (trial.clamp_start_deg - best_clamp) ** 2
+        start = dataclasses.replace(BASE, marker_offset_mm=4.0, clamp_start_deg=26.0)
+        return _refined(start, cost_of(start, {}), {"bench": 37.0}, grid, spread_of, cost_of)
+
+    cost, mechanics, flats = refine(5.3, 27.5)
+    assert mechanics.marker_offset_mm == pytest.approx(5.3, abs=0.15)
+    assert mechanics.clamp_start_deg == pytest.approx(27.5, abs=0.3)
+    assert cost < 0.05 and flats == {"bench": 37.0}
+    _cost, edge, _flats = refine(12.0, 20.0)  # the minimum beyond the grid: the refinement stops at its edge
+    assert edge.marker_offset_mm <= 8.0 and edge.clamp_start_deg >= 26.0
+    assert edge.marker_offset_mm == pytest.approx(8.0, abs=0.15) and edge.clamp_start_deg == pytest.approx(26.0, abs=0.3)

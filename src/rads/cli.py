@@ -365,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="captures to fit on, as BENCH/NAME (BENCH: the folder's or table's name without suffix)")
     fit.add_argument("--grid", choices=("full", "small"), default="full", help="search grid (small: a quick check)")
     fit.add_argument("--marker-offset-mm", type=float, metavar="MM",
-                     help="hold the markers' height above the cells' neutral plane (default: fitted on the grid)")
+                     help="hold the markers' height above the cells' neutral plane of the benches that do not measure "
+                          "their own (default: fitted)")
     fit.add_argument("--leave-out", action="store_true",
                      help="first refit leaving out each bench, then each row capture, and score what was left out")
     fit.add_argument("--out", required=True, help="parameter file to write")

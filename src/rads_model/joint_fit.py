@@ -11,7 +11,10 @@ benches at once:
    turn), each bench weighted equally;
 2. the tolerance, the offset, the dead band, the weight to bending ratio and the row
    benches' start clamp, by a grid search on the mean over benches of the mean height RMS
-   (a strand state: its nearest predicted stable state).
+   (a strand state: its nearest predicted stable state);
+3. the offset and the clamp, refined continuously from the grid's best (Nelder-Mead within
+   the grid's ranges, the gain refitted at each offset): the two trade against each other,
+   and on the grid alone the held-out folds flipped between near-ties.
 
 Also measured, not fitted: the markers' offset of a bench whose fitting captures share their
 locks in different shapes (the strand's states; ``paired_marker_offset_mm``).  The markers are
@@ -33,6 +36,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np
+from scipy.optimize import minimize
 
 from .captures import Profile, chord_profile, read_markerxyz, read_motive_csv
 from .manifest import Clamp, row_folder, strand_configurations, strand_manifest_of
@@ -51,7 +55,12 @@ GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
         "marker_offset_mm": (0.0, 4.0, 6.0, 8.0, 10.0),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
         "log_gravity": (-5.5, -5.0, -4.5),
-        "clamp_start_deg": (26.0, 30.0, 34.0, 38.0)}
+        "clamp_start_deg": (22.0, 26.0, 30.0, 34.0, 38.0)}
+#: The grid's best is then refined continuously in the rows' markers' offset and clamp: at most this
+#: many evaluations, to this step (mm, deg), from a first simplex this wide (mm, deg).
+REFINE_EVALUATIONS = 30
+REFINE_TOLERANCE = 0.1
+REFINE_STEP = (1.0, 2.0)
 #: A small grid for quick checks (tests).
 SMALL_GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,), "marker_offset_mm": (0.0, 8.0), "dead_band_deg": (0.0, 8.0),
               "log_gravity": (-5.0,), "clamp_start_deg": (26.0, 30.0)}
@@ -291,10 +300,48 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
             if progress is not None:
                 progress()
     cost, mechanics, flats = best
+    if rows and (len(grid["marker_offset_mm"]) > 1 or len(grid["clamp_start_deg"]) > 1):
+        strand_at_offset: dict[float, list[float]] = {}  # the strand does not depend on the clamp
+
+        def refined_cost(trial: MechanicsParameters, trial_flats: dict[str, float]) -> float:
+            if trial.marker_offset_mm not in strand_at_offset:
+                strand_at_offset[trial.marker_offset_mm] = [bench_cost(b, trial, trial_flats) for b in strands]
+            return float(np.mean([bench_cost(b, trial, trial_flats) for b in rows]
+                                 + strand_at_offset[trial.marker_offset_mm]))
+        cost, mechanics, flats = _refined(mechanics, cost, flats, grid, spread_of, refined_cost)
     flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
     mechanics = dataclasses.replace(mechanics, flat_pitch_mm=flat)
     fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
     return dataclasses.replace(mechanics, fitted_on=fitted_on), cost
+
+
+def _refined(mechanics: MechanicsParameters, cost: float, flats: dict[str, float], grid: dict,
+             spread_of: Callable, cost_of: Callable) -> tuple[float, MechanicsParameters, dict[str, float]]:
+    """The grid's best, refined continuously in the rows' markers' offset and start clamp (the two
+    trade against each other, and a coarse grid makes its folds flip between near-ties): Nelder-Mead
+    within the grid's ranges, the gain refitted at every offset."""
+    bounds = [(min(grid[k]), max(grid[k])) for k in ("marker_offset_mm", "clamp_start_deg")]
+    fixed = [low == high for low, high in bounds]
+    found: dict[tuple[float, float], tuple[float, MechanicsParameters, dict[str, float]]] = {}
+
+    def evaluate(x: np.ndarray) -> float:
+        offset, clamp = (low if still else float(v) for v, (low, _), still in zip(x, bounds, fixed))
+        key = (round(offset, 9), round(clamp, 9))
+        if key not in found:
+            spread, trial_flats = spread_of(mechanics.tolerance_deg, offset)
+            trial = dataclasses.replace(spread, dead_band_deg=mechanics.dead_band_deg,
+                                        gravity_per_mm=mechanics.gravity_per_mm, clamp_start_deg=clamp)
+            found[key] = (cost_of(trial, trial_flats), trial, trial_flats)
+        return found[key][0]
+
+    start = np.array([mechanics.marker_offset_mm, mechanics.clamp_start_deg])
+    step = np.array(REFINE_STEP)
+    step = np.where(start + step > [high for _, high in bounds], -step, step)  # the first simplex inside
+    minimize(evaluate, start, method="Nelder-Mead", bounds=bounds,
+             options={"xatol": REFINE_TOLERANCE, "fatol": 1e-3, "maxfev": REFINE_EVALUATIONS,
+                      "initial_simplex": [start, start + [step[0], 0.0], start + [0.0, step[1]]]})
+    best = min(found.values(), key=lambda f: f[0])
+    return best if best[0] < cost else (cost, mechanics, flats)
 
 
 def grid_points(grid: dict) -> int:
