@@ -108,9 +108,10 @@ def cmd_fit_mechanics(args) -> int:
     how = "held" if args.marker_offset_mm is not None else "fitted"
     measured = []  # benches whose captures pair up measure their own markers' offset
     for bench in benches:
-        if bench.marker_offset_mm is None and bench.measured(fit.get(bench.name, [])) is not bench:
-            measured.append(f"{bench.name} {bench.measured(fit[bench.name]).marker_offset_mm:.2f} mm (fitting "
-                            f"captures; {paired_marker_offset_mm([bench]):.2f} mm on all)")
+        own = bench.measured(fit.get(bench.name, []))
+        if own is not bench:
+            measured.append(f"{bench.name} {own.marker_offset_mm:.2f} mm (fitting captures; "
+                            f"{paired_marker_offset_mm([bench]):.2f} mm on all)")
     report(f"marker offset {parameters.marker_offset_mm:g} mm {how}"
            + (f" (the other benches); measured on the marker spacings of captures with the same locks: "
               + ", ".join(measured) if measured else ""))
