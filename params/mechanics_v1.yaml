@@ -3,15 +3,15 @@
 # Data: the RADs authors' public captures (TransformativeRoboticsLab/Auxetic-Backlash-Model), described by data/lock_strand/captures.yaml, data/optitrack/march_2024/captures.yaml, data/optitrack/multiform/captures.yaml.
 # Grid {'tolerance_deg': (11.536959032815489,), 'marker_offset_mm': (0.0, 4.0, 6.0, 8.0, 10.0), 'dead_band_deg': (0.0, 4.0, 8.0, 12.0), 'log_gravity': (-5.5, -5.0, -4.5), 'clamp_start_deg': (22.0, 26.0, 30.0, 34.0, 38.0)}; cost (mean over benches of the fitting captures' mean height RMS) 3.35 mm.
 # held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)
-# bench multiform (gain 0.242, band 8)            2.62    6.51 | paper  15.07 | mean      -
-# bench march_2024 (gain 0.218, band 8)           2.16    6.56 | paper  11.84 | mean      -
-# bench markerxyz_public (gain 0.218, band 8)     5.73   24.96 | paper  52.75 | mean      - | 4.1 states, top-ranked 11.89
-# capture multiform/t1_45_45_40_40_35_30_30_40_45    3.32    6.56 | paper  15.81 | mean   2.09
-# capture multiform/t3_45_45_40_40_38_22_30_40_45    3.54    4.75 | paper  15.99 | mean   1.05
-# capture multiform/t4_48_45_40_40_38_22_30_40_45    3.05    5.64 | paper  14.53 | mean   1.30
-# capture multiform/t5_48_45_42_40_38_22_25_40_45    2.53    4.42 | paper  15.18 | mean   2.01
-# capture multiform/t6_48_45_42_40_38_22_25_38_45    2.89    5.18 | paper  15.72 | mean   1.84
-# capture march_2024/lock45_column4_20240319      2.92    6.56 | paper  21.34 | mean      -
+# bench multiform                                 2.62    6.51 | paper  15.07 | mean      - | fitted gain 0.242, band 8, offset 2.3, clamp 36.3
+# bench march_2024                                2.16    6.56 | paper  11.84 | mean      - | fitted gain 0.218, band 8, offset 9.8, clamp 27.0
+# bench markerxyz_public                          5.73   24.96 | paper  52.75 | mean      - | 4.1 states, top-ranked 11.89 | fitted gain 0.218, band 8, offset 4.6, clamp 38.0
+# capture multiform/t1_45_45_40_40_35_30_30_40_45    3.32    6.56 | paper  15.81 | mean   2.09 | fitted gain 0.227, band 8, offset 5.3, clamp 25.7
+# capture multiform/t3_45_45_40_40_38_22_30_40_45    3.54    4.75 | paper  15.99 | mean   1.05 | fitted gain 0.225, band 8, offset 5.1, clamp 25.0
+# capture multiform/t4_48_45_40_40_38_22_30_40_45    3.05    5.64 | paper  14.53 | mean   1.30 | fitted gain 0.227, band 8, offset 5.8, clamp 29.3
+# capture multiform/t5_48_45_42_40_38_22_25_40_45    2.53    4.42 | paper  15.18 | mean   2.01 | fitted gain 0.226, band 8, offset 6.0, clamp 26.5
+# capture multiform/t6_48_45_42_40_38_22_25_38_45    2.89    5.18 | paper  15.72 | mean   1.84 | fitted gain 0.226, band 8, offset 5.0, clamp 24.9
+# capture march_2024/lock45_column4_20240319      2.92    6.56 | paper  21.34 | mean      - | fitted gain 0.218, band 8, offset 9.8, clamp 27.0
 # leave-one-capture-out over 6 row captures: mean RMS 3.04 mm, worst max 6.56 mm
 # fit multiform (5 captures)                      2.88    6.55 | paper  15.45 | mean      -
 # fit march_2024 (1 captures)                     1.69    3.29 | paper  21.34 | mean      -

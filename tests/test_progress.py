@@ -38,7 +38,8 @@ def test_fit_mechanics_counts_its_grid_points_on_a_terminal(tmp_path, capsys):
         assert main(["fit-mechanics", "--captures", str(ROOT / "data" / "optitrack" / "multiform"),
                      "--fit", "multiform/t4_48_45_40_40_38_22_30_40_45", "--grid", "small", "--out", str(out)]) == 0
         drawn = shown()
-    assert "[fit-mechanics]" in drawn and "8/8" in drawn  # the small grid: 2 offsets x 2 dead bands x 2 clamps
+    # the small grid: 2 offsets x 2 dead bands x 2 clamps, then up to 30 evaluations refining offset and clamp
+    assert "[fit-mechanics]" in drawn and "38/38" in drawn
     assert "fitting on 1 captures of 1 benches" in drawn
     assert out.is_file() and f"wrote {out}" in capsys.readouterr().out
 

@@ -57,6 +57,12 @@ def _summary_line(label: str, report) -> str:
     return text
 
 
+def _fitted_with(parameters) -> str:
+    """The constants a fold was fitted with: how far they move from fold to fold shows how firm they are."""
+    return (f" | fitted gain {parameters.pitch_gain_mm_per_deg:.3f}, band {parameters.dead_band_deg:g}, offset "
+            f"{parameters.marker_offset_mm:.1f}, clamp {parameters.clamp_start_deg:.1f}")
+
+
 def cmd_fit_mechanics(args) -> int:
     from rads_model.joint_fit import (GRID, SMALL_GRID, fit_mechanics, grid_points, leave_one_bench_out,
                                       leave_one_capture_out, paired_marker_offset_mm)
@@ -84,15 +90,14 @@ def cmd_fit_mechanics(args) -> int:
     if args.leave_out:
         report("held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)")
         for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, progress=progress):
-            report(_summary_line(f"bench {bench_name} (gain {parameters.pitch_gain_mm_per_deg:.3f}, band "
-                                 f"{parameters.dead_band_deg:g})", fold))
+            report(_summary_line(f"bench {bench_name}", fold) + _fitted_with(parameters))
         scores = []
         for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, progress=progress):
             row = fold.rows[0]
             scores.append(row["model"])
             mean = f"{row['mean']['rms_mm']:6.2f}" if row["mean"] else f"{'-':>6}"
             report(f"capture {label:<36} {row['model']['rms_mm']:7.2f} {row['model']['max_mm']:7.2f} | paper "
-                   f"{row['paper']['rms_mm']:6.2f} | mean {mean}")
+                   f"{row['paper']['rms_mm']:6.2f} | mean {mean}" + _fitted_with(parameters))
         if scores:
             report(f"leave-one-capture-out over {len(scores)} row captures: mean RMS "
                    f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max "

@@ -259,7 +259,7 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
                   progress: Optional[Callable[[], None]] = None) -> tuple[MechanicsParameters, float]:
     """The one parameter set fitted on ``fit`` (bench name -> capture names): (parameters, cost in mm).
 
-    ``progress()`` after each of the ``grid_points(grid)`` grid points.
+    ``progress()`` after each of the ``grid_points(grid)`` grid points and refinement evaluations.
     """
     by_name = {b.name: b for b in benches}
     unknown = [f"{b}: {n}" for b, names in fit.items() for n in names
@@ -300,7 +300,7 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
             if progress is not None:
                 progress()
     cost, mechanics, flats = best
-    if rows and (len(grid["marker_offset_mm"]) > 1 or len(grid["clamp_start_deg"]) > 1):
+    if rows and refines(grid):
         strand_at_offset: dict[float, list[float]] = {}  # the strand does not depend on the clamp
 
         def refined_cost(trial: MechanicsParameters, trial_flats: dict[str, float]) -> float:
@@ -308,18 +308,28 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
                 strand_at_offset[trial.marker_offset_mm] = [bench_cost(b, trial, trial_flats) for b in strands]
             return float(np.mean([bench_cost(b, trial, trial_flats) for b in rows]
                                  + strand_at_offset[trial.marker_offset_mm]))
-        cost, mechanics, flats = _refined(mechanics, cost, flats, grid, spread_of, refined_cost)
+        cost, mechanics, flats = _refined(mechanics, cost, flats, grid, spread_of, refined_cost, progress)
+    elif refines(grid) and progress is not None:  # nothing to refine without rows: the count stays the same
+        for _ in range(REFINE_EVALUATIONS):
+            progress()
     flat = float(np.mean(list(flats.values())))  # for a lattice without a flat capture
     mechanics = dataclasses.replace(mechanics, flat_pitch_mm=flat)
     fitted_on = tuple(f"{b.name}/{n}" for b in used for n in fit[b.name])
     return dataclasses.replace(mechanics, fitted_on=fitted_on), cost
 
 
+def refines(grid: dict) -> bool:
+    """Whether a fit on ``grid`` refines its best point (the grid spans an offset or a clamp range)."""
+    return len(grid["marker_offset_mm"]) > 1 or len(grid["clamp_start_deg"]) > 1
+
+
 def _refined(mechanics: MechanicsParameters, cost: float, flats: dict[str, float], grid: dict,
-             spread_of: Callable, cost_of: Callable) -> tuple[float, MechanicsParameters, dict[str, float]]:
+             spread_of: Callable, cost_of: Callable, progress: Optional[Callable[[], None]] = None,
+             ) -> tuple[float, MechanicsParameters, dict[str, float]]:
     """The grid's best, refined continuously in the rows' markers' offset and start clamp (the two
     trade against each other, and a coarse grid makes its folds flip between near-ties): Nelder-Mead
-    within the grid's ranges, the gain refitted at every offset."""
+    within the grid's ranges, the gain refitted at every offset.  ``progress()`` exactly
+    ``REFINE_EVALUATIONS`` times."""
     bounds = [(min(grid[k]), max(grid[k])) for k in ("marker_offset_mm", "clamp_start_deg")]
     fixed = [low == high for low, high in bounds]
     found: dict[tuple[float, float], tuple[float, MechanicsParameters, dict[str, float]]] = {}
@@ -332,6 +342,8 @@ def _refined(mechanics: MechanicsParameters, cost: float, flats: dict[str, float
             trial = dataclasses.replace(spread, dead_band_deg=mechanics.dead_band_deg,
                                         gravity_per_mm=mechanics.gravity_per_mm, clamp_start_deg=clamp)
             found[key] = (cost_of(trial, trial_flats), trial, trial_flats)
+            if progress is not None and len(found) <= REFINE_EVALUATIONS:
+                progress()
         return found[key][0]
 
     start = np.array([mechanics.marker_offset_mm, mechanics.clamp_start_deg])
@@ -340,14 +352,18 @@ def _refined(mechanics: MechanicsParameters, cost: float, flats: dict[str, float
     minimize(evaluate, start, method="Nelder-Mead", bounds=bounds,
              options={"xatol": REFINE_TOLERANCE, "fatol": 1e-3, "maxfev": REFINE_EVALUATIONS,
                       "initial_simplex": [start, start + [step[0], 0.0], start + [0.0, step[1]]]})
+    if progress is not None:
+        for _ in range(REFINE_EVALUATIONS - min(len(found), REFINE_EVALUATIONS)):  # stopped early
+            progress()
     best = min(found.values(), key=lambda f: f[0])
     return best if best[0] < cost else (cost, mechanics, flats)
 
 
 def grid_points(grid: dict) -> int:
-    """The number of parameter sets one fit of ``fit_mechanics`` tries on ``grid``."""
+    """The number of parameter sets one fit of ``fit_mechanics`` tries on ``grid``, refinement included
+    (the count of its ``progress()`` calls)."""
     return math.prod(len(grid[k]) for k in ("tolerance_deg", "marker_offset_mm", "dead_band_deg", "log_gravity",
-                                            "clamp_start_deg"))
+                                            "clamp_start_deg")) + (REFINE_EVALUATIONS if refines(grid) else 0)
 
 
 def fitted_names(mechanics: MechanicsParameters, bench: Bench) -> list[str]:
