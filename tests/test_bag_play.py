@@ -223,7 +223,8 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
                f"p99 {report.group(3)} ms, max {report.group(4)} ms")
     print(summary)
     assert np.median(interval_errors) <= 5.0, summary
-    assert np.abs(offsets).max() <= MAX_DRIFT_S * 1e3, summary  # a player that slept one interval per message would drift
+    # a player that slept one interval per message would drift
+    assert np.abs(offsets).max() <= MAX_DRIFT_S * 1e3, summary
 
     # /clock: published through the run on the bag's time
     all_ns = [t for ts in recorded.values() for t, _ in ts]

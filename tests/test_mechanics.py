@@ -213,4 +213,5 @@ def test_the_grids_best_is_refined_continuously_within_the_grids_ranges():
     assert cost < 0.05 and flats == {"bench": 37.0}
     _cost, edge, _flats = refine(12.0, 20.0)  # the minimum beyond the grid: the refinement stops at its edge
     assert edge.marker_offset_mm <= 8.0 and edge.clamp_start_deg >= 26.0
-    assert edge.marker_offset_mm == pytest.approx(8.0, abs=0.15) and edge.clamp_start_deg == pytest.approx(26.0, abs=0.3)
+    assert edge.marker_offset_mm == pytest.approx(8.0, abs=0.15)
+    assert edge.clamp_start_deg == pytest.approx(26.0, abs=0.3)

@@ -366,7 +366,8 @@ def test_a_net_creeping_towards_a_saddle_goes_down_its_negative_curvature_to_a_m
     scene = load_scene(SCENES / "lattice_11x15_ball.yaml")
     surface = SurfaceModel(scene, "net")
     model = LatticeModel(scene)
-    model.command({name: math.radians(deg) for name, deg in site_pose(scene, servo_groups(scene)["column 7 servos"]).items()})
+    pose = site_pose(scene, servo_groups(scene)["column 7 servos"])
+    model.command({name: math.radians(deg) for name, deg in pose.items()})
     pitch = pitch_mm(scene, model.cell_angles_rad)
     shape = surface.net.solve(pitch, start_heights_mm=surface._cold_start_mm(), held_heights_mm=[], tolerance=1e-8)
     assert shape.iterations < 100
