@@ -179,8 +179,15 @@ def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env, capsys):
     assert png_width(tmp_path / "plot_surface.png") == 4 * SURFACE_PANEL_PX
     assert f"wrote {tmp_path / 'plot_surface.png'}" in plot.output()
     assert "[bag plot]" not in plot.output()  # its stderr is a pipe: no progress bar
+    # instants inside the surface's span (s from the bag's start: its first state, command or surface;
+    # on a loaded machine the first surface may come a second after the first command)
+    from rads.bag_tools import COMMAND_TOPIC, STATE_TOPIC, joint_series, surface_series
+    t_surface = surface_series(bag)[0]
+    start = min(t_surface[0], *(joint_series(bag, topic)[1][0] for topic in (STATE_TOPIC, COMMAND_TOPIC)))
+    first = t_surface[0] - start
     with terminal() as (_stream, shown):
-        assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "at.png"), "--at", "0,0.3"]) == 0
+        assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "at.png"), "--at",
+                     f"{first:.3f},{first + 0.3:.3f}"]) == 0
         drawn = shown()
     assert png_width(tmp_path / "at_surface.png") == 2 * SURFACE_PANEL_PX
     counts = dict(re.findall(r"^(/rads/\S+)\s+\S+\s+(\d+)", info.output(), re.M))
