@@ -151,8 +151,8 @@ def nearest_state(parameters: StrandParameters, name: str, profile: Profile,
 
 def relaxed_from_measured(parameters: StrandParameters, name: str, profile: Profile,
                           crowns: dict[int, float]) -> Score:
-    """The equilibrium the model relaxes to from the measured shape itself: a bound on what any start
-    can reach.  Far from the measured state, the state is not an equilibrium of the model."""
+    """The equilibrium the model relaxes to from the measured shape itself.  Far from the measured
+    state, the state is not an equilibrium of the model (other starts may still end nearer)."""
     markers = np.column_stack([profile.along_mm, profile.height_mm])
     steps = np.diff(markers, axis=0)
     state = stable_states(parameters, crowns, markers, starts=[np.arctan2(steps[:, 1], steps[:, 0])])[0]
