@@ -132,7 +132,8 @@ def main() -> int:
     rows = []
     for label, values in results.items():
         nearest, top, count, spread = (np.array(column) for column in zip(*values))
-        rows.append([label, f"{count.mean():.1f}", f"{nearest.mean():.2f}", f"{int((nearest <= 5).sum())}/{len(nearest)}",
+        rows.append([label, f"{count.mean():.1f}", f"{nearest.mean():.2f}",
+                     f"{int((nearest <= 5).sum())}/{len(nearest)}",
                      f"{nearest.max():.2f}", f"{top.mean():.2f}", f"{100 * np.nanmedian(spread):.1f} %"])
     print(f"strand: {len(held_out)} never-fitted states, {TABLE.relative_to(ROOT)}, params/mechanics_v1.yaml")
     print_table(["search", "states/pattern", "nearest mm", "<= 5 mm", "worst nearest mm", "top mm", "spread"], rows)

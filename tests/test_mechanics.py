@@ -79,6 +79,16 @@ def test_a_held_marker_offset_is_kept_and_named_in_the_header(tmp_path, capsys):
     assert "--marker-offset-mm: must be a height in [0, 100) mm" in capsys.readouterr().err
 
 
+def test_the_fits_discretization_is_written_to_the_file_and_its_command(tmp_path, capsys):
+    joints = tmp_path / "joints.yaml"
+    assert main(_fit_command(joints) + ["--hinges", "joints"]) == 0
+    assert load_mechanics(joints).hinges == "joints"
+    assert "--hinges joints --out" in joints.read_text().splitlines()[1]
+    with pytest.raises(SystemExit) as usage:
+        main(_fit_command(tmp_path / "x.yaml") + ["--hinges", "knees"])
+    assert usage.value.code == 2 and "invalid choice: 'knees'" in capsys.readouterr().err
+
+
 def test_fit_names_an_unknown_capture(tmp_path, capsys):
     command = _fit_command(tmp_path / "x.yaml")
     command[command.index("--fit") + 1] = "multiform/t9_nothing"
@@ -101,17 +111,26 @@ def t4():
     return chord_profile(T4, read_motive_csv(DATA / "optitrack" / "multiform" / f"{T4}.csv").mean_markers_mm)
 
 
+def _segments_mm(pitch: np.ndarray, hinges: str) -> np.ndarray:
+    """The straight pieces between a clamped row's bends: centre to centre, joint to joint, half cells."""
+    return {"centres": (pitch[:-1] + pitch[1:]) / 2, "joints": pitch[1:-1],
+            "both": np.repeat(pitch[1:-1] / 2, 2)}[hinges]
+
+
+@pytest.mark.parametrize("hinges", ["centres", "joints", "both"])
 @pytest.mark.parametrize("case", list(EXTREMES))
-def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_the_table(case, t4):
+def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_the_table(case, hinges, t4):
     import dataclasses
 
-    mechanics = dataclasses.replace(BASE, **EXTREMES[case])
+    mechanics = dataclasses.replace(BASE, hinges=hinges, **EXTREMES[case])
     locks = {1: 48.0, 3: 40.0, 6: 22.0}
     row = RowParameters.from_mechanics(mechanics, 11, marker_offset_mm=mechanics.marker_offset_mm)
     shape = predict(row, locks, 360.0)
     lengths = np.hypot(np.diff(shape.x_mm), np.diff(shape.y_mm))
     pitch = row.pitches_mm(locks)
-    assert np.allclose(lengths, (pitch[:-1] + pitch[1:]) / 2, atol=1e-6)
+    assert np.allclose(lengths, _segments_mm(pitch, hinges), atol=1e-6)
+    assert len(shape.marker_x_mm) == 11  # a marker on every cell, wherever the row bends
+    assert np.all(np.diff(shape.marker_x_mm) > 0)
     assert abs(shape.marker_x_mm[-1] - 360.0) < 1e-3 and abs(shape.marker_y_mm[-1]) < 1e-3  # the held markers
     assert shape.y_mm.min() >= min(shape.y_mm[[0, -1]]) - 1e-3 and np.isfinite(shape.energy)  # the table
     strand = StrandParameters.from_mechanics(mechanics, 12, marker_offset_mm=mechanics.marker_offset_mm)
@@ -215,3 +234,30 @@ def test_the_grids_best_is_refined_continuously_within_the_grids_ranges():
     assert edge.marker_offset_mm <= 8.0 and edge.clamp_start_deg >= 26.0
     assert edge.marker_offset_mm == pytest.approx(8.0, abs=0.15)
     assert edge.clamp_start_deg == pytest.approx(26.0, abs=0.3)
+
+
+@pytest.mark.parametrize("hinges", ["centres", "joints", "both"])
+def test_a_flat_row_has_its_markers_over_the_cell_centres_wherever_it_bends(hinges):
+    """Weightless, both ends clamped flat and held one centre-to-centre length apart: the row lies
+    straight, each marker the offset above its cell's centre."""
+    import dataclasses
+
+    mechanics = dataclasses.replace(BASE, hinges=hinges, gravity_per_mm=0.0, marker_offset_mm=6.0)
+    row = RowParameters.from_mechanics(mechanics, 11, clamp_start_deg=0.0, marker_offset_mm=6.0)
+    locks = {1: 48.0, 5: 30.0}
+    pitch = row.pitches_mm(locks)
+    centres = np.concatenate([[0.0], np.cumsum((pitch[:-1] + pitch[1:]) / 2)])
+    shape = predict(row, locks, float(centres[-1]))
+    assert np.allclose(shape.marker_x_mm, centres, atol=1e-3)
+    assert np.allclose(shape.marker_y_mm, 0.0, atol=1e-3)
+    assert np.allclose(shape.y_mm, -6.0, atol=1e-3)  # the chain itself: the offset below the markers
+
+
+def test_an_unknown_hinge_placement_is_refused_by_name(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: 8\ngravity_per_mm: 1.0e-5\nclamp_start_deg: 28\n"
+                    "hinges: knees\n")
+    with pytest.raises(ValueError, match=r"bad.yaml: hinges: must be one of 'centres', 'joints', 'both', got 'knees'"):
+        load_mechanics(path)
+    with pytest.raises(ValueError, match="hinges: must be one of centres, joints, both, got 'knees'"):
+        MechanicsParameters(0.2, 8.0, 1e-5, 28.0, hinges="knees")

@@ -10,7 +10,7 @@ import pytest
 from conftest import SCENES
 from rads_model.lattice_model import LatticeModel
 from rads_model.net_solver import NetParameters, NetSolver, NetSolverError
-from rads_model.profile_solver import row_lengths_mm, solve_chain
+from rads_model.profile_solver import solve_cells
 from rads_model.scene import load_scene
 from rads_model.surface import SurfaceModel
 
@@ -87,24 +87,26 @@ def test_clamp_holds_a_cantilever_that_a_pin_lets_hang():
 
 
 def test_a_strip_matches_the_chain_of_its_cells():
-    """A 1 x 11 net between clamps reproduces the independent angle-coordinate chain (SLSQP) whose
-    segments are its cells: the net's cells are straight and bend at their joints, so its joints
-    are the chain's nodes (the clamped end cells' outer halves fixed at the clamp angles)."""
+    """A 1 x 11 net between clamps reproduces the independent angle-coordinate chain (SLSQP) of
+    rigid cells bending at their joints (``solve_cells``, hinges at the joints): the net's cells
+    are straight and bend at their joints, so its joints are the chain's nodes and its cell
+    centres the chain's markers (the clamped end cells fixed at the clamp angles)."""
     pitch = np.full(11, 37.0)
     pitch[1:10] += 4.5
     gravity, clamp = 2.6e-5, math.radians(28.0)
     net = NetSolver(1, 11, {"x_min": "clamped", "x_max": "clamped"}, 37.0,
-                    NetParameters(gravity=gravity * row_lengths_mm(pitch).mean(), floor_mm=0.0,
+                    NetParameters(gravity=gravity * pitch.mean(), floor_mm=0.0,
                                   clamp_angles_rad={"x_min": clamp}), end_to_end_mm=384.0)
     shape = net.solve(pitch[None], start_heights_mm=60 * np.sin(np.linspace(0, np.pi, 11))[None])
+    chain = solve_cells(pitch, 384.0, 0.0, clamp, 0.0, 0.0, gravity, hinges="joints")
     x0, z0 = pitch[0] / 2 * math.cos(clamp), pitch[0] / 2 * math.sin(clamp)  # the first joint
-    chain = solve_chain(pitch[1:10], 384.0 - pitch[10] / 2 - x0, clamp, 0.0, 0.0, gravity, end_height_mm=-z0)
     joints = shape.row_joints_mm[0]
     assert shape.heights_mm.max() > 50.0  # a high arch, far from the flat layout
-    assert np.abs(joints[:, 0] - (chain.x_mm + x0)).max() < 0.1
-    assert np.abs(joints[:, 2] - (chain.y_mm + z0)).max() < 0.1
-    middles = (chain.y_mm[:-1] + chain.y_mm[1:]) / 2 + z0  # a straight cell's centre is its middle
-    assert np.abs(shape.heights_mm[0, 1:-1] - middles).max() < 0.1
+    assert np.allclose(chain.x_mm[0], x0) and np.allclose(chain.y_mm[0], z0)
+    assert np.abs(joints[:, 0] - chain.x_mm).max() < 0.1
+    assert np.abs(joints[:, 2] - chain.y_mm).max() < 0.1
+    assert np.abs(shape.positions_mm[0, :, 0] - chain.marker_x_mm).max() < 0.1  # the cell centres
+    assert np.abs(shape.heights_mm[0] - chain.marker_y_mm).max() < 0.1
     assert np.all(np.abs(shape.positions_mm[0, :, 1]) < 1e-9)  # nothing pushes the strip sideways
 
 

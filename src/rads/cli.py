@@ -367,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--marker-offset-mm", type=float, metavar="MM",
                      help="hold the markers' height above the cells' neutral plane of the benches that do not measure "
                           "their own (default: fitted)")
+    fit.add_argument("--hinges", choices=("centres", "joints", "both"), default="centres",
+                     help="where rows and strands bend: at the cells' centres (default), at the joints between "
+                          "rigid cells (the lattice net's way), or at both")
     fit.add_argument("--leave-out", action="store_true",
                      help="first refit leaving out each bench, then each row capture, and score what was left out")
     fit.add_argument("--out", required=True, help="parameter file to write")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import sys
 import time
@@ -64,7 +66,7 @@ def _fitted_with(parameters) -> str:
 
 
 def cmd_fit_mechanics(args) -> int:
-    from rads_model.joint_fit import (GRID, SMALL_GRID, fit_mechanics, grid_points, leave_one_bench_out,
+    from rads_model.joint_fit import (FIT_START, GRID, SMALL_GRID, fit_mechanics, grid_points, leave_one_bench_out,
                                       leave_one_capture_out, paired_marker_offset_mm)
     from rads_model.mechanics import save_mechanics
 
@@ -75,6 +77,7 @@ def cmd_fit_mechanics(args) -> int:
         if not 0 <= args.marker_offset_mm < 100:
             raise UsageError(f"--marker-offset-mm: must be a height in [0, 100) mm, got {args.marker_offset_mm}")
         grid = dict(grid, marker_offset_mm=(args.marker_offset_mm,))
+    start = dataclasses.replace(FIT_START, hinges=args.hinges)
     lines = []
     by_name = {b.name: b for b in benches}
     held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
@@ -89,10 +92,10 @@ def cmd_fit_mechanics(args) -> int:
 
     if args.leave_out:
         report("held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)")
-        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, progress=progress):
+        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, start, progress):
             report(_summary_line(f"bench {bench_name}", fold) + _fitted_with(parameters))
         scores = []
-        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, progress=progress):
+        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, start, progress):
             row = fold.rows[0]
             scores.append(row["model"])
             mean = f"{row['mean']['rms_mm']:6.2f}" if row["mean"] else f"{'-':>6}"
@@ -103,7 +106,7 @@ def cmd_fit_mechanics(args) -> int:
                    f"{np.mean([s['rms_mm'] for s in scores]):.2f} mm, worst max "
                    f"{np.max([s['max_mm'] for s in scores]):.2f} mm")
     bar.write(f"fitting on {sum(map(len, fit.values()))} captures of {len(fit)} benches ...", file=sys.stderr)
-    parameters, cost = fit_mechanics(benches, fit, grid, progress=progress)
+    parameters, cost = fit_mechanics(benches, fit, grid, start, progress)
     bar.close()
     for bench in benches:
         names = fit.get(bench.name, [])
@@ -118,7 +121,7 @@ def cmd_fit_mechanics(args) -> int:
             measured.append(f"{bench.name} {own.marker_offset_mm:.2f} mm (fitting captures; "
                             f"{paired_marker_offset_mm([bench]):.2f} mm on all)")
     report(f"marker offset {parameters.marker_offset_mm:g} mm {how}"
-           + (f" (the other benches); measured on the marker spacings of captures with the same locks: "
+           + (" (the other benches); measured on the marker spacings of captures with the same locks: "
               + ", ".join(measured) if measured else ""))
     provenance = sorted({str(Path(d) / "captures.yaml") for d in args.captures or []}
                         | ({str(Path(args.strand).parent / "captures.yaml")} if args.strand else set()))
@@ -126,6 +129,7 @@ def cmd_fit_mechanics(args) -> int:
                + (f" --strand {args.strand}" if args.strand else "") + f" --fit {' '.join(args.fit)}"
                + (f" --grid {args.grid}" if args.grid != "full" else "")
                + (f" --marker-offset-mm {args.marker_offset_mm:g}" if args.marker_offset_mm is not None else "")
+               + (f" --hinges {args.hinges}" if args.hinges != "centres" else "")
                + (" --leave-out" if args.leave_out else "")
                + f" --out {args.out}")
     header = "\n".join([
@@ -136,7 +140,7 @@ def cmd_fit_mechanics(args) -> int:
     save_mechanics(parameters, args.out, header)
     print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, dead band "
           f"{parameters.dead_band_deg:g} deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm, start clamp "
-          f"{parameters.clamp_start_deg:g} deg")
+          f"{parameters.clamp_start_deg:g} deg, hinges at the {parameters.hinges}")
     return 0
 
 

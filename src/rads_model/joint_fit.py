@@ -56,6 +56,9 @@ GRID = {"tolerance_deg": (PAPER_TOLERANCE_DEG,),
         "dead_band_deg": (0.0, 4.0, 8.0, 12.0),
         "log_gravity": (-5.5, -5.0, -4.5),
         "clamp_start_deg": (22.0, 26.0, 30.0, 34.0, 38.0)}
+#: What a fit starts from: the constants the grid and the refinement do not set (e.g. ``hinges``) are its.
+FIT_START = MechanicsParameters(pitch_gain_mm_per_deg=0.2, dead_band_deg=0.0, gravity_per_mm=1e-5,
+                                clamp_start_deg=28.0)
 #: The grid's best is then refined continuously in the rows' markers' offset and clamp: at most this
 #: many evaluations, to this step (mm, deg), from a first simplex this wide (mm, deg).
 REFINE_EVALUATIONS = 30
@@ -267,8 +270,7 @@ def fit_mechanics(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid:
     if unknown:
         raise JointFitError(f"no such bench or capture: {', '.join(unknown)}")
     used = [b.measured(fit[b.name]) for b in benches if fit.get(b.name)]
-    base = start or MechanicsParameters(pitch_gain_mm_per_deg=0.2, dead_band_deg=0.0, gravity_per_mm=1e-5,
-                                        clamp_start_deg=28.0)
+    base = start or FIT_START
     rows = [b for b in used if b.kind == "row"]
     strands = [b for b in used if b.kind == "strand"]
 

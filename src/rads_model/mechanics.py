@@ -26,10 +26,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 
+from .profile_solver import HINGES
 from .relations import neighbour_tolerance_rad
 from .schema import load_yaml, save_yaml
 
@@ -56,6 +57,7 @@ class MechanicsParameters:
     net_shear: float = 1e-2  # net diagonals relative to the bars (not calibrated)
     net_band_stiffness: float = 1e-4  # bend stiffness inside the dead band (not calibrated)
     net_cell_stiffness: float = 100.0  # a cell's kink at its centre (not calibrated)
+    hinges: Literal["centres", "joints", "both"] = "centres"  # where rows and strands bend (profile_solver.HINGES)
     version: int = 1
     fitted_on: tuple[str, ...] = ()
     note: str = "-"
@@ -68,6 +70,8 @@ class MechanicsParameters:
                 raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")
         if self.flat_pitch_mm <= 0 or self.tolerance_deg <= 0:
             raise ValueError("flat_pitch_mm and tolerance_deg: must be > 0")
+        if self.hinges not in HINGES:
+            raise ValueError(f"hinges: must be one of {', '.join(HINGES)}, got {self.hinges!r}")
 
     def net_parameters(self, floor_mm: Optional[float] = None):
         """The lattice net's constants (``net_solver.NetParameters``) from this set."""

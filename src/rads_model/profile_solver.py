@@ -1,22 +1,25 @@
 """Quasi-static shape of one lattice row (or a strand) in its vertical plane (ROS-free).
 
-The row is a chain of segments between the lattice ends and the cell centres
-(lengths from the cells' pitch).  Its shape minimizes
+``solve_chain``: a chain of straight segments bending at its nodes.  Its shape minimizes
 
-    E = sum_j f(beta_j)^2 + g * sum_i y_i * l_i
+    E = sum_j f(beta_j)^2 + g * sum_i w_i * y_i * l
 
 over the segment angles psi, where beta_j are the bends between consecutive
 segments (including the clamp angles at both ends), f is the paper's
 dead-zone coupling (bends within the backlash band cost nothing), y_i the
-node heights and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
+node heights, w_i the share of a cell's weight node i carries, l the mean segment
+and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
-(y_i >= the lower end's node).  The nodes are the cells' centres on their neutral
-plane; a capture's markers sit ``marker_offset_mm`` above it, along each cell's
-normal (the bisector of its two segments; at a clamped end the clamp's, at a pinned
-end its segment's), so the held ends and the predicted heights are the markers'.
+(y_i >= the lower end's node).  A capture's markers sit ``marker_offset_mm`` above
+the nodes, along each node's normal (the bisector of its two segments; at a clamped
+end the clamp's, at a pinned end its segment's), so the held ends are the markers'.
 Solved with SLSQP (scipy); a run that does not converge to ``tolerance`` raises
 ``SolverError``.  ``previous`` warm-starts a stream of solves by following the previous
 equilibrium; a cold solve returns the lowest-energy equilibrium found from several starts.
+
+``solve_cells``: a row of cells as such a chain, the markers above the cells' centres,
+bending at the cells' centres (segments from centre to centre), at the joints between
+rigid cells (segments from joint to joint: the lattice net's discretization) or at both.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ from scipy.optimize import minimize
 WARM_ITERATIONS = 40
 #: Two equilibria whose node heights differ by less than this are the same state, mm.
 DISTINCT_MM = 2.0
+#: Where ``solve_cells`` bends a row of cells: at their centres, at the joints between them, at both.
+HINGES = ("centres", "joints", "both")
 
 
 class SolverError(RuntimeError):
@@ -68,13 +73,16 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
                 end_height_mm: float = 0.0,
                 previous: Optional[ChainShape] = None, tolerance: float = 1e-10,
                 max_iterations: int = 500, starts: Optional[Sequence[np.ndarray]] = None,
-                all_states: bool = False, marker_offset_mm: float = 0.0):
+                all_states: bool = False, marker_offset_mm: float = 0.0,
+                node_weights: Optional[Sequence[float]] = None):
     """Equilibrium of the held chain; see the module docstring for the energy.
 
     A clamp angle of None leaves that end free to rotate (pinned).  ``end_to_end_mm`` and
     ``end_height_mm`` place the last marker relative to the first.  ``starts``: segment
     angles to start the cold solves from (default: three generic shapes).  With
     ``all_states`` the result is every distinct equilibrium found, lowest energy first.
+    ``node_weights``: the share of one cell's weight each node carries (default 1 at every
+    interior node; the end nodes are held, their weight does not count).
     """
     lengths = np.asarray(lengths_mm, dtype=float)
     values = [end_to_end_mm, dead_band_rad, gravity_per_mm, end_height_mm, marker_offset_mm]
@@ -123,7 +131,10 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     offset = len(head)
     weight = gravity_per_mm * lengths.mean()
     scale = 1.0 / (1.0 + weight * lengths.sum())
-    below = n - 1 - np.arange(n)  # interior nodes after each segment (a segment lifts those)
+    carried = np.ones(n - 1) if node_weights is None else np.asarray(node_weights, dtype=float)[1:-1]
+    if len(carried) != n - 1 or not np.isfinite(carried).all() or (carried < 0).any():
+        raise ValueError(f"node_weights must be {n + 1} finite weights >= 0, got {node_weights!r}")
+    below = np.concatenate([np.cumsum(carried[::-1])[::-1], [0.0]])  # the interior weight a segment lifts
     lower = np.tril(np.ones((n - 1, n)))  # node k (1..n-1) is lifted by segments j < k
     node_rise = end_height_mm  # the last node above the first (exact with both ends clamped)
     if clamp_start_rad is not None and clamp_end_rad is not None:
@@ -132,7 +143,7 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
 
     def energy(psi):
         bends = np.diff(np.concatenate([head, psi, tail]))
-        return float(np.sum(_dead_zone(bends, dead_band_rad) ** 2) + weight * np.sum(nodes(psi)[1][1:-1]))
+        return float(np.sum(_dead_zone(bends, dead_band_rad) ** 2) + weight * (carried @ nodes(psi)[1][1:-1]))
 
     def energy_gradient(psi):
         bends = np.diff(np.concatenate([head, psi, tail]))
@@ -194,3 +205,92 @@ def row_lengths_mm(pitches_mm: Sequence[float]) -> np.ndarray:
     """Centre-to-centre segments of a row of cells with the given pitches."""
     pitch = np.asarray(pitches_mm, dtype=float)
     return (pitch[:-1] + pitch[1:]) / 2
+
+
+def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm: float,
+                clamp_start_rad: Optional[float], clamp_end_rad: Optional[float], dead_band_rad: float,
+                gravity_per_mm: float, marker_offset_mm: float = 0.0, hinges: str = "centres", **options):
+    """Equilibrium of a row of cells, markers above the cells' centres: where the row bends is ``hinges``.
+
+    ``pitches_mm``: each cell's length along the row.  The first marker sits at (0, 0), the last
+    is held at (``end_to_end_mm``, ``end_height_mm``), each ``marker_offset_mm`` above its cell's
+    centre along the cell's normal.  ``hinges`` (see ``HINGES``): "centres" bends the row at the
+    cells' centres (straight from centre to centre), "joints" at the joints between rigid cells
+    (the lattice net's discretization), "both" at both (a cell's inner and outer parts meet at
+    its centre).  A clamped end cell keeps its angle (clamp, rad); a pinned one (None) turns about
+    its marker.  The table holds the chain's nodes; each cell's weight sits at its centre.  A row
+    too short for its clamped ends is pulled taut.  ``options``: those of ``solve_chain``
+    (``starts``: angles of the ``segment_count`` segments).
+    """
+    pitch = np.asarray(pitches_mm, dtype=float)
+    if pitch.ndim != 1 or len(pitch) < 3 or not np.isfinite(pitch).all() or (pitch <= 0).any():
+        raise ValueError(f"pitches_mm must be >= 3 positive finite pitches, got {pitches_mm!r}")
+    if hinges not in HINGES:
+        raise ValueError(f"hinges must be one of {', '.join(HINGES)}, got {hinges!r}")
+    h = marker_offset_mm
+    lengths, centre_nodes, centre_segments = _cell_chain(pitch, hinges, clamp_start_rad is None,
+                                                         clamp_end_rad is None)
+    weights = np.zeros(len(lengths) + 1)  # each interior cell's weight at its centre
+    weights[centre_nodes] = 1.0
+    weights[centre_segments] += 0.5  # a straight cell's centre: half on each end of its segment
+    weights[centre_segments + 1] += 0.5
+    if hinges != "centres":  # solve_chain weighs a node by its mean segment: here a cell's is its pitch
+        weights *= pitch.mean() / lengths.mean()
+
+    def arm(angle: Optional[float], half_pitch: float) -> np.ndarray:
+        """A clamped end cell's centre-to-joint arm when the chain starts at its joint (else none)."""
+        if angle is None or hinges == "centres":
+            return np.zeros(2)
+        return half_pitch * np.array([math.cos(angle), math.sin(angle)])
+
+    head, tail = arm(clamp_start_rad, pitch[0] / 2), arm(clamp_end_rad, pitch[-1] / 2)
+    # solve_chain holds its end nodes' markers: a clamped end's is the true marker moved along its cell
+    target = np.array([end_to_end_mm, end_height_mm]) - head - tail
+    if clamp_start_rad is not None and clamp_end_rad is not None:  # the clamps fix the ends' offsets
+        shift = h * (math.sin(clamp_end_rad) - math.sin(clamp_start_rad))
+        node_rise = target[1] - h * (math.cos(clamp_end_rad) - math.cos(clamp_start_rad))
+        reach = math.sqrt(max(lengths.sum() ** 2 - node_rise ** 2, 0.0)) - 1e-9
+        target[0] = min(target[0] + shift, reach) - shift
+    result = solve_chain(lengths, float(target[0]), clamp_start_rad, clamp_end_rad, dead_band_rad, gravity_per_mm,
+                         float(target[1]), marker_offset_mm=h, node_weights=weights, **options)
+
+    def at_cells(shape: ChainShape) -> ChainShape:
+        if hinges == "centres":  # the nodes are the cells' centres: solve_chain's markers are theirs
+            return shape
+        x, y, psi = shape.x_mm, shape.y_mm, shape.angles_rad
+        if hinges == "both":
+            i = centre_nodes
+            centres, normal = np.column_stack([x[i], y[i]]), (psi[i - 1] + psi[i]) / 2
+        else:
+            i = centre_segments
+            centres, normal = np.column_stack([(x[i] + x[i + 1]) / 2, (y[i] + y[i + 1]) / 2]), psi[i]
+        centres = centres + h * np.column_stack([-np.sin(normal), np.cos(normal)])
+        first = np.array([shape.marker_x_mm[0], shape.marker_y_mm[0]]) - head
+        last = np.array([shape.marker_x_mm[-1], shape.marker_y_mm[-1]]) + tail
+        markers = np.vstack([first, centres, last]) - first
+        return dataclasses.replace(shape, x_mm=x - first[0], y_mm=y - first[1], marker_x_mm=markers[:, 0],
+                                   marker_y_mm=markers[:, 1])
+
+    return [at_cells(s) for s in result] if isinstance(result, list) else at_cells(result)
+
+
+def _cell_chain(pitch: np.ndarray, hinges: str, arm_start: bool, arm_end: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The chain's segment lengths, the nodes that are interior cells' centres and the segments that
+    are whole interior cells.  A pinned end cell's inner half is a segment (the cell turns about its
+    centre, the end node); a clamped one's lies outside the chain, which starts at its joint."""
+    none = np.zeros(0, dtype=int)
+    if hinges == "centres":
+        return row_lengths_mm(pitch), np.arange(1, len(pitch) - 1), none
+    interior = pitch[1:-1]
+    first = 1 if arm_start else 0  # the first interior cell's first segment
+    ends = (pitch[:1] / 2 if arm_start else [], pitch[-1:] / 2 if arm_end else [])
+    if hinges == "both":
+        lengths = np.concatenate([ends[0], np.repeat(interior / 2, 2), ends[1]])
+        return lengths, first + 1 + 2 * np.arange(len(interior)), none
+    return np.concatenate([ends[0], interior, ends[1]]), none, first + np.arange(len(interior))
+
+
+def segment_count(cells: int, hinges: str, pinned_ends: int = 0) -> int:
+    """Segments of ``solve_cells``'s chain for a row of ``cells`` with this many pinned ends."""
+    return len(_cell_chain(np.ones(cells), hinges, pinned_ends > 0, pinned_ends > 1)[0])

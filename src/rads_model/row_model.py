@@ -3,11 +3,11 @@
 A row of ``cells`` cells in a lattice ``rows`` rows wide; locks set the angle of
 some columns of the marker row and open their neighbours through the play operator
 (``mechanics.column_angles_deg``); each column's pitch is the pitch law at its mean
-angle over the rows.  The shape is the chain equilibrium of ``profile_solver``
-between the row's end cells, held where the bench holds them (the measured positions
-of the first and last chord markers: a boundary condition of the bench, not a fitted
-value), the low-x end clamped at ``clamp_start_deg`` to the table and the other end
-at ``clamp_end_deg``.
+angle over the rows.  The shape is the chain equilibrium of ``profile_solver.solve_cells``
+(bending where the parameters' ``hinges`` say) between the row's end cells, held where
+the bench holds them (the measured positions of the first and last chord markers: a
+boundary condition of the bench, not a fitted value), the low-x end clamped at
+``clamp_start_deg`` to the table and the other end at ``clamp_end_deg``.
 
 ``RowParameters.from_mechanics`` builds the view from ``params/mechanics_v1.yaml``
 and the bench's own properties (cells, rows, flat pitch, clamps).
@@ -24,7 +24,7 @@ from scipy.optimize import brentq
 
 from .captures import CaptureNameError, Profile, locks_from_capture_name
 from .mechanics import PAPER_TOLERANCE_DEG, ROW_BENCH_ROWS, MechanicsParameters, column_angles_deg
-from .profile_solver import ChainShape, row_lengths_mm, solve_chain
+from .profile_solver import ChainShape, solve_cells
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,7 @@ class RowParameters:
     tolerance_deg: float = PAPER_TOLERANCE_DEG  # the play operator's neighbour tolerance
     fitted_on: tuple[str, ...] = ()
     marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
+    hinges: str = "centres"  # where the row bends (profile_solver.HINGES)
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 11, flat_pitch_mm: Optional[float] = None,
@@ -55,7 +56,7 @@ class RowParameters:
                    dead_band_deg=mechanics.dead_band_deg, cells=cells,
                    lock_columns=tuple(range(1, cells - 1)) if lock_columns is None else lock_columns, rows=rows,
                    tolerance_deg=mechanics.tolerance_deg, fitted_on=mechanics.fitted_on,
-                   marker_offset_mm=marker_offset_mm)
+                   marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges)
 
     def pitches_mm(self, locks_deg: dict[int, float]) -> np.ndarray:
         """Each column's pitch along the row (locks: column, 0-based -> deg)."""
@@ -75,16 +76,10 @@ def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, 
 def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_mm: float,
             end_height_mm: float = 0.0, previous: Optional[ChainShape] = None) -> ChainShape:
     """Row shape with its first marker at (0, 0) and its last held at (end_to_end, end_height)."""
-    lengths = row_lengths_mm(parameters.pitches_mm(locks_deg))
-    h = parameters.marker_offset_mm
-    start, end = math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg)
-    # the clamps fix the end cells' normals, so the nodes' span and rise differ from the markers' by constants
-    shift = h * (math.sin(end) - math.sin(start))
-    node_rise = end_height_mm - h * (math.cos(end) - math.cos(start))
-    reach = math.sqrt(max(lengths.sum() ** 2 - node_rise ** 2, 0.0)) - 1e-9
-    span = min(end_to_end_mm + shift, reach) - shift  # a taut row when the chain is too short
-    return solve_chain(lengths, span, start, end, math.radians(parameters.dead_band_deg),
-                       parameters.gravity_per_mm, end_height_mm, previous, marker_offset_mm=h)
+    return solve_cells(parameters.pitches_mm(locks_deg), end_to_end_mm, end_height_mm,
+                       math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg),
+                       math.radians(parameters.dead_band_deg), parameters.gravity_per_mm,
+                       parameters.marker_offset_mm, parameters.hinges, previous=previous)
 
 
 def predict_profile(parameters: RowParameters, locks_deg: dict[int, float], profile: Profile,

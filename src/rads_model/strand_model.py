@@ -6,7 +6,8 @@ within the die-off distance.  A crown that fell out after it was placed leaves i
 where it put it (the play operator has nothing that pushes the cell back): the crowns
 placed, held or not, set the angles.  Pitch per cell: the pitch law of
 ``params/mechanics_v1.yaml`` (``StrandParameters.from_mechanics``; the strand is one row
-wide).  The shape is a chain through the cell-centre markers, its end cells held where
+wide).  The shape is the chain of cells of ``profile_solver.solve_cells`` (bending where the
+parameters' ``hinges`` say), its markers over the cells' centres, its end cells held where
 the bench holds them (the measured end markers: a boundary condition, not a fitted
 value) and free to rotate there, under its weight, on the table
 (never below the lower end).  Several starts (a bump at five positions, two widths) give
@@ -19,7 +20,6 @@ locks falls out, and in 10_11_12 only 12 holds.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -29,7 +29,7 @@ import numpy as np
 
 from .captures import Profile
 from .mechanics import PAPER_TOLERANCE_DEG, MechanicsParameters, column_angles_deg
-from .profile_solver import ChainShape, SolverError, row_lengths_mm, solve_chain
+from .profile_solver import ChainShape, SolverError, row_lengths_mm, segment_count, solve_cells
 from .row_model import Score, Validation, circular_arc, mean_baseline, paper_pitch_mm, score
 
 #: ``AOM_L0_k`` (no locks) and ``AOM_L3_a_b_c_303030_k`` (crown angles, 2 digits each; k: state).
@@ -48,6 +48,7 @@ class StrandParameters:
     tolerance_deg: float = PAPER_TOLERANCE_DEG  # b/L = 0.1
     fitted_on: tuple[str, ...] = ()
     marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
+    hinges: str = "centres"  # where the strand bends (profile_solver.HINGES)
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 12,
@@ -56,7 +57,7 @@ class StrandParameters:
         return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
                    pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg, gravity_per_mm=mechanics.gravity_per_mm,
                    dead_band_deg=mechanics.dead_band_deg, cells=cells, tolerance_deg=mechanics.tolerance_deg,
-                   fitted_on=mechanics.fitted_on, marker_offset_mm=marker_offset_mm)
+                   fitted_on=mechanics.fitted_on, marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges)
 
 
 def crowns_from_strand_name(name: str) -> Optional[tuple[dict[int, float], dict[int, float]]]:
@@ -111,15 +112,16 @@ def stable_states(parameters: StrandParameters, crowns: dict[int, float], marker
     angles to start from (default: the bumps).
     """
     pitch = parameters.flat_pitch_mm + parameters.pitch_gain_mm_per_deg * cell_angles_deg(crowns, parameters)
-    lengths = row_lengths_mm(pitch)
+    reach = float(row_lengths_mm(pitch).sum())  # centre to centre, wherever the strand bends
     start, end = markers_yz_mm[0], markers_yz_mm[-1]
     span, rise = float(end[0] - start[0]), float(end[1] - start[1])
-    if math.hypot(span, rise) >= lengths.sum():
-        raise SolverError(f"the strand ({lengths.sum():.1f} mm of chain) cannot reach its held ends "
+    if math.hypot(span, rise) >= reach:
+        raise SolverError(f"the strand ({reach:.1f} mm of chain) cannot reach its held ends "
                           f"({math.hypot(span, rise):.1f} mm apart)")
-    states = solve_chain(lengths, span, None, None, math.radians(parameters.dead_band_deg),
-                         parameters.gravity_per_mm, rise, starts=starts or _bump_starts(len(lengths)), all_states=True,
-                         tolerance=1e-8, marker_offset_mm=parameters.marker_offset_mm)
+    segments = segment_count(len(pitch), parameters.hinges, pinned_ends=2)
+    states = solve_cells(pitch, span, rise, None, None, math.radians(parameters.dead_band_deg),
+                         parameters.gravity_per_mm, parameters.marker_offset_mm, parameters.hinges,
+                         starts=starts or _bump_starts(segments), all_states=True, tolerance=1e-8)
     return [s.shifted(start[0], start[1]) for s in states]
 
 
@@ -155,7 +157,12 @@ def relaxed_from_measured(parameters: StrandParameters, name: str, profile: Prof
     state, the state is not an equilibrium of the model (other starts may still end nearer)."""
     markers = np.column_stack([profile.along_mm, profile.height_mm])
     steps = np.diff(markers, axis=0)
-    state = stable_states(parameters, crowns, markers, starts=[np.arctan2(steps[:, 1], steps[:, 0])])[0]
+    slopes = np.arctan2(steps[:, 1], steps[:, 0])  # centre to centre
+    if parameters.hinges != "centres":  # a cell turned as the markers on either side, its halves alike
+        cells = np.concatenate([slopes[:1], (slopes[:-1] + slopes[1:]) / 2, slopes[-1:]])
+        slopes = cells if parameters.hinges == "joints" else np.concatenate([cells[:1], np.repeat(cells[1:-1], 2),
+                                                                             cells[-1:]])
+    state = stable_states(parameters, crowns, markers, starts=[slopes])[0]
     return score(name, profile, state.heights_at(profile.along_mm))
 
 

@@ -1,0 +1,108 @@
+#!/usr/bin/env python3
+"""Where rows and strands bend: the joint fit under each of the chain's discretizations.
+
+Run: ``.venv/bin/python benchmarks/hinges.py [--leave-out]`` (about 6 minutes; with
+``--leave-out`` about 40; on demand, not a test).
+
+The row and strand views solve a chain of cells (``profile_solver.solve_cells``) that bends at
+the cells' centres, at the joints between rigid cells (the lattice net's discretization) or at
+both.  For each, the one parameter set is fitted as ``params/mechanics_v1.yaml`` was (the same
+benches, fitting captures and grid; ``FIT_START`` with that ``hinges``), and the table gives
+the fitted constants, each bench's cost on its fitting captures (mean height RMS at the
+markers; a strand state: its nearest predicted state), the strand's never-fitted states
+(nearest predicted state, states per pattern) and, with ``--leave-out``, the row captures
+each held out of a refit (mean RMS, worst max).  Choosing among them by the held-out columns
+would select on the held-out data; the fit's own cost is the column to choose by.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shlex
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import print_table  # noqa: E402
+
+from rads_model.joint_fit import (FIT_START, GRID, fit_mechanics, leave_one_capture_out, row_bench,  # noqa: E402
+                                  strand_bench)
+from rads_model.profile_solver import HINGES  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+PARAMETERS = ROOT / "params" / "mechanics_v1.yaml"
+
+
+def header_command() -> list[str]:
+    """The fit command on line 2 of the parameter file."""
+    return shlex.split(PARAMETERS.read_text().splitlines()[1].removeprefix("# "))
+
+
+def option_values(command: list[str], option: str) -> list[str]:
+    values, taking = [], False
+    for word in command:
+        if word.startswith("--"):
+            taking = word == option
+        elif taking:
+            values.append(word)
+    return values
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--leave-out", action="store_true", help="also refit leaving out each row capture")
+    parser.add_argument("--hinges", default=",".join(HINGES),
+                        help=f"discretizations to fit, comma-separated (default {','.join(HINGES)})")
+    args = parser.parse_args()
+    chosen = args.hinges.split(",")
+    if not chosen or any(h not in HINGES for h in chosen):
+        parser.error(f"--hinges: comma-separated values of {', '.join(HINGES)}, got {args.hinges!r}")
+    command = header_command()
+    benches = [row_bench(ROOT / d) for d in option_values(command, "--captures")]
+    benches += [strand_bench(ROOT / s) for s in option_values(command, "--strand")]
+    fit: dict[str, list[str]] = {}
+    for name in option_values(command, "--fit"):
+        bench, capture = name.split("/", 1)
+        fit.setdefault(bench, []).append(capture)
+    strand = next(b for b in benches if b.kind == "strand")
+    held = [(b.name, n) for b in benches if b.kind == "row" for n in fit.get(b.name, [])]
+    rows = []
+    for hinges in chosen:
+        print(f"fitting with hinges at {hinges} ...", file=sys.stderr, flush=True)
+        start = dataclasses.replace(FIT_START, hinges=hinges)
+        mechanics, cost = fit_mechanics(benches, fit, GRID, start)
+        costs = []
+        for bench in benches:
+            names = fit.get(bench.name, [])
+            report = bench.score(mechanics, names, names)
+            costs.append(f"{np.mean([r['model']['rms_mm'] for r in report.rows]):.2f}")
+        unseen = [n for n in sorted(strand.profiles) if n not in fit.get(strand.name, [])]
+        report = strand.score(mechanics, unseen, [], flat_from=fit.get(strand.name, []))
+        nearest = [r["model"]["rms_mm"] for r in report.rows]
+        states = [r["model"]["states"] for r in report.rows]
+        held_out = "-"
+        if args.leave_out:
+            folds = [fold.rows[0]["model"] for _label, _p, fold in leave_one_capture_out(benches, fit, held, GRID,
+                                                                                       start)]
+            held_out = (f"{np.mean([f['rms_mm'] for f in folds]):.2f} / "
+                        f"{np.max([f['max_mm'] for f in folds]):.2f}")
+        rows.append([hinges, f"{mechanics.pitch_gain_mm_per_deg:.4f}", f"{mechanics.dead_band_deg:g}",
+                     f"{mechanics.gravity_per_mm:.3g}", f"{mechanics.clamp_start_deg:.1f}",
+                     f"{mechanics.marker_offset_mm:.2f}", *costs, f"{cost:.2f}",
+                     f"{np.mean(nearest):.2f} ({sum(n <= 5 for n in nearest)}/{len(nearest)})",
+                     f"{np.mean(states):.1f}", held_out])
+    print(f"joint fit as {PARAMETERS.relative_to(ROOT)} (its header's benches and captures), per discretization")
+    print_table(["hinges", "gain mm/deg", "band deg", "gravity 1/mm", "clamp deg", "offset mm",
+                 *(f"{b.name} fit mm" for b in benches), "cost mm", "strand unseen mm (<= 5)", "states/pattern",
+                 "rows held out mean / max mm"], rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
