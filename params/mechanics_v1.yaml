@@ -28,6 +28,7 @@ net_stretch: 10000.0
 net_shear: 0.01
 net_band_stiffness: 0.0001
 net_cell_stiffness: 100.0
+hinges: centres
 version: 1
 fitted_on:
 - multiform/t1_45_45_40_40_35_30_30_40_45
