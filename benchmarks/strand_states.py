@@ -100,6 +100,8 @@ def main() -> int:
     parser.add_argument("--random-starts", type=int, default=40, metavar="N",
                         help="smooth random starts of the 'random' search (default 40)")
     args = parser.parse_args()
+    if args.random_starts < 1:
+        parser.error(f"--random-starts: at least 1, got {args.random_starts}")
     mechanics = load_mechanics()
     bench = strand_bench(TABLE)
     fit = fitted_names(mechanics, bench)
