@@ -127,6 +127,8 @@ def main() -> int:
                 states = perturbation_stable(parameters, crowns, markers, product, rng)
             else:
                 states = one_start_each(parameters, crowns, markers, starts)
+            if not states:
+                raise SystemExit(f"{name}: the search '{label}' found no equilibrium")
             errors = [score(name, profile, s.heights_at(profile.along_mm)).rms_mm for s in states]
             spread = (states[1].energy - states[0].energy) / states[0].energy if len(states) > 1 else float("nan")
             results[label].append((min(errors), errors[0], len(states), spread))
