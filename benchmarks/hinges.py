@@ -31,27 +31,24 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table  # noqa: E402
 
-from rads_model.joint_fit import (FIT_START, GRID, fit_mechanics, leave_one_capture_out, row_bench,  # noqa: E402
-                                  strand_bench)
+from rads.cli import build_parser  # noqa: E402
+from rads.mechanics_commands import _benches, _fit_names  # noqa: E402
+from rads_model.joint_fit import FIT_START, GRID, fit_mechanics, leave_one_capture_out  # noqa: E402
 from rads_model.profile_solver import HINGES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMETERS = ROOT / "params" / "mechanics_v1.yaml"
 
 
-def header_command() -> list[str]:
-    """The fit command on line 2 of the parameter file."""
-    return shlex.split(PARAMETERS.read_text().splitlines()[1].removeprefix("# "))
-
-
-def option_values(command: list[str], option: str) -> list[str]:
-    values, taking = [], False
-    for word in command:
-        if word.startswith("--"):
-            taking = word == option
-        elif taking:
-            values.append(word)
-    return values
+def header_fit():
+    """The benches and fitting captures of the fit command on line 2 of the parameter file, read by
+    ``rads fit-mechanics``'s own parser (its paths taken from the project's root)."""
+    command = shlex.split(PARAMETERS.read_text().splitlines()[1].removeprefix("# "))
+    args = build_parser().parse_args(command[1:])
+    args.captures = [str(ROOT / d) for d in args.captures or []]
+    args.strand = str(ROOT / args.strand) if args.strand else None
+    benches = _benches(args)
+    return benches, _fit_names(args, benches)
 
 
 def main() -> int:
@@ -63,13 +60,7 @@ def main() -> int:
     chosen = args.hinges.split(",")
     if not chosen or any(h not in HINGES for h in chosen):
         parser.error(f"--hinges: comma-separated values of {', '.join(HINGES)}, got {args.hinges!r}")
-    command = header_command()
-    benches = [row_bench(ROOT / d) for d in option_values(command, "--captures")]
-    benches += [strand_bench(ROOT / s) for s in option_values(command, "--strand")]
-    fit: dict[str, list[str]] = {}
-    for name in option_values(command, "--fit"):
-        bench, capture = name.split("/", 1)
-        fit.setdefault(bench, []).append(capture)
+    benches, fit = header_fit()
     strand = next(b for b in benches if b.kind == "strand")
     held = [(b.name, n) for b in benches if b.kind == "row" for n in fit.get(b.name, [])]
     rows = []

@@ -66,29 +66,18 @@ def random_starts(count: int) -> list[np.ndarray]:
     return starts
 
 
-def distinct(shapes: list[ChainShape]) -> list[ChainShape]:
-    """Lowest energy first, the same state (within DISTINCT_MM) once."""
-    kept: list[ChainShape] = []
-    for shape in sorted(shapes, key=lambda s: s.energy):
-        if all(np.abs(shape.y_mm - k.y_mm).max() > DISTINCT_MM for k in kept):
-            kept.append(shape)
-    return kept
-
-
-def one_start_each(parameters, crowns, markers, starts) -> list[ChainShape]:
-    shapes = []
-    for start in starts:
-        try:
-            shapes.extend(stable_states(parameters, crowns, markers, starts=[start]))
-        except SolverError:
-            continue
-    return distinct(shapes)
+def states_from(parameters, crowns, markers, starts) -> list[ChainShape]:
+    """The distinct equilibria from these starts, lowest energy first (none if every start fails)."""
+    try:
+        return stable_states(parameters, crowns, markers, starts=starts)
+    except SolverError:
+        return []
 
 
 def perturbation_stable(parameters, crowns, markers, states: list[ChainShape], rng) -> list[ChainShape]:
     kept = []
     for state in states:
-        pushed = one_start_each(parameters, crowns, markers,
+        pushed = states_from(parameters, crowns, markers,
                                 [state.angles_rad + rng.normal(0, PUSH_RAD, SEGMENTS) for _ in range(PUSHES)])
         if not any(p.energy < state.energy and np.abs(p.y_mm - state.y_mm).max() > DISTINCT_MM for p in pushed):
             kept.append(state)
@@ -126,7 +115,7 @@ def main() -> int:
             elif label == "bumps, perturbation-stable":
                 states = perturbation_stable(parameters, crowns, markers, product, rng)
             else:
-                states = one_start_each(parameters, crowns, markers, starts)
+                states = states_from(parameters, crowns, markers, starts)
             if not states:
                 raise SystemExit(f"{name}: the search '{label}' found no equilibrium")
             errors = [score(name, profile, s.heights_at(profile.along_mm)).rms_mm for s in states]
