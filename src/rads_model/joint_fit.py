@@ -150,26 +150,23 @@ class Bench:
         """
         measured_from = fitting if flat_from is None else flat_from
         bench = self.measured(measured_from)  # the markers' offset, too, is measured on those captures
-        if bench is not self:
-            return bench.score(mechanics, names, fitting, flat_from, reference, flat_pitch_mm, progress, max_states)
-        flat = flat_pitch_mm or self.flat_pitch_mm(measured_from, mechanics) or mechanics.flat_pitch_mm
+        flat = flat_pitch_mm or bench.flat_pitch_mm(measured_from, mechanics) or mechanics.flat_pitch_mm
         fitted = dataclasses.replace(mechanics, fitted_on=tuple(fitting))
-        mean_of = [self.profiles[n] for n in fitting] if reference is None else list(reference)
+        mean_of = [bench.profiles[n] for n in fitting] if reference is None else list(reference)
         report = Validation()
         for name in names:
-            parameters = self.view(fitted, name, flat)
-            profiles = {name: self.profiles[name]}
-            if self.kind == "strand":
-                one = validate_strand(profiles, parameters, self.locks, [self.profiles[n] for n in fitting],
+            parameters = bench.view(fitted, name, flat)
+            profiles = {name: bench.profiles[name]}
+            if bench.kind == "strand":
+                one = validate_strand(profiles, parameters, bench.locks, [bench.profiles[n] for n in fitting],
                                       max_states)
-                report.rows.extend(one.rows)
             else:
-                one = validate(profiles, parameters, mean_of, {name: self.locks[name]}, self.side_mm)
-                report.rows.extend(one.rows)
+                one = validate(profiles, parameters, mean_of, {name: bench.locks[name]}, bench.side_mm)
+            report.rows.extend(one.rows)
             if progress is not None:
                 progress()
         for row in report.rows:
-            row["bench"] = self.name
+            row["bench"] = bench.name
         return report
 
     def model_rms_mm(self, mechanics: MechanicsParameters, name: str, flat_pitch_mm: float) -> float:
