@@ -13,6 +13,7 @@ from conftest import ROOT
 from rads.cli import main
 from rads_model.captures import chord_profile, read_motive_csv
 from rads_model.mechanics import MechanicsParameters, column_angles_deg, lattice_angles_deg, load_mechanics
+from rads_model.profile_solver import solve_cells
 from rads_model.row_model import RowParameters, predict
 from rads_model.strand_model import StrandParameters, stable_states
 
@@ -80,13 +81,20 @@ def test_a_held_marker_offset_is_kept_and_named_in_the_header(tmp_path, capsys):
 
 
 def test_the_fits_discretization_is_written_to_the_file_and_its_command(tmp_path, capsys):
-    joints = tmp_path / "joints.yaml"
-    assert main(_fit_command(joints) + ["--hinges", "joints"]) == 0
-    assert load_mechanics(joints).hinges == "joints"
-    assert "--hinges joints --out" in joints.read_text().splitlines()[1]
+    both = tmp_path / "both.yaml"
+    assert main(_fit_command(both) + ["--hinges", "both", "--centre-share", "0.9"]) == 0
+    fitted = load_mechanics(both)
+    assert (fitted.hinges, fitted.centre_share) == ("both", 0.9)
+    assert "--hinges both --centre-share 0.9 --out" in both.read_text().splitlines()[1]
+    assert "0.9 of each cell's bend at its centre" in capsys.readouterr().out
     with pytest.raises(SystemExit) as usage:
         main(_fit_command(tmp_path / "x.yaml") + ["--hinges", "knees"])
     assert usage.value.code == 2 and "invalid choice: 'knees'" in capsys.readouterr().err
+    assert main(_fit_command(tmp_path / "x.yaml") + ["--hinges", "both", "--centre-share", "1"]) == 2
+    assert "--centre-share: must lie in (0, 1), got 1.0" in capsys.readouterr().err
+    assert main(_fit_command(tmp_path / "x.yaml") + ["--centre-share", "0.9"]) == 2
+    assert "--centre-share: only with --hinges both" in capsys.readouterr().err
+    assert not (tmp_path / "x.yaml").exists()
 
 
 def test_fit_names_an_unknown_capture(tmp_path, capsys):
@@ -117,12 +125,13 @@ def _segments_mm(pitch: np.ndarray, hinges: str) -> np.ndarray:
             "both": np.repeat(pitch[1:-1] / 2, 2)}[hinges]
 
 
-@pytest.mark.parametrize("hinges", ["centres", "joints", "both"])
+@pytest.mark.parametrize("hinges, centre_share", [("centres", 0.5), ("joints", 0.5), ("both", 0.5), ("both", 0.9)])
 @pytest.mark.parametrize("case", list(EXTREMES))
-def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_the_table(case, hinges, t4):
+def test_extremes_of_the_unified_path_hold_the_ends_keep_the_length_and_stay_on_the_table(case, hinges, centre_share,
+                                                                                          t4):
     import dataclasses
 
-    mechanics = dataclasses.replace(BASE, hinges=hinges, **EXTREMES[case])
+    mechanics = dataclasses.replace(BASE, hinges=hinges, centre_share=centre_share, **EXTREMES[case])
     locks = {1: 48.0, 3: 40.0, 6: 22.0}
     row = RowParameters.from_mechanics(mechanics, 11, marker_offset_mm=mechanics.marker_offset_mm)
     shape = predict(row, locks, 360.0)
@@ -253,6 +262,18 @@ def test_a_flat_row_has_its_markers_over_the_cell_centres_wherever_it_bends(hing
     assert np.allclose(shape.y_mm, -6.0, atol=1e-3)  # the chain itself: the offset below the markers
 
 
+def test_a_cell_whose_centre_takes_none_of_its_bend_is_rigid():
+    """Bending at both, a cell's centre stiffens as its share of the cell's bend goes to zero: the row
+    becomes the chain of rigid cells bending at their joints."""
+    pitch = 37.0 + 0.25 * np.array([0.0, 48.0, 40.0, 30.0, 40.0, 22.0, 10.0, 0.0, 0.0, 0.0, 0.0])
+    held = (pitch, 360.0, 0.0, math.radians(28.0), 0.0, math.radians(8.0), 1e-4, 5.0)
+    joints = solve_cells(*held, hinges="joints").marker_y_mm
+    gaps = [np.abs(solve_cells(*held, hinges="both", centre_share=share).marker_y_mm - joints).max()
+            for share in (0.5, 0.05, 0.01, 0.001)]
+    assert gaps[0] > 2.0  # sharing the bend moves the row by millimetres
+    assert gaps == sorted(gaps, reverse=True) and gaps[-1] < 0.05
+
+
 def test_an_unknown_hinge_placement_is_refused_by_name(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("pitch_gain_mm_per_deg: 0.2\ndead_band_deg: 8\ngravity_per_mm: 1.0e-5\nclamp_start_deg: 28\n"
@@ -261,3 +282,7 @@ def test_an_unknown_hinge_placement_is_refused_by_name(tmp_path):
         load_mechanics(path)
     with pytest.raises(ValueError, match="hinges: must be one of centres, joints, both, got 'knees'"):
         MechanicsParameters(0.2, 8.0, 1e-5, 28.0, hinges="knees")
+    with pytest.raises(ValueError, match=r"centre_share: must lie in \(0, 1\), got 1.0"):
+        MechanicsParameters(0.2, 8.0, 1e-5, 28.0, hinges="both", centre_share=1.0)
+    with pytest.raises(ValueError, match=r"centre_share must lie in \(0, 1\), got 0.0"):
+        solve_cells([37.0] * 5, 140.0, 0.0, 0.0, 0.0, 0.1, 1e-5, hinges="both", centre_share=0.0)

@@ -76,7 +76,11 @@ def cmd_fit_mechanics(args) -> int:
         if not 0 <= args.marker_offset_mm < 100:
             raise UsageError(f"--marker-offset-mm: must be a height in [0, 100) mm, got {args.marker_offset_mm}")
         grid = dict(grid, marker_offset_mm=(args.marker_offset_mm,))
-    start = dataclasses.replace(FIT_START, hinges=args.hinges)
+    if not 0 < args.centre_share < 1:
+        raise UsageError(f"--centre-share: must lie in (0, 1), got {args.centre_share}")
+    if args.centre_share != 0.5 and args.hinges != "both":
+        raise UsageError("--centre-share: only with --hinges both (a cell bends at one hinge otherwise)")
+    start = dataclasses.replace(FIT_START, hinges=args.hinges, centre_share=args.centre_share)
     lines = []
     by_name = {b.name: b for b in benches}
     held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
@@ -129,6 +133,7 @@ def cmd_fit_mechanics(args) -> int:
                + (f" --grid {args.grid}" if args.grid != "full" else "")
                + (f" --marker-offset-mm {args.marker_offset_mm:g}" if args.marker_offset_mm is not None else "")
                + (f" --hinges {args.hinges}" if args.hinges != "centres" else "")
+               + (f" --centre-share {args.centre_share:g}" if args.centre_share != 0.5 else "")
                + (" --leave-out" if args.leave_out else "")
                + f" --out {args.out}")
     header = "\n".join([
@@ -139,7 +144,8 @@ def cmd_fit_mechanics(args) -> int:
     save_mechanics(parameters, args.out, header)
     print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, dead band "
           f"{parameters.dead_band_deg:g} deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm, start clamp "
-          f"{parameters.clamp_start_deg:g} deg, hinges at the {parameters.hinges}")
+          f"{parameters.clamp_start_deg:g} deg, hinges at the {parameters.hinges}"
+          + (f" ({parameters.centre_share:g} of each cell's bend at its centre)" if parameters.hinges == "both" else ""))
     return 0
 
 

@@ -58,6 +58,7 @@ class MechanicsParameters:
     net_band_stiffness: float = 1e-4  # bend stiffness inside the dead band (not calibrated)
     net_cell_stiffness: float = 100.0  # a cell's kink at its centre (not calibrated)
     hinges: Literal["centres", "joints", "both"] = "centres"  # where rows and strands bend (profile_solver.HINGES)
+    centre_share: float = 0.5  # hinges "both": a cell's share of its bend at its centre (the rest at its joint)
     version: int = 1
     fitted_on: tuple[str, ...] = ()
     note: str = "-"
@@ -72,6 +73,8 @@ class MechanicsParameters:
             raise ValueError("flat_pitch_mm and tolerance_deg: must be > 0")
         if self.hinges not in HINGES:
             raise ValueError(f"hinges: must be one of {', '.join(HINGES)}, got {self.hinges!r}")
+        if not (math.isfinite(self.centre_share) and 0 < self.centre_share < 1):
+            raise ValueError(f"centre_share: must lie in (0, 1), got {self.centre_share!r}")
 
     def net_parameters(self, floor_mm: Optional[float] = None):
         """The lattice net's constants (``net_solver.NetParameters``) from this set."""

@@ -2,11 +2,13 @@
 
 ``solve_chain``: a chain of straight segments bending at its nodes.  Its shape minimizes
 
-    E = sum_j f(beta_j)^2 + g * sum_i w_i * y_i * l
+    E = sum_j f(beta_j; s_j b)^2 / s_j + g * sum_i w_i * y_i * l
 
 over the segment angles psi, where beta_j are the bends between consecutive
 segments (including the clamp angles at both ends), f is the paper's
-dead-zone coupling (bends within the backlash band cost nothing), y_i the
+dead-zone coupling (bends within the backlash band b cost nothing), s_j the share of
+a cell's bend hinge j takes (1 where a cell bends at one hinge: its band and its
+compliance beyond), y_i the
 node heights, w_i the share of a cell's weight node i carries, l the mean segment
 and g the weight-to-bending-stiffness ratio (1/mm).  Subject to
 the ends being held (x_end = E, y_end = ``end_height_mm``) and the table
@@ -19,7 +21,8 @@ equilibrium; a cold solve returns the lowest-energy equilibrium found from sever
 
 ``solve_cells``: a row of cells as such a chain, the markers above the cells' centres,
 bending at the cells' centres (segments from centre to centre), at the joints between
-rigid cells (segments from joint to joint: the lattice net's discretization) or at both.
+rigid cells (segments from joint to joint: the lattice net's discretization) or at both, each
+cell's bend shared between its centre and its joint.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
                 previous: Optional[ChainShape] = None, tolerance: float = 1e-10,
                 max_iterations: int = 500, starts: Optional[Sequence[np.ndarray]] = None,
                 all_states: bool = False, marker_offset_mm: float = 0.0,
-                node_weights: Optional[Sequence[float]] = None):
+                node_weights: Optional[Sequence[float]] = None, bend_shares: Optional[Sequence[float]] = None):
     """Equilibrium of the held chain; see the module docstring for the energy.
 
     A clamp angle of None leaves that end free to rotate (pinned).  ``end_to_end_mm`` and
@@ -82,7 +85,10 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     angles to start the cold solves from (default: three generic shapes).  With
     ``all_states`` the result is every distinct equilibrium found, lowest energy first.
     ``node_weights``: the share of one cell's weight each node carries (default 1 at every
-    interior node; the end nodes are held, their weight does not count).
+    interior node; the end nodes are held, their weight does not count).  ``bend_shares``: each
+    bend's share s_j of a cell's bend, in (0, 1] (default 1 everywhere): its dead band is s_j times
+    ``dead_band_rad`` and its stiffness 1 / s_j, so hinges sharing a cell's bend in series bend as
+    the cell would at one hinge.
     """
     lengths = np.asarray(lengths_mm, dtype=float)
     values = [end_to_end_mm, dead_band_rad, gravity_per_mm, end_height_mm, marker_offset_mm]
@@ -140,16 +146,21 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     if clamp_start_rad is not None and clamp_end_rad is not None:
         node_rise -= h * (math.cos(clamp_end_rad) - math.cos(clamp_start_rad))
     start_is_lower = node_rise >= 0  # the table: no cell centre below the lower end's
+    bend_count = len(head) + n + len(tail) - 1
+    shares = np.ones(bend_count) if bend_shares is None else np.asarray(bend_shares, dtype=float)
+    if shares.shape != (bend_count,) or not np.isfinite(shares).all() or (shares <= 0).any() or (shares > 1).any():
+        raise ValueError(f"bend_shares must be {bend_count} shares in (0, 1], got {bend_shares!r}")
+    bands = shares * dead_band_rad
 
     def energy(psi):
         bends = np.diff(np.concatenate([head, psi, tail]))
-        return float(np.sum(_dead_zone(bends, dead_band_rad) ** 2) + weight * (carried @ nodes(psi)[1][1:-1]))
+        return float(np.sum(_dead_zone(bends, bands) ** 2 / shares) + weight * (carried @ nodes(psi)[1][1:-1]))
 
     def energy_gradient(psi):
         bends = np.diff(np.concatenate([head, psi, tail]))
         # d f(beta)^2 / d beta (f' = 1 outside the band), padded: psi_i ends bend offset + i - 1
         # and starts bend offset + i
-        torque = np.concatenate([[0.0], 2 * _dead_zone(bends, dead_band_rad), [0.0]])
+        torque = np.concatenate([[0.0], 2 * _dead_zone(bends, bands) / shares, [0.0]])
         index = offset + np.arange(n)
         return weight * lengths * np.cos(psi) * below + torque[index] - torque[index + 1]
 
@@ -209,7 +220,8 @@ def row_lengths_mm(pitches_mm: Sequence[float]) -> np.ndarray:
 
 def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm: float,
                 clamp_start_rad: Optional[float], clamp_end_rad: Optional[float], dead_band_rad: float,
-                gravity_per_mm: float, marker_offset_mm: float = 0.0, hinges: str = "centres", **options):
+                gravity_per_mm: float, marker_offset_mm: float = 0.0, hinges: str = "centres",
+                centre_share: float = 0.5, **options):
     """Equilibrium of a row of cells, markers above the cells' centres: where the row bends is ``hinges``.
 
     ``pitches_mm``: each cell's length along the row.  The first marker sits at (0, 0), the last
@@ -217,7 +229,8 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
     centre along the cell's normal.  ``hinges`` (see ``HINGES``): "centres" bends the row at the
     cells' centres (straight from centre to centre), "joints" at the joints between rigid cells
     (the lattice net's discretization), "both" at both (a cell's inner and outer parts meet at
-    its centre).  A clamped end cell keeps its angle (clamp, rad); a pinned one (None) turns about
+    its centre): ``centre_share`` of each cell's bend (its dead band, and its compliance beyond)
+    at its centre, the rest at its joint.  A clamped end cell keeps its angle (clamp, rad); a pinned one (None) turns about
     its marker.  The table holds the chain's nodes; each cell's weight sits at its centre.  A row
     too short for its clamped ends is pulled taut.  ``options``: those of ``solve_chain``
     (``starts``: angles of the ``segment_count`` segments).
@@ -227,6 +240,8 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
         raise ValueError(f"pitches_mm must be >= 3 positive finite pitches, got {pitches_mm!r}")
     if hinges not in HINGES:
         raise ValueError(f"hinges must be one of {', '.join(HINGES)}, got {hinges!r}")
+    if not 0 < centre_share < 1:
+        raise ValueError(f"centre_share must lie in (0, 1), got {centre_share!r}")
     h = marker_offset_mm
     lengths, centre_nodes, centre_segments = _cell_chain(pitch, hinges, clamp_start_rad is None,
                                                          clamp_end_rad is None)
@@ -234,6 +249,10 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
     weights[centre_nodes] = 1.0
     weights[centre_segments] += 0.5  # a straight cell's centre: half on each end of its segment
     weights[centre_segments + 1] += 0.5
+    if hinges == "both":  # the bends at the cells' centres take centre_share, those at the joints the rest
+        bend_nodes = np.arange(len(lengths) + (clamp_start_rad is not None) + (clamp_end_rad is not None) - 1)
+        bend_nodes += 0 if clamp_start_rad is not None else 1
+        options["bend_shares"] = np.where(np.isin(bend_nodes, centre_nodes), centre_share, 1 - centre_share)
     if hinges != "centres":  # solve_chain weighs a node by its mean segment: here a cell's is its pitch
         weights *= pitch.mean() / lengths.mean()
 

@@ -42,6 +42,7 @@ class RowParameters:
     fitted_on: tuple[str, ...] = ()
     marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
     hinges: str = "centres"  # where the row bends (profile_solver.HINGES)
+    centre_share: float = 0.5  # hinges "both": a cell's share of its bend at its centre
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 11, flat_pitch_mm: Optional[float] = None,
@@ -56,7 +57,8 @@ class RowParameters:
                    dead_band_deg=mechanics.dead_band_deg, cells=cells,
                    lock_columns=tuple(range(1, cells - 1)) if lock_columns is None else lock_columns, rows=rows,
                    tolerance_deg=mechanics.tolerance_deg, fitted_on=mechanics.fitted_on,
-                   marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges)
+                   marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges,
+                   centre_share=mechanics.centre_share)
 
     def pitches_mm(self, locks_deg: dict[int, float]) -> np.ndarray:
         """Each column's pitch along the row (locks: column, 0-based -> deg)."""
@@ -79,7 +81,7 @@ def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_m
     return solve_cells(parameters.pitches_mm(locks_deg), end_to_end_mm, end_height_mm,
                        math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg),
                        math.radians(parameters.dead_band_deg), parameters.gravity_per_mm,
-                       parameters.marker_offset_mm, parameters.hinges, previous=previous)
+                       parameters.marker_offset_mm, parameters.hinges, parameters.centre_share, previous=previous)
 
 
 def predict_profile(parameters: RowParameters, locks_deg: dict[int, float], profile: Profile,

@@ -49,6 +49,7 @@ class StrandParameters:
     fitted_on: tuple[str, ...] = ()
     marker_offset_mm: float = 0.0  # the bench's markers above the cells' neutral plane
     hinges: str = "centres"  # where the strand bends (profile_solver.HINGES)
+    centre_share: float = 0.5  # hinges "both": a cell's share of its bend at its centre
 
     @classmethod
     def from_mechanics(cls, mechanics: MechanicsParameters, cells: int = 12,
@@ -57,7 +58,8 @@ class StrandParameters:
         return cls(flat_pitch_mm=mechanics.flat_pitch_mm if flat_pitch_mm is None else flat_pitch_mm,
                    pitch_gain_mm_per_deg=mechanics.pitch_gain_mm_per_deg, gravity_per_mm=mechanics.gravity_per_mm,
                    dead_band_deg=mechanics.dead_band_deg, cells=cells, tolerance_deg=mechanics.tolerance_deg,
-                   fitted_on=mechanics.fitted_on, marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges)
+                   fitted_on=mechanics.fitted_on, marker_offset_mm=marker_offset_mm, hinges=mechanics.hinges,
+                   centre_share=mechanics.centre_share)
 
 
 def crowns_from_strand_name(name: str) -> Optional[tuple[dict[int, float], dict[int, float]]]:
@@ -121,7 +123,7 @@ def stable_states(parameters: StrandParameters, crowns: dict[int, float], marker
     segments = segment_count(len(pitch), parameters.hinges, pinned_ends=2)
     states = solve_cells(pitch, span, rise, None, None, math.radians(parameters.dead_band_deg),
                          parameters.gravity_per_mm, parameters.marker_offset_mm, parameters.hinges,
-                         starts=starts or _bump_starts(segments), all_states=True, tolerance=1e-8)
+                         parameters.centre_share, starts=starts or _bump_starts(segments), all_states=True, tolerance=1e-8)
     return [s.shifted(start[0], start[1]) for s in states]
 
 
