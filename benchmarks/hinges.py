@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Where rows and strands bend: the joint fit under each of the chain's discretizations.
 
-Run: ``.venv/bin/python benchmarks/hinges.py [--leave-out]`` (about 6 minutes; with
-``--leave-out`` about 40; on demand, not a test).
+Run: ``.venv/bin/python benchmarks/hinges.py [--leave-out] [--hinges LIST]`` (about 25 minutes;
+with ``--leave-out`` about 4 hours; on demand, not a test).
 
 The row and strand views solve a chain of cells (``profile_solver.solve_cells``) that bends at
 the cells' centres, at the joints between rigid cells (the lattice net's discretization) or at
-both.  For each, the one parameter set is fitted as ``params/mechanics_v1.yaml`` was (the same
-benches, fitting captures and grid; ``FIT_START`` with that ``hinges``), and the table gives
+both, each cell's bend shared between its centre (``centre_share``) and its joint.  For each, the
+one parameter set is fitted as ``params/mechanics_v1.yaml`` was (the same benches, fitting captures
+and grid; ``FIT_START`` with that ``hinges`` and share), and the table gives
 the fitted constants, each bench's cost on its fitting captures (mean height RMS at the
 markers; a strand state: its nearest predicted state), the strand's never-fitted states
 (nearest predicted state, states per pattern) and, with ``--leave-out``, the row captures
@@ -38,6 +39,21 @@ from rads_model.profile_solver import HINGES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMETERS = ROOT / "params" / "mechanics_v1.yaml"
+#: The discretizations fitted by default: HINGES, bending at both with three centre shares.
+DISCRETIZATIONS = "centres,joints,both:0.5,both:0.75,both:0.9"
+
+
+def discretization(text: str) -> dict:
+    """``hinges`` or ``both:SHARE`` as ``MechanicsParameters`` fields; ValueError naming what is wrong."""
+    hinges, _, share = text.partition(":")
+    if hinges not in HINGES or (share and hinges != "both"):
+        raise ValueError(f"{text!r}: expected one of {', '.join(HINGES)}, or both:SHARE")
+    fields = {"hinges": hinges}
+    if share:
+        fields["centre_share"] = float(share)
+        if not 0 < fields["centre_share"] < 1:
+            raise ValueError(f"{text!r}: the centre's share must lie in (0, 1)")
+    return fields
 
 
 def header_fit():
@@ -54,19 +70,21 @@ def header_fit():
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--leave-out", action="store_true", help="also refit leaving out each row capture")
-    parser.add_argument("--hinges", default=",".join(HINGES),
-                        help=f"discretizations to fit, comma-separated (default {','.join(HINGES)})")
+    parser.add_argument("--hinges", default=DISCRETIZATIONS,
+                        help=f"discretizations to fit, comma-separated: {', '.join(HINGES)} or both:SHARE (the "
+                             f"centre's share of each cell's bend; default {DISCRETIZATIONS})")
     args = parser.parse_args()
-    chosen = args.hinges.split(",")
-    if not chosen or any(h not in HINGES for h in chosen):
-        parser.error(f"--hinges: comma-separated values of {', '.join(HINGES)}, got {args.hinges!r}")
+    try:
+        chosen = [(text, discretization(text)) for text in args.hinges.split(",")]
+    except ValueError as error:
+        parser.error(f"--hinges: {error}")
     benches, fit = header_fit()
     strand = next(b for b in benches if b.kind == "strand")
     held = [(b.name, n) for b in benches if b.kind == "row" for n in fit.get(b.name, [])]
     rows = []
-    for hinges in chosen:
+    for hinges, fields in chosen:
         print(f"fitting with hinges at {hinges} ...", file=sys.stderr, flush=True)
-        start = dataclasses.replace(FIT_START, hinges=hinges)
+        start = dataclasses.replace(FIT_START, **fields)
         mechanics, cost = fit_mechanics(benches, fit, GRID, start)
         costs = []
         for bench in benches:
