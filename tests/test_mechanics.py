@@ -94,6 +94,8 @@ def test_the_fits_discretization_is_written_to_the_file_and_its_command(tmp_path
     assert "--centre-share: must lie in (0, 1), got 1.0" in capsys.readouterr().err
     assert main(_fit_command(tmp_path / "x.yaml") + ["--centre-share", "0.9"]) == 2
     assert "--centre-share: only with --hinges both" in capsys.readouterr().err
+    assert main(_fit_command(tmp_path / "x.yaml") + ["--leave-out", "--jobs", "0"]) == 2
+    assert "--jobs: must be >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "x.yaml").exists()
 
 
@@ -286,3 +288,26 @@ def test_an_unknown_hinge_placement_is_refused_by_name(tmp_path):
         MechanicsParameters(0.2, 8.0, 1e-5, 28.0, hinges="both", centre_share=1.0)
     with pytest.raises(ValueError, match=r"centre_share must lie in \(0, 1\), got 0.0"):
         solve_cells([37.0] * 5, 140.0, 0.0, 0.0, 0.0, 0.1, 1e-5, hinges="both", centre_share=0.0)
+
+
+def test_held_out_folds_fitted_in_parallel_are_the_folds_fitted_one_by_one():
+    """``jobs`` fits the folds in processes of their own: the same parameters and scores, in the same
+    order, each fold fitted without what it holds out, the progress counted per grid point."""
+    from rads_model.joint_fit import fit_each, grid_points, leave_one_capture_out, row_bench
+
+    bench = row_bench(DATA / "optitrack" / "multiform")
+    held = ["t4_48_45_40_40_38_22_30_40_45", "t5_48_45_42_40_38_22_25_40_45", "t6_48_45_42_40_38_22_25_38_45"]
+    fit = {"multiform": held}
+    grid = {"tolerance_deg": (BASE.tolerance_deg,), "marker_offset_mm": (4.0,), "dead_band_deg": (4.0, 8.0),
+            "log_gravity": (-5.0,), "clamp_start_deg": (28.0,)}
+    ticks = []
+    one_by_one = leave_one_capture_out([bench], fit, [("multiform", n) for n in held], grid, BASE)
+    parallel = leave_one_capture_out([bench], fit, [("multiform", n) for n in held], grid, BASE,
+                                     progress=lambda: ticks.append(1), jobs=2)
+    assert len(ticks) == 3 * grid_points(grid)
+    for (label, parameters, report), (label_2, parameters_2, report_2), name in zip(one_by_one, parallel, held):
+        assert label == label_2 == f"multiform/{name}" and parameters == parameters_2
+        assert f"multiform/{name}" not in parameters.fitted_on and len(parameters.fitted_on) == 2
+        assert report.rows == report_2.rows and not report.rows[0]["in_fit"]
+    with pytest.raises(ValueError, match="jobs must be >= 1, got 0"):
+        fit_each([bench], [fit], grid, BASE, jobs=0)

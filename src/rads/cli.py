@@ -375,6 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "at its centre, the rest at its joint; in (0, 1) (default 0.5)")
     fit.add_argument("--leave-out", action="store_true",
                      help="first refit leaving out each bench, then each row capture, and score what was left out")
+    fit.add_argument("--jobs", type=int, default=1, metavar="N",
+                     help="--leave-out: refit N folds at once, one process each (default 1; the results are the "
+                          "same)")
     fit.add_argument("--out", required=True, help="parameter file to write")
     fit.set_defaults(handler=cmd_fit_mechanics)
 

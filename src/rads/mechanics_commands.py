@@ -81,6 +81,8 @@ def cmd_fit_mechanics(args) -> int:
     if args.centre_share != 0.5 and args.hinges != "both":
         raise UsageError("--centre-share: only with --hinges both (a cell bends at one hinge otherwise)")
     start = dataclasses.replace(FIT_START, hinges=args.hinges, centre_share=args.centre_share)
+    if args.jobs < 1:
+        raise UsageError(f"--jobs: must be >= 1, got {args.jobs}")
     lines = []
     by_name = {b.name: b for b in benches}
     held = [(b, n) for b, names in fit.items() for n in names if by_name[b].kind == "row"]
@@ -95,10 +97,10 @@ def cmd_fit_mechanics(args) -> int:
 
     if args.leave_out:
         report("held out (fitted without it)                 rms mm  max mm | baselines (mean rms mm)")
-        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, start, progress):
+        for bench_name, parameters, fold in leave_one_bench_out(benches, fit, grid, start, progress, args.jobs):
             report(_summary_line(f"bench {bench_name}", fold) + _fitted_with(parameters))
         scores = []
-        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, start, progress):
+        for label, parameters, fold in leave_one_capture_out(benches, fit, held, grid, start, progress, args.jobs):
             row = fold.rows[0]
             scores.append(row["model"])
             mean = f"{row['mean']['rms_mm']:6.2f}" if row["mean"] else f"{'-':>6}"

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional, Sequence
@@ -374,31 +375,45 @@ def _bench_fit(fit: dict[str, Sequence[str]], without_bench: str = "", without: 
     return {b: [n for n in names if n != without] for b, names in fit.items() if b != without_bench}
 
 
+def fit_each(benches: Sequence[Bench], fits: Sequence[dict[str, Sequence[str]]], grid: dict = GRID,
+             start: Optional[MechanicsParameters] = None, progress: Optional[Callable[[], None]] = None,
+             jobs: int = 1) -> list[tuple[MechanicsParameters, float]]:
+    """``fit_mechanics`` on each of ``fits`` (bench name -> capture names), in order, ``jobs`` fits at once
+    (one process each).  ``progress()`` ``grid_points(grid)`` times per fit: per point in this process,
+    all of a fit's points when it ends in another."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs!r}")
+    if jobs == 1 or len(fits) < 2:
+        return [fit_mechanics(benches, f, grid, start, progress) for f in fits]
+    with ProcessPoolExecutor(min(jobs, len(fits))) as pool:
+        futures = [pool.submit(fit_mechanics, benches, f, grid, start) for f in fits]
+        for _done in as_completed(futures):
+            for _ in range(grid_points(grid) if progress is not None else 0):
+                progress()
+        return [future.result() for future in futures]
+
+
 def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
                         start: Optional[MechanicsParameters] = None,
-                        progress: Optional[Callable[[], None]] = None) -> list[Fold]:
-    """Per bench with fitting captures: fitted on the others, every capture of it scored."""
-    folds = []
-    for bench in benches:
-        if not fit.get(bench.name):
-            continue
-        parameters, _cost = fit_mechanics(benches, _bench_fit(fit, without_bench=bench.name), grid, start, progress)
-        # the held-out bench's flat pitch is still measured (its flat capture, or its unlocked states)
-        report = bench.score(parameters, list(bench.profiles), [], flat_from=fit[bench.name])
-        folds.append((bench.name, parameters, report))
-    return folds
+                        progress: Optional[Callable[[], None]] = None, jobs: int = 1) -> list[Fold]:
+    """Per bench with fitting captures: fitted on the others (``jobs`` fits at once), every capture of it
+    scored."""
+    held = [bench for bench in benches if fit.get(bench.name)]
+    fitted = fit_each(benches, [_bench_fit(fit, without_bench=b.name) for b in held], grid, start, progress, jobs)
+    # the held-out bench's flat pitch is still measured (its flat capture, or its unlocked states)
+    return [(bench.name, parameters, bench.score(parameters, list(bench.profiles), [], flat_from=fit[bench.name]))
+            for bench, (parameters, _cost) in zip(held, fitted)]
 
 
 def leave_one_capture_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], held: Sequence[tuple[str, str]],
                           grid: dict = GRID, start: Optional[MechanicsParameters] = None,
-                          progress: Optional[Callable[[], None]] = None) -> list[Fold]:
-    """Per (bench, capture) in ``held``: fitted on every other fitting capture, that capture scored."""
+                          progress: Optional[Callable[[], None]] = None, jobs: int = 1) -> list[Fold]:
+    """Per (bench, capture) in ``held``: fitted on every other fitting capture (``jobs`` fits at once),
+    that capture scored."""
     by_name = {b.name: b for b in benches}
-    folds = []
-    for bench_name, name in held:
-        bench = by_name[bench_name]
-        fold_fit = {b: [n for n in names if not (b == bench_name and n == name)] for b, names in fit.items()}
-        parameters, _cost = fit_mechanics(benches, fold_fit, grid, start, progress)
-        report = bench.score(parameters, [name], fold_fit.get(bench_name, []))
-        folds.append((f"{bench_name}/{name}", parameters, report))
-    return folds
+    fold_fits = [{b: [n for n in names if not (b == bench_name and n == name)] for b, names in fit.items()}
+                 for bench_name, name in held]
+    fitted = fit_each(benches, fold_fits, grid, start, progress, jobs)
+    return [(f"{bench_name}/{name}", parameters,
+             by_name[bench_name].score(parameters, [name], fold_fit.get(bench_name, [])))
+            for (bench_name, name), fold_fit, (parameters, _cost) in zip(held, fold_fits, fitted)]
