@@ -31,7 +31,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional, Sequence
@@ -379,18 +380,26 @@ def fit_each(benches: Sequence[Bench], fits: Sequence[dict[str, Sequence[str]]],
              start: Optional[MechanicsParameters] = None, progress: Optional[Callable[[], None]] = None,
              jobs: int = 1) -> list[tuple[MechanicsParameters, float]]:
     """``fit_mechanics`` on each of ``fits`` (bench name -> capture names), in order, ``jobs`` fits at once
-    (one process each).  ``progress()`` ``grid_points(grid)`` times per fit: per point in this process,
-    all of a fit's points when it ends in another."""
+    (one process each).  ``progress()`` ``grid_points(grid)`` times per fit, in this process."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r}")
     if jobs == 1 or len(fits) < 2:
         return [fit_mechanics(benches, f, grid, start, progress) for f in fits]
-    with ProcessPoolExecutor(min(jobs, len(fits))) as pool:
-        futures = [pool.submit(fit_mechanics, benches, f, grid, start) for f in fits]
-        for _done in as_completed(futures):
-            for _ in range(grid_points(grid) if progress is not None else 0):
+    with multiprocessing.Manager() as manager, ProcessPoolExecutor(min(jobs, len(fits))) as pool:
+        ticks = manager.Queue() if progress is not None else None
+        futures = [pool.submit(_fit_ticking, benches, f, grid, start, ticks) for f in fits]
+        pending = set(futures)
+        while pending or (ticks is not None and not ticks.empty()):
+            _done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            while ticks is not None and not ticks.empty():  # the workers' grid points, passed on
+                ticks.get()
                 progress()
         return [future.result() for future in futures]
+
+
+def _fit_ticking(benches, fit, grid, start, ticks) -> tuple[MechanicsParameters, float]:
+    """``fit_mechanics`` in a worker process, a tick on ``ticks`` (a queue, or None) per grid point."""
+    return fit_mechanics(benches, fit, grid, start, None if ticks is None else lambda: ticks.put(None))
 
 
 def leave_one_bench_out(benches: Sequence[Bench], fit: dict[str, Sequence[str]], grid: dict = GRID,
