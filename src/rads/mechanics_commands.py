@@ -146,8 +146,9 @@ def cmd_fit_mechanics(args) -> int:
     save_mechanics(parameters, args.out, header)
     print(f"wrote {args.out}: pitch gain {parameters.pitch_gain_mm_per_deg:.4f} mm/deg, dead band "
           f"{parameters.dead_band_deg:g} deg, weight to bending {parameters.gravity_per_mm:.3g} 1/mm, start clamp "
-          f"{parameters.clamp_start_deg:g} deg, hinges at the {parameters.hinges}"
-          + (f" ({parameters.centre_share:g} of each cell's bend at its centre)" if parameters.hinges == "both" else ""))
+          f"{parameters.clamp_start_deg:g} deg, bending at "
+          + {"centres": "the cells' centres", "joints": "the joints between cells",
+             "both": f"both ({parameters.centre_share:g} of each cell's bend at its centre)"}[parameters.hinges])
     return 0
 
 
