@@ -38,31 +38,31 @@ from _timing import print_table  # noqa: E402
 
 from rads_model.joint_fit import fitted_names, strand_bench  # noqa: E402
 from rads_model.mechanics import load_mechanics  # noqa: E402
-from rads_model.profile_solver import DISTINCT_MM, ChainShape, SolverError  # noqa: E402
+from rads_model.profile_solver import DISTINCT_MM, ChainShape, SolverError, segment_count  # noqa: E402
 from rads_model.row_model import score  # noqa: E402
 from rads_model.strand_model import stable_states  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TABLE = ROOT / "data" / "lock_strand" / "markerxyz_public.csv"
 PUSH_RAD, PUSHES = 0.01, 4
-SEGMENTS = 11
 
 
-def mode_slopes(amplitudes: np.ndarray) -> np.ndarray:
-    """Segment angles of a height profile sum_m a_m sin((m+1) pi s), the arch's rise 0.3 of the span."""
-    edges = np.linspace(0, 1, SEGMENTS + 1)
+def mode_slopes(amplitudes: np.ndarray, segments: int) -> np.ndarray:
+    """Angles of ``segments`` segments of a height profile sum_m a_m sin((m+1) pi s), the arch's rise 0.3
+    of the span."""
+    edges = np.linspace(0, 1, segments + 1)
     middle = (edges[:-1] + edges[1:]) / 2
     slope = sum(a * (m + 1) * np.pi * np.cos((m + 1) * np.pi * middle) for m, a in enumerate(amplitudes))
     return np.arctan(0.3 * slope / abs(amplitudes[0]))
 
 
-def random_starts(count: int) -> list[np.ndarray]:
+def random_starts(count: int, segments: int) -> list[np.ndarray]:
     rng = np.random.default_rng(1)
     starts = []
     for _ in range(count):
         amplitudes = rng.normal(0, 1, 3) * (1.0, 0.5, 0.3)
         amplitudes[0] = abs(amplitudes[0]) + 0.3  # an arch up, as every measured state
-        starts.append(mode_slopes(amplitudes))
+        starts.append(mode_slopes(amplitudes, segments))
     return starts
 
 
@@ -78,7 +78,7 @@ def perturbation_stable(parameters, crowns, markers, states: list[ChainShape], r
     kept = []
     for state in states:
         pushed = states_from(parameters, crowns, markers,
-                                [state.angles_rad + rng.normal(0, PUSH_RAD, SEGMENTS) for _ in range(PUSHES)])
+                             [state.angles_rad + rng.normal(0, PUSH_RAD, len(state.angles_rad)) for _ in range(PUSHES)])
         if not any(p.energy < state.energy and np.abs(p.y_mm - state.y_mm).max() > DISTINCT_MM for p in pushed):
             kept.append(state)
     return kept
@@ -97,9 +97,10 @@ def main() -> int:
     bench = bench.measured(fit)
     flat = bench.flat_pitch_mm(fit, mechanics)
     held_out = [n for n in sorted(bench.profiles) if n not in fit]
+    segments = segment_count(bench.cells, mechanics.hinges, pinned_ends=2)  # the strand's ends are free
     searches = {"bumps": None, "bumps, lowest 3": None, "bumps, perturbation-stable": None,
-                "buckling modes": [mode_slopes(np.array([1.0, c])) for c in (-0.5, 0.0, 0.5)],
-                f"random ({args.random_starts})": random_starts(args.random_starts)}
+                "buckling modes": [mode_slopes(np.array([1.0, c]), segments) for c in (-0.5, 0.0, 0.5)],
+                f"random ({args.random_starts})": random_starts(args.random_starts, segments)}
     results: dict[str, list[tuple[float, float, int, float]]] = {label: [] for label in searches}
     rng = np.random.default_rng(0)
     for index, name in enumerate(held_out, 1):
