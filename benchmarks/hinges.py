@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Where rows and strands bend: the joint fit under each of the chain's discretizations.
 
-Run: ``.venv/bin/python benchmarks/hinges.py [--leave-out] [--hinges LIST]`` (about 25 minutes;
-with ``--leave-out`` about 4 hours; on demand, not a test).
+Run: ``.venv/bin/python benchmarks/hinges.py [--leave-out [--jobs N]] [--hinges LIST]`` (on 2
+cores about 10 minutes; with ``--leave-out --jobs 2`` about 40; on demand, not a test).
 
 The row and strand views solve a chain of cells (``profile_solver.solve_cells``) that bends at
 the cells' centres, at the joints between rigid cells (the lattice net's discretization) or at
@@ -70,6 +70,8 @@ def header_fit():
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--leave-out", action="store_true", help="also refit leaving out each row capture")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="--leave-out: refit N held-out folds at once, one process each (default 1)")
     parser.add_argument("--hinges", default=DISCRETIZATIONS,
                         help=f"discretizations to fit, comma-separated: {', '.join(HINGES)} or both:SHARE (the "
                              f"centre's share of each cell's bend; default {DISCRETIZATIONS})")
@@ -78,6 +80,8 @@ def main() -> int:
         chosen = [(text, discretization(text)) for text in args.hinges.split(",")]
     except ValueError as error:
         parser.error(f"--hinges: {error}")
+    if args.jobs < 1:
+        parser.error(f"--jobs: at least 1, got {args.jobs}")
     benches, fit = header_fit()
     strand = next(b for b in benches if b.kind == "strand")
     held = [(b.name, n) for b in benches if b.kind == "row" for n in fit.get(b.name, [])]
@@ -98,7 +102,7 @@ def main() -> int:
         held_out = "-"
         if args.leave_out:
             folds = [fold.rows[0]["model"] for _label, _p, fold in leave_one_capture_out(benches, fit, held, GRID,
-                                                                                       start)]
+                                                                                       start, jobs=args.jobs)]
             held_out = (f"{np.mean([f['rms_mm'] for f in folds]):.2f} / "
                         f"{np.max([f['max_mm'] for f in folds]):.2f}")
         rows.append([hinges, f"{mechanics.pitch_gain_mm_per_deg:.4f}", f"{mechanics.dead_band_deg:g}",
