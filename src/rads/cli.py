@@ -370,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--hinges", choices=("centres", "joints", "both"), default="centres",
                      help="where rows and strands bend: at the cells' centres (default), at the joints between "
                           "rigid cells (the lattice net's way), or at both")
-    fit.add_argument("--centre-share", type=float, default=0.5, metavar="SHARE",
+    fit.add_argument("--centre-share", type=float, metavar="SHARE",
                      help="--hinges both: the share of each cell's bend (its dead band and its compliance beyond) "
                           "at its centre, the rest at its joint; in (0, 1) (default 0.5)")
     fit.add_argument("--leave-out", action="store_true",

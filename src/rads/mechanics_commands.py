@@ -76,11 +76,12 @@ def cmd_fit_mechanics(args) -> int:
         if not 0 <= args.marker_offset_mm < 100:
             raise UsageError(f"--marker-offset-mm: must be a height in [0, 100) mm, got {args.marker_offset_mm}")
         grid = dict(grid, marker_offset_mm=(args.marker_offset_mm,))
-    if not 0 < args.centre_share < 1:
-        raise UsageError(f"--centre-share: must lie in (0, 1), got {args.centre_share}")
-    if args.centre_share != 0.5 and args.hinges != "both":
+    if args.centre_share is not None and args.hinges != "both":
         raise UsageError("--centre-share: only with --hinges both (a cell bends at one hinge otherwise)")
-    start = dataclasses.replace(FIT_START, hinges=args.hinges, centre_share=args.centre_share)
+    share = FIT_START.centre_share if args.centre_share is None else args.centre_share
+    if not 0 < share < 1:
+        raise UsageError(f"--centre-share: must lie in (0, 1), got {share}")
+    start = dataclasses.replace(FIT_START, hinges=args.hinges, centre_share=share)
     if args.jobs < 1:
         raise UsageError(f"--jobs: must be >= 1, got {args.jobs}")
     lines = []
@@ -135,7 +136,7 @@ def cmd_fit_mechanics(args) -> int:
                + (f" --grid {args.grid}" if args.grid != "full" else "")
                + (f" --marker-offset-mm {args.marker_offset_mm:g}" if args.marker_offset_mm is not None else "")
                + (f" --hinges {args.hinges}" if args.hinges != "centres" else "")
-               + (f" --centre-share {args.centre_share:g}" if args.centre_share != 0.5 else "")
+               + (f" --centre-share {args.centre_share:g}" if args.centre_share is not None else "")
                + (" --leave-out" if args.leave_out else "")
                + f" --out {args.out}")
     header = "\n".join([

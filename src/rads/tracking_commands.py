@@ -97,8 +97,6 @@ def _progress(index: int, count, started: float) -> None:
 
 
 def cmd_track(args) -> int:
-    import numpy as np
-
     from rads_tracking.calibration import load_calibration
     from rads_tracking.kalman import FilterConfig
     from rads_tracking.sources import FrameSource

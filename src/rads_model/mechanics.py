@@ -47,7 +47,7 @@ class MechanicsParameters:
     """One set of constants for every bench (angles in deg, lengths in mm)."""
 
     pitch_gain_mm_per_deg: float  # a free cell's pitch per degree of cell angle
-    dead_band_deg: float  # free bend per joint
+    dead_band_deg: float  # free bend per cell (hinges "both": shared between its centre and its joint)
     gravity_per_mm: float  # weight to bending stiffness ratio
     clamp_start_deg: float  # the row benches' low-x end leaves the table at this angle (a bench default)
     flat_pitch_mm: float = 37.0  # flat pitch of a lattice with no flat capture

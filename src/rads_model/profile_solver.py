@@ -230,8 +230,8 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
     cells' centres (straight from centre to centre), "joints" at the joints between rigid cells
     (the lattice net's discretization), "both" at both (a cell's inner and outer parts meet at
     its centre): ``centre_share`` of each cell's bend (its dead band, and its compliance beyond)
-    at its centre, the rest at its joint.  A clamped end cell keeps its angle (clamp, rad); a pinned one (None) turns about
-    its marker.  The table holds the chain's nodes; each cell's weight sits at its centre.  A row
+    at its centre, the rest at its joint.  A clamped end cell keeps its angle (clamp, rad); a
+    pinned one (None) turns about its marker.  The table holds the chain's nodes; each cell's weight sits at its centre.  A row
     too short for its clamped ends is pulled taut.  ``options``: those of ``solve_chain``
     (``starts``: angles of the ``segment_count`` segments).
     """
