@@ -39,6 +39,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from .captures import Profile, chord_profile, read_markerxyz, read_motive_csv
 from .manifest import Clamp, row_folder, strand_configurations, strand_manifest_of
@@ -397,6 +398,7 @@ def fit_each(benches: Sequence[Bench], fits: Sequence[dict[str, Sequence[str]]],
         return [future.result() for future in futures]
 
 
+@threadpool_limits.wrap(limits=1)  # tiny solves: BLAS threads of several workers only wait on each other (8x slower)
 def _fit_ticking(benches, fit, grid, start, ticks) -> tuple[MechanicsParameters, float]:
     """``fit_mechanics`` in a worker process, a tick on ``ticks`` (a queue, or None) per grid point."""
     return fit_mechanics(benches, fit, grid, start, None if ticks is None else lambda: ticks.put(None))
