@@ -39,8 +39,8 @@ from rads_model.profile_solver import HINGES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMETERS = ROOT / "params" / "mechanics_v1.yaml"
-#: The discretizations fitted by default: HINGES, bending at both with three centre shares.
-DISCRETIZATIONS = "centres,joints,both:0.5,both:0.75,both:0.9"
+#: The discretizations fitted by default: HINGES, bending at both with four centre shares.
+DISCRETIZATIONS = "centres,joints,both:0.5,both:0.75,both:0.9,both:0.95"
 
 
 def discretization(text: str) -> dict:
