@@ -76,12 +76,14 @@ def locks_from_name(name: str, parameters: RowParameters) -> Optional[dict[int, 
 
 
 def predict(parameters: RowParameters, locks_deg: dict[int, float], end_to_end_mm: float,
-            end_height_mm: float = 0.0, previous: Optional[ChainShape] = None) -> ChainShape:
-    """Row shape with its first marker at (0, 0) and its last held at (end_to_end, end_height)."""
+            end_height_mm: float = 0.0, previous: Optional[ChainShape] = None, **options) -> ChainShape:
+    """Row shape with its first marker at (0, 0) and its last held at (end_to_end, end_height).
+    ``options``: the solver's (``profile_solver.solve_chain``: ``tolerance``, ...)."""
     return solve_cells(parameters.pitches_mm(locks_deg), end_to_end_mm, end_height_mm,
                        math.radians(parameters.clamp_start_deg), math.radians(parameters.clamp_end_deg),
                        math.radians(parameters.dead_band_deg), parameters.gravity_per_mm,
-                       parameters.marker_offset_mm, parameters.hinges, parameters.centre_share, previous=previous)
+                       parameters.marker_offset_mm, parameters.hinges, parameters.centre_share, previous=previous,
+                       **options)
 
 
 def predict_profile(parameters: RowParameters, locks_deg: dict[int, float], profile: Profile,
