@@ -85,8 +85,9 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     angles to start the cold solves from (default: three generic shapes).  With
     ``all_states`` the result is every distinct equilibrium found, lowest energy first.
     ``node_weights``: the share of one cell's weight each node carries (default 1 at every
-    interior node; the end nodes are held, their weight does not count).  ``bend_shares``: each
-    bend's share s_j of a cell's bend, in (0, 1] (default 1 everywhere): its dead band is s_j times
+    interior node; the end nodes are held, their weight does not count).  ``bend_shares``: the
+    share s_j of a cell's bend the hinge at each node takes, in (0, 1] (default 1 at every node;
+    a pinned end node bends nothing, its share does not count): its dead band is s_j times
     ``dead_band_rad`` and its stiffness 1 / s_j, so hinges sharing a cell's bend in series bend as
     the cell would at one hinge.
     """
@@ -146,10 +147,10 @@ def solve_chain(lengths_mm: Sequence[float], end_to_end_mm: float, clamp_start_r
     if clamp_start_rad is not None and clamp_end_rad is not None:
         node_rise -= h * (math.cos(clamp_end_rad) - math.cos(clamp_start_rad))
     start_is_lower = node_rise >= 0  # the table: no cell centre below the lower end's
-    bend_count = len(head) + n + len(tail) - 1
-    shares = np.ones(bend_count) if bend_shares is None else np.asarray(bend_shares, dtype=float)
-    if shares.shape != (bend_count,) or not np.isfinite(shares).all() or (shares <= 0).any() or (shares > 1).any():
-        raise ValueError(f"bend_shares must be {bend_count} shares in (0, 1], got {bend_shares!r}")
+    shares = np.ones(n + 1) if bend_shares is None else np.asarray(bend_shares, dtype=float)
+    if shares.shape != (n + 1,) or not np.isfinite(shares).all() or (shares <= 0).any() or (shares > 1).any():
+        raise ValueError(f"bend_shares must be {n + 1} shares in (0, 1], got {bend_shares!r}")
+    shares = shares[1 - len(head):n + len(tail)]  # the nodes that bend: a clamped end's, every interior one
     bands = shares * dead_band_rad
 
     def energy(psi):
@@ -231,9 +232,9 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
     (the lattice net's discretization), "both" at both (a cell's inner and outer parts meet at
     its centre): ``centre_share`` of each cell's bend (its dead band, and its compliance beyond)
     at its centre, the rest at its joint.  A clamped end cell keeps its angle (clamp, rad); a
-    pinned one (None) turns about its marker.  The table holds the chain's nodes; each cell's weight sits at its centre.  A row
-    too short for its clamped ends is pulled taut.  ``options``: those of ``solve_chain``
-    (``starts``: angles of the ``segment_count`` segments).
+    pinned one (None) turns about its marker.  The table holds the chain's nodes; each cell's
+    weight sits at its centre.  A row too short for its clamped ends is pulled taut.
+    ``options``: those of ``solve_chain`` (``starts``: angles of the ``segment_count`` segments).
     """
     pitch = np.asarray(pitches_mm, dtype=float)
     if pitch.ndim != 1 or len(pitch) < 3 or not np.isfinite(pitch).all() or (pitch <= 0).any():
@@ -249,10 +250,9 @@ def solve_cells(pitches_mm: Sequence[float], end_to_end_mm: float, end_height_mm
     weights[centre_nodes] = 1.0
     weights[centre_segments] += 0.5  # a straight cell's centre: half on each end of its segment
     weights[centre_segments + 1] += 0.5
-    if hinges == "both":  # the bends at the cells' centres take centre_share, those at the joints the rest
-        bend_nodes = np.arange(len(lengths) + (clamp_start_rad is not None) + (clamp_end_rad is not None) - 1)
-        bend_nodes += 0 if clamp_start_rad is not None else 1
-        options["bend_shares"] = np.where(np.isin(bend_nodes, centre_nodes), centre_share, 1 - centre_share)
+    if hinges == "both":  # the cells' centres take centre_share of a cell's bend, the joints the rest
+        options["bend_shares"] = np.where(np.isin(np.arange(len(lengths) + 1), centre_nodes), centre_share,
+                                          1 - centre_share)
     if hinges != "centres":  # solve_chain weighs a node by its mean segment: here a cell's is its pitch
         weights *= pitch.mean() / lengths.mean()
 

@@ -123,7 +123,8 @@ def stable_states(parameters: StrandParameters, crowns: dict[int, float], marker
     segments = segment_count(len(pitch), parameters.hinges, pinned_ends=2)
     states = solve_cells(pitch, span, rise, None, None, math.radians(parameters.dead_band_deg),
                          parameters.gravity_per_mm, parameters.marker_offset_mm, parameters.hinges,
-                         parameters.centre_share, starts=starts or _bump_starts(segments), all_states=True, tolerance=1e-8)
+                         parameters.centre_share, starts=starts or _bump_starts(segments), all_states=True,
+                         tolerance=1e-8)
     return [s.shifted(start[0], start[1]) for s in states]
 
 
