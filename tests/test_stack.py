@@ -194,7 +194,7 @@ def test_bag_opens_with_the_mcap_reader_and_bag_commands(tmp_path, env, capsys):
     read = sum(int(counts.get(t, 0)) for t in ("/rads/servo/state", "/rads/servo/command", "/rads/model/surface",
                                               "/rads/model/ball", "/rads/ball/position"))
     assert "[bag plot]" in drawn and f"{read}/{read} [" in drawn  # every message it reads, counted
-    assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "late.png"), "--at", "0.3,3600"]) == 2
+    assert main(["bag", "plot", str(bag), "--out", str(tmp_path / "late.png"), "--at", f"{first:.3f},3600"]) == 2
     assert "--at 3600: outside the surface's span" in capsys.readouterr().err
 
 
