@@ -192,7 +192,7 @@ STATE_DELIVERY_S = 0.5
 def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
     env = ros_env(tmp_path, fresh_domain_id())
     original, rerun = tmp_path / "original", tmp_path / "rerun"
-    launch = rads_process(["launch", BALL, "--sim", "--no-camera", "--record", str(original), "--duration", "6"], env)
+    launch = rads_process(["launch", BALL, "--sim", "--no-camera", "--record", str(original), "--duration", "9"], env)
     assert launch.finish(timeout=90) == 0, launch.output()
     recorded = read_bag(original)
     assert len(recorded[STATE]) >= 100, launch.output()
@@ -257,7 +257,9 @@ def test_predictor_rerun_of_a_recorded_run_through_bag_play(tmp_path):
     swing = np.degrees(np.ptp(original_clouds[:, :, 3], axis=0)).max()
     print(f"re-run vs original: {len(errors)} surfaces, cell angle error max {errors.max():.3f} deg "
           f"(within {SHIFT_S * 1e3:.0f} ms), {late_errors.max():.3f} deg (within {MAX_DRIFT_S * 1e3:.0f} ms), "
-          f"median {np.median(errors):.3f} deg; original swing {swing:.1f} deg")
+          f"median {np.median(errors):.3f} deg; original swing {swing:.1f} deg; original surfaces "
+          f"{t_original[0]:.2f}-{t_original[-1]:.2f} s ({len(t_original)}), re-run {t_rerun[0]:.2f}-{t_rerun[-1]:.2f} s "
+          f"({len(t_rerun)}), first state {first_state_s:.2f} s")
     assert len(errors) >= 5 and late_errors.max() <= ANGLE_TOLERANCE_DEG, late_errors
     assert np.mean(errors > ANGLE_TOLERANCE_DEG) <= LATE_SURFACES_ALLOWED, errors
     assert swing >= 5 * ANGLE_TOLERANCE_DEG  # the comparison is not met by a still lattice

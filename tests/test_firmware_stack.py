@@ -29,10 +29,11 @@ def test_a_first_run_on_the_authors_bench_moves_it_and_the_predictor_takes_its_s
     servos = (0, 1, 2, 4, 6, 7, 8)
     # the scene's sequence: stages at 4 +/- 2 mm, the three rows at 90 +/- 30 deg.  The board's reset puts
     # its servos at 0 deg: once it has reported that, the driver slews from there at the servos' speed
-    # (a first line of 1-2 deg), else it sends the wave's angles at once
+    # (a first line of 0-2 deg: one loop period's slew, rounded to whole degrees), else it sends the wave's
+    # angles at once.  (The board then moves its stages one after another: a 12 s run may see one line only.)
     assert all(2 <= v <= 6 for v in linear), linear
     at_wave = all(60 <= expanding[slot] <= 120 for slot in servos)
-    slewing = all(0 < expanding[slot] <= 5 for slot in servos)
+    slewing = all(0 <= expanding[slot] <= 5 for slot in servos)
     assert at_wave or slewing, expanding
     assert "ignored measured state" not in output  # unknown stage positions (NaN) are not an error
     states = [m for _, m in read_bag(bag)["/rads/servo/state"]]
