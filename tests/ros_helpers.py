@@ -123,8 +123,11 @@ class Process:
         try:
             code = self.popen.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            self.popen.send_signal(signal.SIGUSR1)  # a node prints every thread's stack: where it is stuck
+            time.sleep(1.0)
             self.popen.kill()
             self.popen.wait()
+            self._reader.join(timeout=5)
             raise AssertionError("process did not finish in time; output:\n" + self.output())
         self._reader.join(timeout=5)
         self.popen.stdout.close()

@@ -121,6 +121,24 @@ def test_sequencer_parameters_and_services_at_run_time(domain):
     assert re.search(r"send lateness p50 [\d.]+ ms, p99 [\d.]+ ms", sequencer.output())
 
 
+def test_a_node_prints_its_threads_stacks_on_sigusr1_and_runs_on(domain):
+    domain_id, env = domain
+    sequencer = node_process("rads_control.node", env, f"scene:={BALL}")
+    peer = Peer(domain_id)
+    try:
+        peer.node.create_subscription(JointState, "/rads/servo/command", peer.received.append, RELIABLE_QOS)
+        peer.spin_until(lambda: len(peer.received) > 5, 30, "commands from the sequencer")
+        sequencer.popen.send_signal(signal.SIGUSR1)
+        sequencer.wait_for(r"in spin", timeout=10)  # the main thread, in the executor
+        sequencer.wait_for(r"in _run", timeout=10)  # the deadline loop's thread
+        count = len(peer.received)
+        peer.spin_until(lambda: len(peer.received) > count + 20, 30, "commands after the stack dump")
+    finally:
+        peer.close()
+    assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
+    assert re.search(r"published \d+ commands", sequencer.output())
+
+
 def test_model_node_publishes_the_solved_net_surface(domain):
     domain_id, env = domain
     model = node_process("rads_model.node", env, f"scene:={BALL}", "mode:=plant", "fidelity:=net")

@@ -5,6 +5,7 @@ This module imports rclpy; the library cores never import it.
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 import threading
@@ -173,9 +174,14 @@ def _on_sigint(_signum, _frame) -> None:
 
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Init rclpy, build the node, spin until Ctrl-C/SIGTERM, shut down cleanly; return an exit code."""
+    """Init rclpy, build the node, spin until Ctrl-C/SIGTERM, shut down cleanly; return an exit code.
+
+    ``kill -USR1 <pid>`` prints every thread's stack to stderr and the node runs on: a stuck node
+    says where it is stuck.
+    """
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # Python's own behaviour, remembered
         signal.signal(signal.SIGINT, _on_sigint)                        # (rclpy's handler chains to it)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
