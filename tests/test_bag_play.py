@@ -299,11 +299,11 @@ def test_nodes_stamp_with_clock_under_use_sim_time(tmp_path):
         peer.node.create_timer(0.01, tick)
         # until the recorder has filed both topics under /clock times too (it drops what comes before its
         # first /clock, and its /clock subscription may match late on a loaded machine)
-        def recorded() -> bool:
+        def filed() -> bool:
             flushed = flushed_messages(bag)
             return all(len(flushed.get(topic, ())) >= 10 for topic in seen)
 
-        peer.spin_until(lambda: all(len(s) >= 50 for s in seen.values()) and recorded(), 120,
+        peer.spin_until(lambda: all(len(s) >= 50 for s in seen.values()) and filed(), 120,
                         "stamped states and commands, seen and recorded")
     finally:
         peer.close()
