@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 import signal
+import sys
 import time
 
 import numpy as np
@@ -14,8 +15,8 @@ from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
-from conftest import SCENES
-from ros_helpers import Peer, fresh_domain_id, node_process, ros_env
+from conftest import ROOT, SCENES
+from ros_helpers import Peer, Process, fresh_domain_id, node_process, ros_env
 from rads_model.ros_support import RELIABLE_QOS
 
 BALL = str(SCENES / "lattice_11x15_ball.yaml")
@@ -137,6 +138,17 @@ def test_a_node_prints_its_threads_stacks_on_sigusr1_and_runs_on(domain):
         peer.close()
     assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
     assert re.search(r"published \d+ commands", sequencer.output())
+
+
+@pytest.mark.parametrize("flags", [["--no-rclpy-signals"], ["--finalizers"], ["--no-rclpy-signals", "--finalizers"]])
+def test_ctrl_c_ends_a_node_whatever_rclpy_does_with_it(domain, flags):
+    """Nothing but Python's handler sees the Ctrl-C, or its KeyboardInterrupt is lost in a finalizer."""
+    _, env = domain
+    node = Process([sys.executable, str(ROOT / "tests" / "idle_node.py"), *flags], env)
+    node.wait_for(r"idle node spinning", timeout=30)
+    time.sleep(0.5)
+    assert node.finish(sig=signal.SIGINT, timeout=10) == 0, node.output()
+    assert "idle node closed" in node.output()
 
 
 def test_model_node_publishes_the_solved_net_surface(domain):

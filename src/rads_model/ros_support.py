@@ -173,22 +173,31 @@ def _on_sigint(_signum, _frame) -> None:
     raise KeyboardInterrupt
 
 
+#: Longest wait for work (s) before the main loop is back in Python, where a Ctrl-C is handled.
+SPIN_POLL_S = 0.1
+
+
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin until Ctrl-C/SIGTERM, shut down cleanly; return an exit code.
 
+    Ctrl-C does not depend on rclpy waking the executor: Python runs a signal's handler only once
+    the main thread is back from C, so the executor waits at most ``SPIN_POLL_S`` at a time, and a
+    KeyboardInterrupt lost in a finalizer (where Python only prints it) still ends the loop.
     ``kill -USR1 <pid>`` prints every thread's stack to stderr and the node runs on: a stuck node
     says where it is stuck.
     """
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # Python's own behaviour, remembered
         signal.signal(signal.SIGINT, _on_sigint)                        # (rclpy's handler chains to it)
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    _interrupted.clear()
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
     try:
         node = node_factory()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and not _interrupted.is_set():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except NodeFailure as error:
