@@ -30,8 +30,12 @@ class IdleNode(Node):
         if "--no-rclpy-signals" in sys.argv:
             rclpy.signals.uninstall_signal_handlers()
         if "--finalizers" in sys.argv:
-            self.create_timer(0.001, lambda: Finalized() and None)
+            self.create_timer(0.001, self.drop_a_finalized)
         self.get_logger().info("idle node spinning")
+
+    @staticmethod
+    def drop_a_finalized() -> None:
+        Finalized()  # freed at once: its finalizer runs here, in the main thread
 
     def close(self, logger) -> None:
         logger.info("idle node closed")
