@@ -27,7 +27,9 @@ BALL = SCENES / "lattice_11x15_ball.yaml"
 TARGETS_MM = ((245.0, 180.0), (275.0, 200.0))
 RUN_S = 25
 NAME = "rads_sequencer: positioning"
-#: Seconds a reported position may lag the truth.
+#: Seconds a reported position may lag the truth as the recorder received it, or lead it: the model
+#: sends its truths in a burst per surface, and the camera renders the ball extrapolated from the
+#: last two to the render time (at most 0.25 s ahead).
 LAG_S = 0.3
 
 
@@ -74,11 +76,11 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
         before = fixes[(fixes[:, 0] > t - 1.5) & (fixes[:, 0] <= t + 0.05)]
         reported = np.array(s["position_mm"].split(","), float)
         assert len(before) and np.hypot(*(before[:, 1:] * 1e3 - reported).T).min() < 0.08, (t, s)
-    # and the tracker's fixes follow the ball: each is where the truth was at some moment of the
-    # LAG_S before (as received: the camera renders the ball the model last sent)
+    # and the tracker's fixes follow the ball: each is where the truth was at some moment within LAG_S
+    # of it (as received)
     errors = []
     for t, x, y in fixes:
-        recent = truth[(truth[:, 0] > t - LAG_S) & (truth[:, 0] <= t)]
+        recent = truth[np.abs(truth[:, 0] - t) <= LAG_S]
         if len(recent):
             errors.append(np.hypot(recent[:, 1] - x, recent[:, 2] - y).min() * 1e3)
     print(f"tracked positions off the truth: median {np.median(errors):.2f} mm, 90th percentile "
