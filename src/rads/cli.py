@@ -17,7 +17,8 @@ from pathlib import Path
 from rads_model.scene import Lock, load_scene
 
 from .foxglove_options import add_foxglove_options, foxglove_port
-from .cli_common import (DEFAULT_SCENE, FIDELITIES, UsageError, point_mm, positive_float, positive_int,
+from .cli_common import (DEFAULT_SCENE, FIDELITIES, UsageError, add_sim_time_options, point_mm, positive_float,
+                         positive_int,
                          seconds_list)
 from .discovery_server import add_discovery_server_command
 from .launch_options import add_multihost_options, is_launch_script, multihost_options, run_launch_script
@@ -135,7 +136,8 @@ def cmd_bench(args) -> int:
     from .simulated_bench import run_simulated_bench
 
     out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
-    return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id)
+    return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id, rate=args.rate,
+                               lockstep=args.lockstep, seed=args.seed)
 
 
 def cmd_launch(args) -> int:
@@ -158,10 +160,17 @@ def cmd_launch(args) -> int:
                                record_images=args.record_images, work_dir=Path(work_dir),
                                foxglove_port=foxglove_port(args), targets_mm=tuple(args.target or ()),
                                **multihost_options(args))
-        plan = plan_stack(scene, options)
+        if args.lockstep and args.driver:
+            raise UsageError("--lockstep: only with --sim (the simulated plant owns time); a real driver runs on the "
+                             "wall clock")
+        simulated = {} if args.driver else {"real_time_factor": args.rate, "lockstep": args.lockstep,
+                                            "sim_duration_s": args.duration}
+        plan = plan_stack(scene, dataclasses.replace(options, **simulated))
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
-        return run_launch(plan.specs, args.duration, env, scene.launch.restart_on_crash, scene.launch.max_restarts)
+        # simulated: the plant ends the run after --duration of its time; in lockstep any node's exit ends it
+        return run_launch(plan.specs, args.duration if args.driver else None, env, scene.launch.restart_on_crash,
+                          scene.launch.max_restarts, stop_on_exit=bool(simulated) and args.lockstep)
 
 
 def cmd_record(args) -> int:
@@ -282,7 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "--kinematic runs the kinematic model alone (no ROS) and writes a heat map.")
     bench.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene YAML file (default: the 11x15 ball bench)")
     bench.add_argument("--out", help="run folder (default: runs/bench_<time>)")
-    bench.add_argument("--duration", type=positive_float, default=20.0, help="seconds to run (default 20)")
+    bench.add_argument("--duration", type=positive_float, default=20.0,
+                       help="simulated seconds to run (default 20)")
+    add_sim_time_options(bench, lockstep_default=True)
+    bench.add_argument("--seed", type=int, default=0, help="the synthetic camera's noise seed (default 0)")
     bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     bench.add_argument("--kinematic", action="store_true", help="kinematic model only, no ROS")
     bench.add_argument("--frequency", type=positive_float, default=0.5, help="--kinematic wave frequency [Hz]")
@@ -301,7 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--driver", action="store_true", help="servo driver on the scene's servo bus")
     launch.add_argument("--port", help="serial port for --driver (overrides the scene)")
     launch.add_argument("--record", metavar="DIR", help="record a bag to DIR (must not exist)")
-    launch.add_argument("--duration", type=positive_float, help="stop after S seconds (default: until Ctrl-C)")
+    launch.add_argument("--duration", type=positive_float,
+                        help="stop after S seconds, simulated seconds with --sim (default: until Ctrl-C)")
+    add_sim_time_options(launch, lockstep_default=False)
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     launch.add_argument("--fidelity", choices=("auto",) + FIDELITIES, default="auto",

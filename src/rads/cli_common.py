@@ -39,6 +39,28 @@ def positive_float(text: str) -> float:
     return value
 
 
+def real_time_factor(text: str) -> float:
+    """``--rate``: simulated seconds per wall second, a number >= 0 (0: as fast as possible)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (a real-time factor >= 0; 0: as fast as "
+                                         "possible)") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a real-time factor >= 0 (0: as fast as possible), got {text!r}")
+    return value
+
+
+def add_sim_time_options(parser: argparse.ArgumentParser, lockstep_default: bool) -> None:
+    """``--rate`` and ``--lockstep``/``--no-lockstep`` of a simulated run (the plant owns time)."""
+    parser.add_argument("--rate", type=real_time_factor, default=1.0, metavar="R",
+                        help="simulated seconds per wall second to aim for (default 1: paced to the wall clock when "
+                             "the machine keeps up; 0: as fast as possible)")
+    parser.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=lockstep_default,
+                        help="the plant advances a step only once the camera, tracker, sequencer and recorder have "
+                             f"acted on the last one (default: {'on' if lockstep_default else 'off'}; simulation only)")
+
+
 def point_mm(text: str) -> tuple[float, float]:
     """'X,Y' in mm -> (x, y)."""
     try:

@@ -47,6 +47,7 @@ class NodeSpec:
     module: str  # e.g. rads_model.node
     parameters: dict = field(default_factory=dict)  # ROS parameters: bool, int, float, str or lists of one
     stops_last: bool = False  # the recorder: stopped after the publishers
+    ends_run: bool = False  # its exit with status 0 ends the run (a simulated plant that reached its duration)
 
 
 @dataclass
@@ -71,12 +72,14 @@ def describe_exit(code: int) -> str:
 
 class Launcher:
     def __init__(self, specs: list[NodeSpec], env: dict[str, str] | None = None, restart_on_crash: bool = False,
-                 max_restarts: int = 3, stream: TextIO = sys.stdout, stop_timeout_s: float = 8.0):
+                 max_restarts: int = 3, stream: TextIO = sys.stdout, stop_timeout_s: float = 8.0,
+                 stop_on_exit: bool = False):
         self.specs = specs
         self.env = dict(os.environ if env is None else env)
         self.restart_on_crash, self.max_restarts = restart_on_crash, max_restarts
         self.stream = stream
         self.stop_timeout_s = stop_timeout_s
+        self.stop_on_exit = stop_on_exit  # a node that exits ends the run (lockstep: the loop cannot go on)
         self.children: dict[str, _Child] = {}
         self.crashes: list[tuple[str, int]] = []
         self._stopping = False
@@ -124,6 +127,8 @@ class Launcher:
             if end is not None and time.monotonic() >= end:
                 break
             self._check_children()
+            if self._stop_event.is_set():
+                break
             if all(c.process.poll() is not None and c.reported for c in self.children.values()):
                 self.say("every node has exited")
                 break
@@ -136,9 +141,16 @@ class Launcher:
                 continue
             child.reported = True
             child.reader.join(timeout=1.0)
+            if code == 0 and child.spec.ends_run:
+                self.say(f"{name} finished the run: stopping the other nodes")
+                self._stop_event.set()
+                continue
             self.crashes.append((name, code))
             self.say(f"node {name} {describe_exit(code)} unexpectedly")
-            if self.restart_on_crash and child.restarts < self.max_restarts:
+            if self.stop_on_exit:
+                self.say(f"the run cannot go on without {name}: stopping the other nodes")
+                self._stop_event.set()
+            elif self.restart_on_crash and child.restarts < self.max_restarts:
                 self.say(f"restarting {name} ({child.restarts + 1}/{self.max_restarts})")
                 self.children[name] = self._spawn(child.spec, child.restarts + 1)
 
@@ -186,12 +198,14 @@ class Launcher:
 
 
 def run_launch(specs: list[NodeSpec], duration_s: float | None = None, env: dict[str, str] | None = None,
-               restart_on_crash: bool = False, max_restarts: int = 3, stream: TextIO = sys.stdout) -> int:
-    """Start, supervise until Ctrl-C/SIGTERM/duration, shut down; 0 if no node failed.
+               restart_on_crash: bool = False, max_restarts: int = 3, stream: TextIO = sys.stdout,
+               stop_on_exit: bool = False) -> int:
+    """Start, supervise until Ctrl-C/SIGTERM/duration (or a node with ``ends_run`` finished, or with
+    ``stop_on_exit`` any node exited), shut down; 0 if no node failed.
 
     ``env``: the nodes' environment (default: this process's; ``rads.stack.ros_environment`` gives
     the one ``rads launch`` uses: domain, discovery range, the stack's Fast DDS profile)."""
-    launcher = Launcher(specs, env, restart_on_crash, max_restarts, stream)
+    launcher = Launcher(specs, env, restart_on_crash, max_restarts, stream, stop_on_exit=stop_on_exit)
     previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         launcher.start()

@@ -9,6 +9,10 @@ discovery reports their type.  Images are subscribed best effort (as cameras pub
 Timestamps are receive times (ns), as rosbag2; with ``use_sim_time:=true`` they are /clock times
 (messages before the first /clock are counted, not recorded) and the run info is stamped with the
 first message's.
+With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the recorder is
+part of the barrier: the plant does not step on before every message of the step is filed, so
+nothing is dropped however slow the disk; a message of the stack's topics (all stamped) that arrives
+before the recorder has seen its step's /clock is filed at its stamp rather than the step before.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
 Long recordings: ``max_bag_size`` (bytes) and ``max_bag_duration_s`` split the bag into numbered
@@ -29,8 +33,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, node_main,
-                                   uses_sim_time,
-                                   positive)
+                                   positive, uses_sim_time)
+from rads_model.sim_clock import LockstepParticipant
 
 from .bag_split import SplitPolicy
 from .bagfile import COMPRESSIONS, BagRecorder, RecorderError
@@ -54,6 +58,15 @@ DEFAULT_TOPICS = [topic for topic in KNOWN_TYPES if topic not in IMAGE_TOPICS]
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: Images are published best effort (sensor data): a reliable reader would not match them.  1 s at 30 fps.
 IMAGE_RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=30, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The header stamp (ns) of a serialized message that starts with a std_msgs/Header (CDR), else None."""
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = "little" if data[1] == 1 else "big"
+    sec = int.from_bytes(data[4:8], order, signed=True)
+    return sec * 1_000_000_000 + int.from_bytes(data[8:12], order)
 
 
 def message_class(msgtype: str):
@@ -108,6 +121,14 @@ class RecorderNode(Node):
         self._receive_ns = (lambda: node_clock.now().nanoseconds) if uses_sim_time(self) else time.time_ns
         self.before_clock = 0  # messages that arrived on sim time before the first /clock: not recorded
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.participant = None
+        if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
+            self.participant = LockstepParticipant(self, wait_for_inputs=False)
+            clock = self._receive_ns
+            self._receive_ns = lambda data: max(clock(), header_stamp_ns(data) or 0)
+        else:
+            clock = self._receive_ns
+            self._receive_ns = lambda _data: clock()
         self._discover()
         self.create_timer(0.5, self._discover, clock=steady)
         self.create_timer(flush_s, self._flush, clock=steady)
@@ -121,9 +142,10 @@ class RecorderNode(Node):
             msgtype = KNOWN_TYPES.get(topic) or (discovered.get(topic) or [None])[0]
             if msgtype is None:
                 continue
-            qos = IMAGE_RECORD_QOS if msgtype == "sensor_msgs/msg/Image" else RECORD_QOS
-            self._recording[topic] = self.create_subscription(
-                message_class(msgtype), topic, self._writer_for(topic, msgtype), qos, raw=True)
+            qos = IMAGE_RECORD_QOS if msgtype == "sensor_msgs/msg/Image" and self.participant is None else RECORD_QOS
+            subscribe = self.create_subscription if self.participant is None else self.participant.subscription
+            self._recording[topic] = subscribe(message_class(msgtype), topic, self._writer_for(topic, msgtype), qos,
+                                               raw=True)
 
     def _writer_for(self, topic: str, msgtype: str):
         def on_message(data: bytes) -> None:
@@ -131,8 +153,8 @@ class RecorderNode(Node):
                 return
             qos = [offered_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)] \
                 if topic not in self.bag.counts else ()
-            received_ns = self._receive_ns()
-            if received_ns == 0:  # use_sim_time and no /clock yet: no time to file it under
+            received_ns = self._receive_ns(data)
+            if received_ns == 0 and self.participant is None:  # use_sim_time, no /clock yet: no time to file it at
                 self.before_clock += 1
                 return
             try:

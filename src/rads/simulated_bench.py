@@ -18,24 +18,31 @@ from rads_model.scene import load_scene
 
 from .bag_tools import format_info, plot, surface_series
 from .launcher import run_launch
-from .stack import StackOptions, node_specs, ros_environment
+from .stack import StackOptions, plan_stack, ros_environment
 
 #: The bench streams the solved net (within microns of the tight solve, at about half its cost).
 FIDELITY = "net_coarse"
 
 
 def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float, domain_id: int | None,
-                        stream=sys.stdout) -> int:
+                        stream=sys.stdout, rate: float = 1.0, lockstep: bool = True, seed: int = 0) -> int:
     scene = load_scene(scene_path)
     if out_dir.exists():
         raise ValueError(f"{out_dir}: run folder exists already")
     out_dir.mkdir(parents=True)
     bag = out_dir / "bag"
-    specs = node_specs(scene, StackOptions(scene_path, record_dir=bag, fidelity=FIDELITY))
-    print(f"[bench] {scene.name}: simulated bench (model as plant) for {duration_s:g} s, recording to {bag}",
-          file=stream, flush=True)
-    status = run_launch(specs, duration_s, ros_environment(domain_id), scene.launch.restart_on_crash,
-                        scene.launch.max_restarts, stream)
+    options = StackOptions(scene_path, record_dir=bag, fidelity=FIDELITY, real_time_factor=rate, lockstep=lockstep,
+                           sim_duration_s=duration_s)
+    plan = plan_stack(scene, options)
+    for spec in plan.specs:
+        if spec.name == "rads_camera":
+            spec.parameters["seed"] = seed
+    print(f"[bench] {scene.name}: simulated bench (model as plant) for {duration_s:g} s of simulated time, "
+          f"recording to {bag}", file=stream, flush=True)
+    for note in plan.notes:
+        print(f"[bench] {note}", file=stream, flush=True)
+    status = run_launch(plan.specs, None, ros_environment(domain_id), scene.launch.restart_on_crash,
+                        scene.launch.max_restarts, stream, stop_on_exit=lockstep)
     if not bag.exists():
         print("[bench] no bag was written", file=stream)
         return status or 1

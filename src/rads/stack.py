@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -80,6 +81,11 @@ class StackOptions:
     foxglove_port: Optional[int] = None  # serve the topics to Foxglove on this port (rads.foxglove_node)
     nodes: Optional[tuple[str, ...]] = None  # start only these nodes (rads.node_selection); None: all
     use_sim_time: bool = False  # every node on /clock time
+    # simulated bench (no driver): the plant owns time (rads_model.sim_clock) and every node runs on it
+    sim_clock: bool = True
+    real_time_factor: float = 1.0  # simulated seconds per wall second to aim for (0: as fast as possible)
+    lockstep: bool = False  # the plant steps on only once the loop's nodes acted (rads_model.lockstep)
+    sim_duration_s: Optional[float] = None  # the plant ends the run after this much simulated time
     recorder_parameters: dict = field(default_factory=dict)  # split files, compression (rads.record_options)
     targets_mm: tuple = ()  # closed-loop ball positioning: successive (x, y) targets, mm (needs tracking)
 
@@ -202,10 +208,44 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     if options.foxglove_port is not None:
         specs.append(NodeSpec("rads_foxglove", "rads.foxglove_node", {"port": options.foxglove_port,
                                                                       "scene": scene_file}))
-    if options.use_sim_time:
+    if not options.driver and options.sim_clock:
+        notes.append(_own_time(specs, options))
+    elif options.lockstep:
+        raise ValueError("--lockstep: only on the simulated bench (the plant owns time); a real driver runs on the "
+                         "wall clock")
+    if options.use_sim_time or (not options.driver and options.sim_clock):
         for spec in specs:
             spec.parameters["use_sim_time"] = True
     return select_nodes(StackPlan(specs, notes), options.nodes)
+
+
+#: The nodes that act on each step of the loop, in lockstep: the plant waits for them.
+LOCKSTEP_NODES = ("rads_sequencer", "rads_camera", "rads_tracker", "rads_recorder")
+
+
+def check_real_time_factor(value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"--rate must be a number >= 0 (0: as fast as possible), got {value!r}")
+    return float(value)
+
+
+def _own_time(specs: list[NodeSpec], options: StackOptions) -> str:
+    """The plant owns the simulated time: its parameters, and the lockstep nodes'; the note for the log."""
+    factor = check_real_time_factor(options.real_time_factor)
+    model = next(spec for spec in specs if spec.name == "rads_model")
+    model.parameters.update(sim_clock=True, real_time_factor=factor, lockstep=options.lockstep)
+    model.parameters.pop("surface_process", None)  # on its own time the plant never falls behind the clock
+    if options.sim_duration_s is not None:
+        model.parameters["sim_duration_s"] = float(options.sim_duration_s)
+        model.ends_run = True
+    pace = "as fast as possible" if factor == 0 else f"at {factor:g} x real time"
+    if not options.lockstep:
+        return f"simulated time: the plant publishes /clock, {pace}"
+    loop = [spec for spec in specs if spec.name in LOCKSTEP_NODES]
+    model.parameters["lockstep_nodes"] = [spec.name for spec in loop] or [""]
+    for spec in loop:
+        spec.parameters["lockstep"] = True
+    return f"simulated time in lockstep with {', '.join(spec.name for spec in loop) or 'no other node'}, {pace}"
 
 
 def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:

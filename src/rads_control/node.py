@@ -13,6 +13,11 @@ Other parameters: ``scene`` (path, required), ``autostart`` (true),
 ``wait_for_subscribers`` (start only once this many subscribers matched, 0),
 ``rate_hz`` (command rate, default from the sequence).
 
+On simulated time (``use_sim_time:=true``) with ``lockstep:=true`` (``rads bench``, ``rads launch --sim``)
+the node takes part in the plant's lockstep barrier (``rads_model.sim_clock``): it sends the command
+for each ``/clock`` time its rate makes due, stamped with that time, and the sequence's phase is the
+clock time since its first command; there is no thread and no wall clock then.
+
 Closed-loop mode (``closed_loop:=true``, ``rads_control.positioning_ros``): the wave is chosen
 by the positioner from the tracked ball (``/rads/ball/position``) to reach the targets of
 ``target_mm`` ([x1, y1, x2, y2, ...] mm, changeable at run time) or ``/rads/ball/target``
@@ -41,6 +46,7 @@ from std_srvs.srv import Trigger
 from rads_model.hold_sites import Pose
 from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
 from rads_model.scene import load_scene
+from rads_model.sim_clock import LockstepParticipant
 
 from .sequence import Schedule, SequenceError, travelling_wave, validated
 from .timing import DeadlineLoop
@@ -86,9 +92,14 @@ class SequencerNode(Node):
 
             self.holding = self.schedule.rest_array()
             self.closed_loop = PositioningLink(self, self.scene, scene_path, self.apply)
+        self.participant = self.loop = None
+        if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
+            self.period_ns, self._due_ns = int(round(1e9 / float(rate_hz))), None
+            self.participant = LockstepParticipant(self, self.on_clock)
         self.add_on_set_parameters_callback(self.on_set_parameters)  # after declaring: run-time changes only
-        self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
-        self.loop.start()
+        if self.participant is None:
+            self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
+            self.loop.start()
         seq = self.schedule.sequence
         self.get_logger().info(f"scene {self.scene.name}: {seq.pattern}, {seq.frequency_hz:g} Hz, "
                                f"+/-{seq.amplitude_deg:g} deg, {len(seq.rows)} rows, {rate_hz:g} Hz commands")
@@ -98,7 +109,7 @@ class SequencerNode(Node):
 
         Runs under the lock so that ~/stop, once answered, is never followed by a command.
         """
-        if self.publisher.get_subscription_count() < self.wait_for:
+        if self.participant is None and self.publisher.get_subscription_count() < self.wait_for:
             return
         with self._lock:
             if not self._running.is_set():
@@ -113,9 +124,22 @@ class SequencerNode(Node):
                 return
             stamp = self.get_clock().now().to_msg()
             targets = self.holding if self.holding is not None else self.schedule.targets_array(t)
-            self.publisher.publish(joint_state(stamp, self.schedule.names, targets))
+            message = joint_state(stamp, self.schedule.names, targets)
+            if self.participant is not None:
+                self.participant.publish(self.publisher, message)
+            else:
+                self.publisher.publish(message)
             self._last = targets
             self.published += 1
+
+    def on_clock(self, time_ns: int) -> None:
+        """Lockstep: the command of each clock time the command rate makes due (the first at once)."""
+        if self._due_ns is not None and time_ns < self._due_ns:
+            return
+        self._due_ns = (time_ns if self._due_ns is None else self._due_ns) + self.period_ns
+        while self._due_ns <= time_ns:  # a clock step longer than the command period
+            self._due_ns += self.period_ns
+        self.tick(time_ns * 1e-9)
 
     def apply(self, setting) -> None:
         """Closed loop: run this travelling wave from its start (``positioning.Setting``), command a hold
@@ -189,10 +213,14 @@ class SequencerNode(Node):
         return response
 
     def close(self, logger) -> None:
-        self.loop.stop()
+        if self.loop is not None:
+            self.loop.stop()
         if self.closed_loop is not None:
             logger.info(f"positioning: {self.closed_loop.describe()}; {self.closed_loop.reached} times reached, "
                         f"{self.closed_loop.positioner.chosen} windows")
+        if self.loop is None:
+            logger.info(f"published {self.published} commands on simulated time (lockstep)")
+            return
         lateness = self.loop.lateness_s()
         if len(lateness):
             p50, p99 = np.percentile(lateness, [50, 99]) * 1e3

@@ -31,6 +31,15 @@ never moves on the flat geometric layout, else geometric), ``ball_rate_hz``
 ``surface_process`` (false).
 With ``use_sim_time:=true`` the stamps, the timers and the plant's step lengths
 follow ``/clock`` (``rads bag play --clock``).
+
+Simulated time (plant mode, ``sim_clock:=true``, what ``rads bench`` and ``rads launch --sim`` run):
+the node owns time (``rads_model.sim_clock``).  It steps the plant (``rads_model.plant_sim``) one
+model period at a time, solving each surface and rolling the ball on it within the step, publishes
+the step's outputs stamped with its time and then that time on ``/clock``, paced to
+``real_time_factor`` (1; 0: as fast as possible).  With ``lockstep:=true`` it takes the next step
+only once the nodes named in ``lockstep_nodes`` have acted on this one and taken everything sent to
+them; one that does not answer within ``lockstep_timeout_s`` (1.5) stops the run naming it.
+``sim_duration_s`` (0: no end) ends the run (exit status 0) after the step at that time.
 """
 
 from __future__ import annotations
@@ -52,8 +61,10 @@ from .commands import CommandRejected, CommandValidator
 from .kinematics import KinematicsError
 from .lattice_model import LatticeModel
 from .plant import ServoPlant
+from .plant_sim import BALL_DT_S, PlantSimulation
 from .ros_support import (COMMAND_TOPIC, LATTICE_FRAME, RELIABLE_QOS, STATE_TOPIC, SURFACE_TOPIC, LatestWorker,
                           declare, joint_state, node_main, point_cloud, positive, stamp_ns, step_clock)
+from .sim_clock import SimClock
 from .scene import load_scene
 from .net_solver import NetSolverError
 from .surface import AUTO, FIDELITIES, SurfaceModel, surface_level
@@ -63,9 +74,6 @@ MODES = ("plant", "predictor")
 BALL_TOPIC = "/rads/model/ball"
 TRACKED_TOPIC = "/rads/ball/position"
 TRACKED_VELOCITY_TOPIC = "/rads/ball/velocity"
-#: The ball's fixed RK4 step in the node (s): on the bench's wave 5 ms stays within 0.06 mm of 2 ms
-#: steps at 55 % of their cost (benchmarks/bench_ball_stack.py).
-BALL_DT_S = 0.005
 #: A clock jump (s) between surfaces past which the ball starts over rather than roll through it.
 MAX_BALL_GAP_S = 5.0
 
@@ -104,6 +112,11 @@ class ModelNode(Node):
         else:
             self.create_subscription(JointState, STATE_TOPIC, self.on_measured_state, RELIABLE_QOS)
         self._setup_ball(1.0 / ball_hz)
+        self.sim_clock = None
+        self.surface_process = None
+        if self.mode == "plant" and declare(self, "sim_clock", False, "own the simulated time: publish /clock"):
+            self._start_sim_clock(scene_path, fidelity, rate_hz, surface_hz, 1.0 / ball_hz)
+            return
         self.create_timer(1.0 / rate_hz, self.on_tick)
         # a ball needs every surface: a dropped one would change how it rolls, so it lags instead; with
         # surface_process they are solved in a worker process, so that the ball rolls on one while the
@@ -124,6 +137,56 @@ class ModelNode(Node):
         # compressed net's buckled shapes) and warm-starts from there
         if self.get_clock().now().nanoseconds > 0:  # on sim time before the first /clock: at its first tick
             self.on_surface_tick()
+
+    def _start_sim_clock(self, scene_path: str, fidelity: str, rate_hz: float, surface_hz: float,
+                         record_dt: float) -> None:
+        """Plant mode on the node's own simulated time (the module docstring)."""
+        factor = declare(self, "real_time_factor", 1.0, "simulated seconds per wall second to aim for (0: as fast "
+                         "as possible)", lambda v: isinstance(v, (int, float)) and math.isfinite(v) and v >= 0,
+                         "must be a number >= 0")
+        lockstep = declare(self, "lockstep", False, "advance only when the loop's nodes have acted on the step")
+        participants = declare(self, "lockstep_nodes", [""], "the nodes the lockstep barrier waits for")
+        timeout_s = declare(self, "lockstep_timeout_s", 1.5, "longest wait for a node of the loop [s]", positive,
+                            "must be > 0")
+        duration_s = declare(self, "sim_duration_s", 0.0, "simulated seconds to run (0: no end)",
+                             lambda v: isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, "must be >= 0")
+        solving = None
+        if self.ball is not None and declare(self, "surface_process", False, "solve the surfaces in a process "
+                                             "of their own (scenes with a ball)"):
+            self.surface_process = SurfaceProcess(scene_path, fidelity)
+            solving = lambda angles, stages: self.surface_process.submit(angles, stages).result()  # noqa: E731
+        self.simulation = PlantSimulation(
+            self.scene, fidelity, rate_hz, surface_hz, self.ball_dt_s, record_dt, solve=solving,
+            warn=lambda text: self.get_logger().warning(text, throttle_duration_sec=1.0))
+        self.surface_worker = None
+        self.sim_clock = SimClock(self, self.simulation.step_s, self._sim_step, [n for n in participants if n],
+                                  float(factor), bool(lockstep), float(timeout_s),
+                                  duration_s=float(duration_s) or None)
+        what = (f"lockstep with {', '.join(self.sim_clock.barrier.expected) or 'no other node'}" if lockstep
+                else "free-running")
+        self.get_logger().info(f"scene {self.scene.name}: plant on simulated time ({what}, real-time factor "
+                               f"{factor:g}), {rate_hz:g} Hz steps, {fidelity} surface every "
+                               f"{self.simulation.surface_every} steps, "
+                               + ("no ball" if self.ball is None else f"ball on {BALL_TOPIC}"))
+
+    def _sim_step(self, time_ns: int) -> None:
+        """One step of the simulated plant to ``time_ns``: its outputs, counted for the lockstep barrier."""
+        out = self.simulation.step()
+        stamp = Time(nanoseconds=time_ns).to_msg()
+        publish = self.sim_clock.count
+        publish(self.state_pub, joint_state(stamp, self.simulation.names, out.positions, out.velocities))
+        self.steps += 1
+        if out.surface is not None:
+            surface = out.surface
+            publish(self.surface_pub, point_cloud(stamp, LATTICE_FRAME, {
+                "x": surface.centres_m[..., 0], "y": surface.centres_m[..., 1], "z": surface.centres_m[..., 2],
+                "angle": surface.angles_rad, "alpha": surface.dilation}))
+        for ts, centre in zip(out.ball_times_s, out.ball_centres_m):
+            message = PointStamped()
+            message.header.stamp = Time(nanoseconds=int(round(ts * 1e9))).to_msg()
+            message.header.frame_id = LATTICE_FRAME
+            message.point.x, message.point.y, message.point.z = (float(v) for v in centre)
+            publish(self.ball_pub, message)
 
     def _setup_ball(self, record_dt: float) -> None:
         """The scene's ball, if it has one: its model, publisher and (predictor mode) tracking inputs."""
@@ -161,8 +224,10 @@ class ModelNode(Node):
             total = sum(self.validator.rejected.values())
             self.get_logger().warning(f"rejected command ({error.kind}, {total} so far): {error}",
                                       throttle_duration_sec=1.0)
-            return
-        self.plant.set_targets(command)
+        else:
+            (self.simulation if self.sim_clock is not None else self.plant).set_targets(command)
+        if self.sim_clock is not None:
+            self.sim_clock.took(COMMAND_TOPIC)
 
     def on_measured_state(self, message: JointState) -> None:
         """Adopt the measured positions; NaN is a position the driver does not know (kept as modelled)."""
@@ -292,6 +357,9 @@ class ModelNode(Node):
         self._ball_gone = False
 
     def close(self, logger) -> None:
+        if self.sim_clock is not None:
+            self._close_simulation(logger)
+            return
         self.surface_worker.stop()
         if self.surface_process is not None:
             self.surface_process.close()
@@ -307,6 +375,20 @@ class ModelNode(Node):
                 jumps = f", re-anchored {len(self.anchor_jumps)} times (median jump " \
                         f"{np.median(self.anchor_jumps) * 1e3:.2f} mm, max {max(self.anchor_jumps) * 1e3:.2f} mm)"
             logger.info(f"ball at {where}, {self.ball.steps} integration steps, failures {self.ball_failures}{jumps}")
+
+
+    def _close_simulation(self, logger) -> None:
+        if self.surface_process is not None:
+            self.surface_process.close()
+        sim, sim_s_wall = self.simulation, self.sim_clock.achieved()
+        logger.info(f"simulated {sim_s_wall[0]:.3f} s in {sim_s_wall[1]:.2f} s wall, {self.sim_clock.steps} steps "
+                    f"(held back by the barrier {self.sim_clock.waits} times); commands accepted "
+                    f"{self.validator.accepted}, rejected {dict(self.validator.rejected) or 0}, infeasible steps "
+                    f"{sim.infeasible}, unsolved surfaces {sim.unsolved}")
+        if sim.ball is not None:
+            at = sim.ball.position
+            where = "none" if at is None else f"({at[0] * 1e3:.1f}, {at[1] * 1e3:.1f}) mm, {MODE_NAMES[sim.ball.mode]}"
+            logger.info(f"ball at {where}, {sim.ball.steps} integration steps, failures {sim.ball_failures}")
 
 
 def main(argv: list[str] | None = None) -> int:

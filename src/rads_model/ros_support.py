@@ -35,6 +35,10 @@ class NodeFailure(RuntimeError):
     """A fatal condition a node reports and exits on (status 1), e.g. its bag cannot be written."""
 
 
+class RunFinished(Exception):
+    """A node's run is complete (a simulated run reached its duration): the node exits with status 0."""
+
+
 class ParameterError(ValueError):
     """A node parameter with an invalid value."""
 
@@ -200,6 +204,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RunFinished as done:
+        rclpy.logging.get_logger("rads").info(str(done))
     except NodeFailure as error:
         rclpy.logging.get_logger("rads").fatal(str(error))
         return 1

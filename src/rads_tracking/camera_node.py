@@ -14,7 +14,11 @@ node with the stack's Fast DDS profile (``rads launch`` sets ``FASTRTPS_DEFAULT_
 
 Parameters: ``scene`` (required), ``fps`` (0: the scene's), ``noise_sigma`` (2.0 grey levels),
 ``tilt_deg`` (0: straight down), ``seed`` (-1: random noise), ``image_topic`` (/camera/image_raw),
-``ball_topic`` (/rads/model/ball), ``surface_topic`` (/rads/model/surface).
+``ball_topic`` (/rads/model/ball), ``surface_topic`` (/rads/model/surface), ``lockstep`` (false).
+
+With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the node renders
+on the ``/clock`` times its frame rate makes due instead of on a timer, from the truth and surface
+stamped before the frame's time, and publishes the images reliably: the plant waits for each frame.
 """
 
 from __future__ import annotations
@@ -28,8 +32,10 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image, PointCloud2
 
-from rads_model.ros_support import SURFACE_TOPIC, cloud_columns, declare, node_main, positive, stamp_ns
+from rads_model.lockstep import HeldInputs
+from rads_model.ros_support import RELIABLE_QOS, SURFACE_TOPIC, cloud_columns, declare, node_main, positive, stamp_ns
 from rads_model.scene import load_scene
+from rads_model.sim_clock import LockstepParticipant
 
 from .live import BallTruth, LatencyWindow, NoiseBank, simulated_camera, surface_grid
 from .renderer import Imaging, SyntheticCamera
@@ -40,6 +46,8 @@ CAMERA_FRAME = "camera"
 #: Only the latest truth and surface matter; best effort matches reliable and best-effort publishers alike.
 LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 NOISELESS = Imaging()
+#: Lockstep: every frame reaches the tracker (the plant waits for it), so reliable; two frames at most in flight.
+IMAGE_LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class CameraNode(Node):
@@ -71,15 +79,43 @@ class CameraNode(Node):
         self.surfaces = self.bad_truths = self.bad_surfaces = 0
         self.frames = self.frames_with_ball = 0
         self.render_times = LatencyWindow()
-        self.publisher = self.create_publisher(Image, image_topic, qos_profile_sensor_data)
-        self.create_subscription(PointStamped, ball_topic, self.on_truth, LATEST_QOS)
-        self.create_subscription(PointCloud2, surface_topic, self.on_surface, LATEST_QOS)
-        self.create_timer(1.0 / self.fps, self.on_frame)
+        self.participant = None
+        if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
+            self.participant, self.held = LockstepParticipant(self, self.on_clock), HeldInputs()
+            self.frame_ns, self._due_ns = int(round(1e9 / self.fps)), 0
+            self.publisher = self.create_publisher(Image, image_topic, IMAGE_LOCKSTEP_QOS)
+            self.participant.subscription(PointStamped, ball_topic, self.on_truth, RELIABLE_QOS)
+            self.participant.subscription(PointCloud2, surface_topic, self.on_surface, RELIABLE_QOS)
+        else:
+            self.publisher = self.create_publisher(Image, image_topic, qos_profile_sensor_data)
+            self.create_subscription(PointStamped, ball_topic, self.on_truth, LATEST_QOS)
+            self.create_subscription(PointCloud2, surface_topic, self.on_surface, LATEST_QOS)
+            self.create_timer(1.0 / self.fps, self.on_frame)
         self.get_logger().info(f"synthetic camera over {self.scene.name}: {camera.width_px}x{camera.height_px} bgr8 "
                                f"at {self.fps:g} fps on {image_topic}, {camera.centre_m[2] * 1e3:.0f} mm up, tilt "
                                f"{tilt:g} deg; ball from {ball_topic}, skin from {surface_topic}")
 
+    def on_clock(self, time_ns: int) -> None:
+        """Lockstep: take the inputs stamped before this time; render a frame if one is due."""
+        self.held.release(time_ns)
+        if time_ns >= self._due_ns:
+            self._due_ns += self.frame_ns * (1 + (time_ns - self._due_ns) // self.frame_ns)
+            self.on_frame()
+
+    def _take(self, message, take) -> None:
+        """Take an input now, or in lockstep once the clock has passed its stamp."""
+        if self.participant is None:
+            take(message)
+        else:
+            self.held.hold(stamp_ns(message.header.stamp), lambda: take(message))
+
     def on_truth(self, message: PointStamped) -> None:
+        self._take(message, self._take_truth)
+
+    def on_surface(self, message: PointCloud2) -> None:
+        self._take(message, self._take_surface)
+
+    def _take_truth(self, message: PointStamped) -> None:
         try:
             self.truth.add(stamp_ns(message.header.stamp) * 1e-9, (message.point.x, message.point.y, message.point.z))
         except ValueError as error:
@@ -87,7 +123,7 @@ class CameraNode(Node):
             self.get_logger().warning(f"ball truth ignored ({self.bad_truths} so far): {error}",
                                       throttle_duration_sec=1.0)
 
-    def on_surface(self, message: PointCloud2) -> None:
+    def _take_surface(self, message: PointCloud2) -> None:
         lattice = self.scene.lattice
         try:
             self.surface = surface_grid(cloud_columns(message), lattice.rows, lattice.cols)
@@ -109,7 +145,10 @@ class CameraNode(Node):
         message.height, message.width = image.shape[:2]
         message.encoding, message.is_bigendian, message.step = "bgr8", 0, image.shape[1] * 3
         message.data = image.tobytes()
-        self.publisher.publish(message)
+        if self.participant is not None:
+            self.participant.publish(self.publisher, message)
+        else:
+            self.publisher.publish(message)
         self.render_times.add(time.perf_counter() - started)
         self.frames += 1
         self.frames_with_ball += centre is not None

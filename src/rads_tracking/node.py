@@ -21,7 +21,11 @@ Parameters: ``scene`` (required), ``calibration`` (required, CAL.yaml from ``rad
 ``image_topic`` (/camera/image_raw), ``camera`` ("" : subscribe ``image_topic``), ``wait_for_subscribers``
 (0: with ``camera``, start reading once this many position subscribers matched), ``surface_topic``
 (/rads/model/surface; "" : flat skin), ``position_source`` (filtered | measured), ``lost_after_s``
-(0.5), ``debug_image`` (false), ``debug_scale`` (0.5), ``diagnostics_rate_hz`` (1).
+(0.5), ``debug_image`` (false), ``debug_scale`` (0.5), ``diagnostics_rate_hz`` (1), ``lockstep`` (false).
+
+With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the images are
+taken reliably and every frame is tracked before the plant steps on; the skin used for a frame is
+the latest surface stamped before the frame.
 """
 
 from __future__ import annotations
@@ -38,9 +42,11 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rclpy.time import Time
 from sensor_msgs.msg import Image, PointCloud2
 
-from rads_model.ros_support import (LATTICE_FRAME, SURFACE_TOPIC, cloud_columns, declare, node_main, positive,
-                                    stamp_ns)
+from rads_model.lockstep import HeldInputs
+from rads_model.ros_support import (LATTICE_FRAME, RELIABLE_QOS, SURFACE_TOPIC, cloud_columns, declare, node_main,
+                                    positive, stamp_ns)
 from rads_model.scene import load_scene
+from rads_model.sim_clock import LockstepParticipant
 
 from .calibration import load_calibration
 from .image_codec import ImageFormatError, image_to_bgr
@@ -105,8 +111,15 @@ class TrackerNode(Node):
         self.processing = LatencyWindow()  # callback -> position published
         self.capture = None
         self.video_ended = False
+        self.participant = None
+        subscribe, image_qos, surface_qos = self.create_subscription, IMAGE_QOS, SURFACE_QOS
+        if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
+            if camera:
+                raise ValueError("parameter 'lockstep': not with 'camera' (a real camera runs on the wall clock)")
+            self.participant, self.held = LockstepParticipant(self), HeldInputs()
+            subscribe, image_qos, surface_qos = self.participant.subscription, RELIABLE_QOS, RELIABLE_QOS
         if surface_topic:
-            self.create_subscription(PointCloud2, surface_topic, self.on_surface, SURFACE_QOS)
+            subscribe(PointCloud2, surface_topic, self.on_surface, surface_qos)
         if camera:
             try:
                 self.capture = LiveCapture(camera, lambda: self.get_clock().now().nanoseconds,
@@ -118,7 +131,7 @@ class TrackerNode(Node):
             source = f"{self.capture.kind} {camera} ({self.capture.size[0]}x{self.capture.size[1]} at " \
                      f"{self.capture.fps:g} fps)"
         else:
-            self.create_subscription(Image, image_topic, self.on_image, IMAGE_QOS)
+            subscribe(Image, image_topic, self.on_image, image_qos)
             source = image_topic
         self.create_timer(1.0 / diagnostics_hz, self.publish_diagnostics)
         camera_model = self.calibration.camera
@@ -129,6 +142,12 @@ class TrackerNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------------------------
     def on_surface(self, message: PointCloud2) -> None:
+        if self.participant is not None:  # lockstep: for the frames after its time
+            self.held.hold(stamp_ns(message.header.stamp), lambda: self._take_surface(message))
+        else:
+            self._take_surface(message)
+
+    def _take_surface(self, message: PointCloud2) -> None:
         lattice = self.scene.lattice
         try:
             centres = surface_grid(cloud_columns(message), lattice.rows, lattice.cols)
@@ -144,6 +163,8 @@ class TrackerNode(Node):
     def on_image(self, message: Image) -> None:
         started = time.perf_counter()
         stamp = stamp_ns(message.header.stamp)
+        if self.participant is not None:
+            self.held.release(stamp)
         self.transport.add(self.get_clock().now().nanoseconds * 1e-9 - stamp * 1e-9)
         try:
             image = image_to_bgr(message.data, message.width, message.height, message.step, message.encoding)
@@ -210,7 +231,7 @@ class TrackerNode(Node):
             out = PointStamped()
             out.header.stamp, out.header.frame_id = stamp_msg, LATTICE_FRAME
             out.point.x, out.point.y, out.point.z = (float(v) for v in point)
-            self.position_pub.publish(out)
+            self._publish(self.position_pub, out)
             self.published += 1
             self.latency.add(self.get_clock().now().nanoseconds * 1e-9 - stamp * 1e-9)
             self.processing.add(time.perf_counter() - started)
@@ -218,10 +239,16 @@ class TrackerNode(Node):
             velocity = Vector3Stamped()
             velocity.header.stamp, velocity.header.frame_id = stamp_msg, LATTICE_FRAME
             velocity.vector.x, velocity.vector.y = (float(v) for v in track.velocity_m_s)
-            self.velocity_pub.publish(velocity)
+            self._publish(self.velocity_pub, velocity)
         self.busy_s += time.perf_counter() - started
         if self.debug_pub is not None:
             self._publish_debug(image, result, stamp_msg)
+
+    def _publish(self, publisher, message) -> None:
+        if self.participant is not None:
+            self.participant.publish(publisher, message)
+        else:
+            publisher.publish(message)
 
     def _publish_debug(self, image: np.ndarray, result, stamp_msg) -> None:
         track = result.track

@@ -1,0 +1,138 @@
+"""The lockstep barrier's bookkeeping (ROS-free): when may the simulated clock advance?
+
+In lockstep the plant owns time (``rads_model.sim_clock``).  Every node of the loop is a
+*participant*: it reports its progress, cumulative and in order, on ``/rads/sim/progress``:
+
+- ``acted_ns``: the latest clock time (ns) it has acted on (``JOINED``: none yet, it is ready for
+  the first);
+- ``published``: how many messages it has published so far on each of its counted topics;
+- ``consumed``: how many it has taken so far from each of its counted inputs.
+
+The clock may advance past time T when the loop is *quiescent* at T: every participant has acted
+on T, and every message published so far on a counted topic (by the plant or any participant) has
+been consumed by every participant that reads that topic.  Counting, not stamps, is what makes
+the barrier immune to DDS delivering two topics in either order: a participant's report that it
+published a command arrives, perhaps, before the command itself, and the plant then waits for it.
+
+``Progress`` is one report (and its wire form, key/value strings, ``to_pairs``/``from_pairs``);
+``Barrier`` holds the latest report of each participant and answers ``waiting_on(T)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: ``acted_ns`` of a participant that has joined but not acted on any clock time yet.
+JOINED = -1
+ACTED_KEY = "acted_ns"
+PUBLISHED_PREFIX = "published "
+CONSUMED_PREFIX = "consumed "
+
+
+class LockstepError(RuntimeError):
+    """A lockstep run cannot go on: a participant stopped answering, or a report is malformed."""
+
+
+@dataclass
+class Progress:
+    """One participant's cumulative progress (see the module docstring)."""
+
+    node: str
+    acted_ns: int = JOINED
+    published: dict[str, int] = field(default_factory=dict)
+    consumed: dict[str, int] = field(default_factory=dict)
+
+    def to_pairs(self) -> list[tuple[str, str]]:
+        pairs = [(ACTED_KEY, str(self.acted_ns))]
+        pairs += [(PUBLISHED_PREFIX + topic, str(n)) for topic, n in sorted(self.published.items())]
+        pairs += [(CONSUMED_PREFIX + topic, str(n)) for topic, n in sorted(self.consumed.items())]
+        return pairs
+
+    @classmethod
+    def from_pairs(cls, node: str, pairs) -> "Progress":
+        """Parse a report; ``LockstepError`` names the node and the key that is not understood."""
+        progress = cls(node)
+        try:
+            for key, value in pairs:
+                if key == ACTED_KEY:
+                    progress.acted_ns = int(value)
+                elif key.startswith(PUBLISHED_PREFIX):
+                    progress.published[key[len(PUBLISHED_PREFIX):]] = int(value)
+                elif key.startswith(CONSUMED_PREFIX):
+                    progress.consumed[key[len(CONSUMED_PREFIX):]] = int(value)
+                else:
+                    raise ValueError(f"unknown key {key!r}")
+        except ValueError as error:
+            raise LockstepError(f"lockstep progress of {node!r} not understood: {error}") from None
+        return progress
+
+
+class Barrier:
+    """The latest progress of every expected participant, and the plant's own publications."""
+
+    def __init__(self, participants):
+        self.expected = tuple(participants)
+        if len(set(self.expected)) != len(self.expected):
+            raise LockstepError(f"lockstep participants named twice: {list(self.expected)}")
+        self.progress: dict[str, Progress] = {}
+        self.own_published: dict[str, int] = {}  # the plant's publications on counted topics
+
+    def report(self, progress: Progress) -> None:
+        """Take a participant's report (a node not expected is ignored: it is not part of the loop)."""
+        if progress.node in self.expected:
+            self.progress[progress.node] = progress
+
+    def count_own(self, topic: str, n: int = 1) -> None:
+        self.own_published[topic] = self.own_published.get(topic, 0) + n
+
+    def missing(self) -> list[str]:
+        """Expected participants that have not reported at all."""
+        return [name for name in self.expected if name not in self.progress]
+
+    def published(self, topic: str) -> int:
+        return self.own_published.get(topic, 0) + sum(p.published.get(topic, 0) for p in self.progress.values())
+
+    def waiting_on(self, time_ns: int, own_consumed: dict[str, int] | None = None) -> list[str]:
+        """What keeps the loop from being quiescent at ``time_ns``: one phrase per participant that has
+        not acted on it or has not consumed everything published to it (empty: the clock may advance).
+        ``own_consumed``: what the plant itself has taken from its inputs, checked the same way."""
+        waiting = [f"{name} (not started)" for name in self.missing()]
+        readers = list(self.progress.values())
+        if own_consumed is not None:
+            readers.append(Progress("the plant", time_ns, consumed=dict(own_consumed)))
+        for progress in readers:
+            behind = []
+            if progress.acted_ns < time_ns:
+                behind.append("has not acted on it" if progress.acted_ns >= 0 else "has not acted yet")
+            for topic, taken in progress.consumed.items():
+                sent = self.published(topic)
+                if taken < sent:
+                    behind.append(f"{sent - taken} on {topic} not taken")
+            if behind:
+                waiting.append(f"{progress.node} ({', '.join(behind)})")
+        return waiting
+
+
+class HeldInputs:
+    """Inputs a participant uses only once the clock has passed their stamp (module docstring: inputs of
+    one step arrive in any order, so a node acting on time T uses those stamped before T).
+
+    ``hold(stamp_ns, apply)`` keeps ``apply`` (a callable that takes the input in) until ``release(T)``
+    applies, in arrival order, every one stamped before T."""
+
+    def __init__(self):
+        self._held: list[tuple[int, object]] = []
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+    def hold(self, stamp_ns: int, apply) -> None:
+        self._held.append((int(stamp_ns), apply))
+
+    def release(self, before_ns: int) -> int:
+        """Apply every held input stamped before ``before_ns``; how many were applied."""
+        ready = [apply for stamp, apply in self._held if stamp < before_ns]
+        self._held = [(stamp, apply) for stamp, apply in self._held if stamp >= before_ns]
+        for apply in ready:
+            apply()
+        return len(ready)
