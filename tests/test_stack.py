@@ -97,23 +97,30 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
     commands, states, surfaces = topics["/rads/servo/command"], topics["/rads/servo/state"], topics["/rads/model/surface"]
     for topic, count in ENOUGH.items():  # the closed bag keeps at least what was flushed while running
         assert len(topics[topic]) >= count, run.output()
-    summary = re.search(r"published (\d+) commands; send lateness .* max ([\d.]+) ms, overruns (\d+)", run.output())
-    assert summary, run.output()
-    published, max_late_s, overruns = int(summary.group(1)), float(summary.group(2)) / 1e3, int(summary.group(3))
-    assert len(commands) == published  # the recorder kept every command
-    # the commands come off the sequencer's absolute 10 ms grid: one per deadline between the first and
-    # the last, except the deadlines it dropped and counted; the stamps are taken up to the largest send
-    # lateness (plus a few ms of the tick's own work, however loaded the machine) after the deadline
-    periods = (header_ns(commands[-1][1]) - header_ns(commands[0][1])) / 1e9 * 100.0
-    slack = max_late_s * 100.0 + 5
-    assert periods - overruns - slack <= len(commands) - 1 <= periods + slack, run.output()
-    # states and surfaces come from loops on a grid too (never two per period); a loop that misses
-    # periods skips them, so how many it keeps on a loaded machine is a benchmark figure
-    # (benchmarks/bench_stack.py), not a test: here only that it kept running (half of the states
-    # came through with a core kept busy and the camera nodes rendering)
-    for messages, rate_hz in ((states, 100.0), (surfaces, 10.0)):
-        periods = (header_ns(messages[-1][1]) - header_ns(messages[0][1])) / 1e9 * rate_hz
-        assert 0.2 * periods <= len(messages) - 1 <= periods + 5, run.output()
+    if plant[0] == "--sim":
+        # the plant's own time, in lockstep: every command, state and surface on its grid, none lost
+        published = int(re.search(r"published (\d+) commands on simulated time", run.output()).group(1))
+        assert len(commands) == published  # the recorder kept every command
+        for messages, step_ns in ((commands, 10_000_000), (states, 10_000_000), (surfaces, 100_000_000)):
+            stamps = np.array([header_ns(m) for _, m in messages])
+            assert stamps[0] == 0 and np.all(np.diff(stamps) == step_ns), run.output()
+        assert header_ns(commands[-1][1]) >= header_ns(states[-1][1]) - 10_000_000
+    else:
+        summary = re.search(r"published (\d+) commands; send lateness .* max ([\d.]+) ms, overruns (\d+)",
+                            run.output())
+        assert summary, run.output()
+        published, max_late_s, overruns = int(summary.group(1)), float(summary.group(2)) / 1e3, int(summary.group(3))
+        assert len(commands) == published  # the recorder kept every command
+        # the commands come off the sequencer's absolute 10 ms grid: one per deadline between the first and
+        # the last, except the deadlines it dropped and counted; the stamps are taken up to the largest send
+        # lateness (plus a few ms of the tick's own work, however loaded the machine) after the deadline
+        periods = (header_ns(commands[-1][1]) - header_ns(commands[0][1])) / 1e9 * 100.0
+        slack = max_late_s * 100.0 + 5
+        assert periods - overruns - slack <= len(commands) - 1 <= periods + slack, run.output()
+        # the driver's states come from a loop on a grid too (never two per period); a loop that misses
+        # periods skips them, so how many it keeps on a loaded machine is a benchmark figure, not a test
+        periods = (header_ns(states[-1][1]) - header_ns(states[0][1])) / 1e9 * 100.0
+        assert 0.2 * periods <= len(states) - 1 <= periods + 5, run.output()
     for messages in (commands, states, surfaces):
         stamps = np.array([header_ns(m) for _, m in messages])
         assert np.all(np.diff(stamps) > 0), "header stamps must increase"
@@ -234,7 +241,8 @@ def test_ctrl_c_stops_every_node_cleanly(tmp_path, env):
 def test_crashed_node_is_restarted_when_the_scene_asks(tmp_path, env):
     scene = tmp_path / "restart.yaml"
     scene.write_text(Path(BALL).read_text().replace("restart_on_crash: false", "restart_on_crash: true"))
-    run = rads_process(["launch", str(scene), "--sim"], env)
+    # free-running simulated time: in lockstep a node that exits ends the run instead (the next test)
+    run = rads_process(["launch", str(scene), "--sim", "--no-lockstep"], env)
     run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
     os.kill(started_pids(run.output())["rads_model"], signal.SIGKILL)
     run.wait_for(r"restarting rads_model \(1/3\)", timeout=10)

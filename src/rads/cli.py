@@ -137,7 +137,7 @@ def cmd_bench(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
     return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id, rate=args.rate,
-                               lockstep=args.lockstep, seed=args.seed)
+                               lockstep=args.lockstep is not False, seed=args.seed)
 
 
 def cmd_launch(args) -> int:
@@ -163,14 +163,14 @@ def cmd_launch(args) -> int:
         if args.lockstep and args.driver:
             raise UsageError("--lockstep: only with --sim (the simulated plant owns time); a real driver runs on the "
                              "wall clock")
-        simulated = {} if args.driver else {"real_time_factor": args.rate, "lockstep": args.lockstep,
+        simulated = {} if args.driver else {"real_time_factor": args.rate, "lockstep": args.lockstep is not False,
                                             "sim_duration_s": args.duration}
         plan = plan_stack(scene, dataclasses.replace(options, **simulated))
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
         # simulated: the plant ends the run after --duration of its time; in lockstep any node's exit ends it
         return run_launch(plan.specs, args.duration if args.driver else None, env, scene.launch.restart_on_crash,
-                          scene.launch.max_restarts, stop_on_exit=bool(simulated) and args.lockstep)
+                          scene.launch.max_restarts, stop_on_exit=simulated.get("lockstep", False))
 
 
 def cmd_record(args) -> int:
@@ -293,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", help="run folder (default: runs/bench_<time>)")
     bench.add_argument("--duration", type=positive_float, default=20.0,
                        help="simulated seconds to run (default 20)")
-    add_sim_time_options(bench, lockstep_default=True)
+    add_sim_time_options(bench)
     bench.add_argument("--seed", type=int, default=0, help="the synthetic camera's noise seed (default 0)")
     bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     bench.add_argument("--kinematic", action="store_true", help="kinematic model only, no ROS")
@@ -315,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--record", metavar="DIR", help="record a bag to DIR (must not exist)")
     launch.add_argument("--duration", type=positive_float,
                         help="stop after S seconds, simulated seconds with --sim (default: until Ctrl-C)")
-    add_sim_time_options(launch, lockstep_default=False)
+    add_sim_time_options(launch)
     launch.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     launch.add_argument("--network", action="store_true", help="discover peers beyond localhost")
     launch.add_argument("--fidelity", choices=("auto",) + FIDELITIES, default="auto",

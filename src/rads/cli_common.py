@@ -51,14 +51,15 @@ def real_time_factor(text: str) -> float:
     return value
 
 
-def add_sim_time_options(parser: argparse.ArgumentParser, lockstep_default: bool) -> None:
-    """``--rate`` and ``--lockstep``/``--no-lockstep`` of a simulated run (the plant owns time)."""
+def add_sim_time_options(parser: argparse.ArgumentParser) -> None:
+    """``--rate`` and ``--lockstep``/``--no-lockstep`` of a simulated run (the plant owns time); ``--lockstep``
+    is None when not given (on in simulation)."""
     parser.add_argument("--rate", type=real_time_factor, default=1.0, metavar="R",
                         help="simulated seconds per wall second to aim for (default 1: paced to the wall clock when "
                              "the machine keeps up; 0: as fast as possible)")
-    parser.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=lockstep_default,
+    parser.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=None,
                         help="the plant advances a step only once the camera, tracker, sequencer and recorder have "
-                             f"acted on the last one (default: {'on' if lockstep_default else 'off'}; simulation only)")
+                             "acted on the last one (default: on in simulation; not with a real driver)")
 
 
 def point_mm(text: str) -> tuple[float, float]:

@@ -245,6 +245,8 @@ def _own_time(specs: list[NodeSpec], options: StackOptions) -> str:
     model.parameters["lockstep_nodes"] = [spec.name for spec in loop] or [""]
     for spec in loop:
         spec.parameters["lockstep"] = True
+    if not options.targets_mm:  # open loop: nothing waits for the fixes, the tracker may work beside the plant
+        model.parameters["lockstep_slack_topics"] = ["/camera/image_raw"]
     return f"simulated time in lockstep with {', '.join(spec.name for spec in loop) or 'no other node'}, {pace}"
 
 

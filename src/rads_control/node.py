@@ -11,7 +11,9 @@ travelling_forward and travelling_backward).
 
 Other parameters: ``scene`` (path, required), ``autostart`` (true),
 ``wait_for_subscribers`` (start only once this many subscribers matched, 0),
-``rate_hz`` (command rate, default from the sequence).
+``rate_hz`` (command rate, default from the sequence), ``segments`` (a program instead of the
+scene's pattern: travelling waves one after another, each ``ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S``,
+e.g. ``["012:10:1:6", "102:15:0.7:7"]``; ``rads_control.sequence.Program``; not changeable at run time).
 
 On simulated time (``use_sim_time:=true``) with ``lockstep:=true`` (``rads bench``, ``rads launch --sim``)
 the node takes part in the plant's lockstep barrier (``rads_model.sim_clock``): it sends the command
@@ -44,11 +46,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from rads_model.hold_sites import Pose
-from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive
+from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive, uses_sim_time
 from rads_model.scene import load_scene
 from rads_model.sim_clock import LockstepParticipant
 
-from .sequence import Schedule, SequenceError, travelling_wave, validated
+from .sequence import Program, Schedule, Segment, SequenceError, travelling_wave, validated
 from .timing import DeadlineLoop
 
 RUNTIME = ("pattern", "frequency_hz", "amplitude_deg", "order")
@@ -72,6 +74,11 @@ class SequencerNode(Node):
                                    "actuation order of the rows (a permutation)")),
         }
         self.schedule = Schedule(self.scene, validated(self.scene, base, rate_hz=float(rate_hz), **changes))
+        segments = [text for text in declare(self, "segments", [""], "a program of travelling waves, each "
+                                             "ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S") if text]
+        self.program = Program(self.scene, [Segment.parse(text) for text in segments]) if segments else None
+        if self.program is not None:
+            self.schedule = self.program
         self.wait_for = declare(self, "wait_for_subscribers", 0, "subscribers to wait for before starting",
                                 lambda v: isinstance(v, int) and v >= 0, "must be an integer >= 0")
         self.publisher = self.create_publisher(JointState, COMMAND_TOPIC, RELIABLE_QOS)
@@ -88,21 +95,32 @@ class SequencerNode(Node):
         self._t0 = None
         self.closed_loop = None
         if declare(self, "closed_loop", False, "choose the wave from the tracked ball to reach targets"):
+            if self.program is not None:
+                raise SequenceError("parameter 'segments': not with closed_loop (the loop chooses the waves)")
             from .positioning_ros import PositioningLink
 
             self.holding = self.schedule.rest_array()
             self.closed_loop = PositioningLink(self, self.scene, scene_path, self.apply)
         self.participant = self.loop = None
         if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
-            self.period_ns, self._due_ns = int(round(1e9 / float(rate_hz))), None
-            self.participant = LockstepParticipant(self, self.on_clock)
+            self.participant = LockstepParticipant(self, lambda time_ns: self.tick(time_ns * 1e-9),
+                                                   int(round(1e9 / float(rate_hz))))
+            self.participant.output(self.publisher)
         self.add_on_set_parameters_callback(self.on_set_parameters)  # after declaring: run-time changes only
-        if self.participant is None:
+        if self.participant is None and uses_sim_time(self):  # on /clock, free-running: a timer on that clock
+            self.create_timer(1.0 / float(rate_hz), lambda: self.tick(self.get_clock().now().nanoseconds * 1e-9))
+        elif self.participant is None:
             self.loop = DeadlineLoop(1.0 / float(rate_hz), self.tick)
             self.loop.start()
         seq = self.schedule.sequence
-        self.get_logger().info(f"scene {self.scene.name}: {seq.pattern}, {seq.frequency_hz:g} Hz, "
-                               f"+/-{seq.amplitude_deg:g} deg, {len(seq.rows)} rows, {rate_hz:g} Hz commands")
+        if self.program is not None:
+            self.get_logger().info(f"scene {self.scene.name}: a program of {len(self.program.segments)} travelling "
+                                   "waves, " + "; ".join(f"{s.describe()} for {s.duration_s:g} s"
+                                                         for s in self.program.segments)
+                                   + f"; {rate_hz:g} Hz commands")
+        else:
+            self.get_logger().info(f"scene {self.scene.name}: {seq.pattern}, {seq.frequency_hz:g} Hz, "
+                                   f"+/-{seq.amplitude_deg:g} deg, {len(seq.rows)} rows, {rate_hz:g} Hz commands")
 
     def tick(self, deadline_monotonic: float) -> None:
         """Called by the deadline loop once per period; publishes one command.
@@ -132,15 +150,6 @@ class SequencerNode(Node):
             self._last = targets
             self.published += 1
 
-    def on_clock(self, time_ns: int) -> None:
-        """Lockstep: the command of each clock time the command rate makes due (the first at once)."""
-        if self._due_ns is not None and time_ns < self._due_ns:
-            return
-        self._due_ns = (time_ns if self._due_ns is None else self._due_ns) + self.period_ns
-        while self._due_ns <= time_ns:  # a clock step longer than the command period
-            self._due_ns += self.period_ns
-        self.tick(time_ns * 1e-9)
-
     def apply(self, setting) -> None:
         """Closed loop: run this travelling wave from its start (``positioning.Setting``), command a hold
         site's pose or a release pose (``hold_sites.Pose``), or stop (None): repeat the last command."""
@@ -160,6 +169,9 @@ class SequencerNode(Node):
     def on_set_parameters(self, parameters) -> SetParametersResult:
         if self.closed_loop is not None:
             return self._closed_loop_parameters(parameters)
+        if self.program is not None:
+            return SetParametersResult(successful=False, reason="the node runs a program of segments: it cannot "
+                                                                "change at run time")
         changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
         frozen = [p.name for p in parameters if p.name not in RUNTIME]
         if frozen:
@@ -219,7 +231,7 @@ class SequencerNode(Node):
             logger.info(f"positioning: {self.closed_loop.describe()}; {self.closed_loop.reached} times reached, "
                         f"{self.closed_loop.positioner.chosen} windows")
         if self.loop is None:
-            logger.info(f"published {self.published} commands on simulated time (lockstep)")
+            logger.info(f"published {self.published} commands on simulated time")
             return
         lateness = self.loop.lateness_s()
         if len(lateness):

@@ -133,3 +133,71 @@ class Schedule:
 
     def targets(self, t_s: float) -> Mapping[str, float]:
         return dict(zip(self.names, self.targets_array(t_s).tolist()))
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """One travelling wave of a program: row order, amplitude (deg), frequency (Hz), how long (s)."""
+
+    order: tuple[int, ...]
+    amplitude_deg: float
+    frequency_hz: float
+    duration_s: float
+
+    @classmethod
+    def parse(cls, text: str) -> "Segment":
+        """``ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S``, e.g. ``012:10:0.2:6`` (rows 0, 1, 2)."""
+        parts = str(text).split(":")
+        if len(parts) != 4 or not parts[0].isdigit():
+            raise SequenceError(f"segment {text!r}: expected ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S, e.g. "
+                                "012:10:0.2:6")
+        try:
+            amplitude, frequency, duration = (float(v) for v in parts[1:])
+        except ValueError:
+            raise SequenceError(f"segment {text!r}: amplitude, frequency and duration must be numbers") from None
+        if not (math.isfinite(duration) and duration > 0):
+            raise SequenceError(f"segment {text!r}: the duration must be > 0 s")
+        return cls(tuple(int(c) for c in parts[0]), amplitude, frequency, duration)
+
+    @property
+    def order_text(self) -> str:
+        return "".join(str(row) for row in self.order)
+
+    def text(self) -> str:
+        return f"{self.order_text}:{self.amplitude_deg:g}:{self.frequency_hz:g}:{self.duration_s:g}"
+
+    def describe(self) -> str:
+        return f"order {self.order_text}, {self.amplitude_deg:g} deg, {self.frequency_hz:g} Hz"
+
+
+class Program:
+    """Segments run one after another, each a travelling wave from its own start; finished after the last.
+
+    Evaluated like a ``Schedule`` (``names``, ``targets_array``, ``targets``, ``finished``,
+    ``rest_array``); ``segment_at(t)`` is the index of the segment running at ``t`` s."""
+
+    def __init__(self, scene: Scene, segments):
+        self.segments = tuple(segments)
+        if not self.segments:
+            raise SequenceError("a program needs at least one segment")
+        self.schedules = [travelling_wave(scene, s.order, s.frequency_hz, s.amplitude_deg) for s in self.segments]
+        self.starts_s = np.concatenate([[0.0], np.cumsum([s.duration_s for s in self.segments])])
+        self.end_s = float(self.starts_s[-1])
+        self.names = self.schedules[0].names
+        self.sequence = self.schedules[0].sequence
+
+    def segment_at(self, t_s: float) -> int:
+        return int(min(np.searchsorted(self.starts_s, t_s, side="right") - 1, len(self.segments) - 1))
+
+    def finished(self, t_s: float) -> bool:
+        return t_s >= self.end_s
+
+    def rest_array(self) -> np.ndarray:
+        return self.schedules[0].rest_array()
+
+    def targets_array(self, t_s: float) -> np.ndarray:
+        index = max(self.segment_at(t_s), 0)
+        return self.schedules[index].targets_array(t_s - self.starts_s[index])
+
+    def targets(self, t_s: float) -> Mapping[str, float]:
+        return dict(zip(self.names, self.targets_array(t_s).tolist()))

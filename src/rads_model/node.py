@@ -39,7 +39,9 @@ the step's outputs stamped with its time and then that time on ``/clock``, paced
 ``real_time_factor`` (1; 0: as fast as possible).  With ``lockstep:=true`` it takes the next step
 only once the nodes named in ``lockstep_nodes`` have acted on this one and taken everything sent to
 them; one that does not answer within ``lockstep_timeout_s`` (1.5) stops the run naming it.
-``sim_duration_s`` (0: no end) ends the run (exit status 0) after the step at that time.
+``sim_duration_s`` (0: no end) ends the run (exit status 0) after the step at that time;
+``lockstep_slack_topics`` (none) names topics whose newest message a reader may still be working on
+when the clock advances (the camera's images: the tracker works beside the plant).
 """
 
 from __future__ import annotations
@@ -148,6 +150,8 @@ class ModelNode(Node):
         participants = declare(self, "lockstep_nodes", [""], "the nodes the lockstep barrier waits for")
         timeout_s = declare(self, "lockstep_timeout_s", 1.5, "longest wait for a node of the loop [s]", positive,
                             "must be > 0")
+        slack = declare(self, "lockstep_slack_topics", [""], "topics whose newest message a reader may still be "
+                        "working on when the clock advances (the tracker's images)")
         duration_s = declare(self, "sim_duration_s", 0.0, "simulated seconds to run (0: no end)",
                              lambda v: isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, "must be >= 0")
         solving = None
@@ -161,10 +165,13 @@ class ModelNode(Node):
         self.surface_worker = None
         self.sim_clock = SimClock(self, self.simulation.step_s, self._sim_step, [n for n in participants if n],
                                   float(factor), bool(lockstep), float(timeout_s),
-                                  duration_s=float(duration_s) or None)
+                                  duration_s=float(duration_s) or None, slack={t: 1 for t in slack if t})
+        for publisher in (self.state_pub, self.surface_pub) + ((self.ball_pub,) if self.ball is not None else ()):
+            self.sim_clock.output(publisher)
+        self.sim_clock.input(COMMAND_TOPIC)
         what = (f"lockstep with {', '.join(self.sim_clock.barrier.expected) or 'no other node'}" if lockstep
                 else "free-running")
-        self.get_logger().info(f"scene {self.scene.name}: plant on simulated time ({what}, real-time factor "
+        self.get_logger().info(f"scene {self.scene.name}: plant mode on simulated time ({what}, real-time factor "
                                f"{factor:g}), {rate_hz:g} Hz steps, {fidelity} surface every "
                                f"{self.simulation.surface_every} steps, "
                                + ("no ball" if self.ball is None else f"ball on {BALL_TOPIC}"))

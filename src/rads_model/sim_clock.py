@@ -11,11 +11,14 @@ answered within ``timeout_s`` stops the run with a ``NodeFailure`` naming it and
 
 ``LockstepParticipant`` is how a node takes part: it reports on ``/rads/sim/progress``
 (diagnostic_msgs/DiagnosticStatus: ``name`` the node, ``values`` the ``lockstep.Progress`` pairs),
-counts what the node takes from its inputs (``subscription``) and publishes (``publish``), and on
-every ``/clock`` time calls the node's ``on_clock(time_ns)`` with the node's clock already at that
-time, then reports that it acted on it.  Until the first ``/clock`` it reports that it joined,
-once its inputs have publishers (unless ``wait_for_inputs`` is false: a recorder of topics that
-may never be published).  Inputs of the same step arrive in any order: a node acting on
+counts what the node takes from its inputs (``subscription``) and publishes (``publish``).  An
+active participant (``on_clock`` and ``period_ns`` given: the sequencer, the camera) is due on the
+first ``/clock`` time and then every period (on the first clock time at or after it): there it
+calls ``on_clock(time_ns)`` with the node's clock already at that time, then reports that it acted
+and when it is due next.  A passive one (the tracker, the recorder) only takes messages.  Until the
+first ``/clock`` it reports that it joined, once its inputs have publishers (unless
+``wait_for_inputs`` is false: a recorder of topics that may never be published).  Reports are
+coalesced: one for every batch of callbacks the executor runs.  Inputs of the same step arrive in any order: a node acting on
 clock time T uses only the inputs stamped before T (those the barrier guarantees it has taken).
 """
 
@@ -40,8 +43,8 @@ PROGRESS_TOPIC = "/rads/sim/progress"
 LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: How often (s, wall) the achieved real-time factor is logged and published on /diagnostics.
 REPORT_EVERY_S = 5.0
-#: Wall time (s) the plant gives discovery after every participant joined, before time 0.
-SETTLE_S = 0.5
+#: Wall time (s) the plant waits, once everything matched, before time 0.
+SETTLE_S = 0.2
 
 
 def _ns(stamp) -> int:
@@ -51,14 +54,20 @@ def _ns(stamp) -> int:
 class LockstepParticipant:
     """A node's part in the lockstep barrier (see the module docstring)."""
 
-    def __init__(self, node: Node, on_clock: Callable[[int], None] | None = None, wait_for_inputs: bool = True):
+    def __init__(self, node: Node, on_clock: Callable[[int], None] | None = None, period_ns: int | None = None,
+                 wait_for_inputs: bool = True):
+        if (on_clock is None) != (period_ns is None) or (period_ns is not None and period_ns <= 0):
+            raise ValueError("an active lockstep participant needs on_clock and a period_ns > 0, a passive one neither")
         self.node = node
         self._wait_for_inputs = wait_for_inputs
-        self.progress = Progress(node.get_name())
-        self._on_clock = on_clock
-        self._inputs = []
+        self.progress = Progress(node.get_name(), due_ns=None if on_clock is None else 0)
+        self._on_clock, self._period_ns = on_clock, period_ns
+        self._inputs, self._outputs = [], []
         self._publisher = node.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, LOCKSTEP_QOS)
-        node.create_subscription(ClockMessage, CLOCK_TOPIC, self._clock, LOCKSTEP_QOS)
+        self._pending = node.create_guard_condition(self._send)
+        self._dirty = False
+        if on_clock is not None:
+            node.create_subscription(ClockMessage, CLOCK_TOPIC, self._clock, LOCKSTEP_QOS)
         self._join_timer = node.create_timer(0.2, self._join, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
@@ -78,6 +87,11 @@ class LockstepParticipant:
         self._inputs.append(subscription)
         return subscription
 
+    def output(self, publisher):
+        """Declare a counted output (its matched subscribers go into the join reports); returns it."""
+        self._outputs.append(publisher)
+        return publisher
+
     def publish(self, publisher, message) -> None:
         """Publish and count it (reported with the node's next report)."""
         publisher.publish(message)
@@ -85,27 +99,36 @@ class LockstepParticipant:
         self.progress.published[topic] = self.progress.published.get(topic, 0) + 1
 
     def report(self) -> None:
+        """Report the progress once the executor has run the callbacks ready now (one report for them all)."""
+        if not self._dirty:
+            self._dirty = True
+            self._pending.trigger()
+
+    def _send(self) -> None:
+        self._dirty = False
         status = DiagnosticStatus(name=self.progress.node, message="lockstep progress",
                                   values=[KeyValue(key=k, value=v) for k, v in self.progress.to_pairs()])
         self._publisher.publish(status)
 
     def _join(self) -> None:
         """Until the first clock time: report that the node is ready, once its inputs have publishers."""
-        if self.progress.acted_ns != JOINED:
+        if self.progress.acted_ns != JOINED or self.node.get_clock().now().nanoseconds > 0:
             self._join_timer.cancel()
             return
         inputs = not self._wait_for_inputs or all(s.get_publisher_count() > 0 for s in self._inputs)
         if inputs and self._publisher.get_subscription_count() > 0:
-            self.report()  # repeated: a plant that matched late still hears it
+            self.progress.subscribers = {p.topic_name: p.get_subscription_count() for p in self._outputs}
+            self._send()  # repeated: a plant that matched late still hears it, and the matches grow
 
     def _clock(self, message: ClockMessage) -> None:
         time_ns = _ns(message.clock)
-        if time_ns <= self.progress.acted_ns:
+        due = self.progress.due_ns
+        if time_ns < due or time_ns <= self.progress.acted_ns:
             return
         self.node.get_clock().set_ros_time_override(Time(nanoseconds=time_ns))  # before rclpy's time source sees it
-        if self._on_clock is not None:
-            self._on_clock(time_ns)
+        self._on_clock(time_ns)
         self.progress.acted_ns = time_ns
+        self.progress.due_ns = due + self._period_ns * (1 + (time_ns - due) // self._period_ns)
         self.report()
 
 
@@ -119,14 +142,15 @@ class SimClock:
 
     def __init__(self, node: Node, step_s: float, step: Callable[[int], None], participants=(),
                  real_time_factor: float = 1.0, lockstep: bool = True, timeout_s: float = 1.5,
-                 start_timeout_s: float = 120.0, duration_s: float | None = None):
+                 start_timeout_s: float = 120.0, duration_s: float | None = None, slack: dict | None = None):
         self.node = node
         self.step_ns = int(round(step_s * 1e9))
         self._step = step
         self.real_time_factor = real_time_factor
         self.lockstep = lockstep
-        self.barrier = Barrier(participants)
+        self.barrier = Barrier(participants, slack)
         self.consumed: dict[str, int] = {}
+        self._outputs = []
         self.timeout_s, self.start_timeout_s = timeout_s, start_timeout_s
         self.end_ns = None if duration_s is None else int(round(duration_s * 1e9))
         self.time_ns: int | None = None  # the latest step's time (None: not started)
@@ -141,12 +165,23 @@ class SimClock:
         self._diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if lockstep:
             node.create_subscription(DiagnosticStatus, PROGRESS_TOPIC, self._on_progress, LOCKSTEP_QOS)
-        self._timer = node.create_timer(0.001, self.advance, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # reports wake the clock in lockstep; the timer paces it, and watches start and timeouts
+        poll_s = 0.002 if real_time_factor > 0 or not lockstep else 0.05
+        self._timer = node.create_timer(poll_s, self.advance, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # --- the barrier ------------------------------------------------------------------------------------------
+    def output(self, publisher):
+        """Declare one of the plant's counted outputs (time 0 waits until it matched its readers); returns it."""
+        self._outputs.append(publisher)
+        return publisher
+
     def count(self, publisher, message) -> None:
         publisher.publish(message)
         self.barrier.count_own(publisher.topic_name)
+
+    def input(self, topic: str) -> None:
+        """Declare one of the plant's counted inputs (time 0 waits until its publishers matched the plant)."""
+        self.consumed.setdefault(topic, 0)
 
     def took(self, topic: str) -> None:
         """The plant took one message from its counted input ``topic``."""
@@ -163,7 +198,10 @@ class SimClock:
     def _waiting(self) -> list[str]:
         if not self.lockstep:
             return []
-        return self.barrier.waiting_on(-1 if self.time_ns is None else self.time_ns, self.consumed)
+        if self.time_ns is None:
+            return self.barrier.waiting_on(-1, self.consumed) or self.barrier.unmatched(
+                {p.topic_name: p.get_subscription_count() for p in self._outputs}, self.consumed)
+        return self.barrier.waiting_on(self.time_ns, self.consumed)
 
     # --- stepping ---------------------------------------------------------------------------------------------
     def advance(self) -> None:

@@ -81,9 +81,9 @@ class CameraNode(Node):
         self.render_times = LatencyWindow()
         self.participant = None
         if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
-            self.participant, self.held = LockstepParticipant(self, self.on_clock), HeldInputs()
-            self.frame_ns, self._due_ns = int(round(1e9 / self.fps)), 0
-            self.publisher = self.create_publisher(Image, image_topic, IMAGE_LOCKSTEP_QOS)
+            self.participant = LockstepParticipant(self, self.on_clock, int(round(1e9 / self.fps)))
+            self.held = HeldInputs()
+            self.publisher = self.participant.output(self.create_publisher(Image, image_topic, IMAGE_LOCKSTEP_QOS))
             self.participant.subscription(PointStamped, ball_topic, self.on_truth, RELIABLE_QOS)
             self.participant.subscription(PointCloud2, surface_topic, self.on_surface, RELIABLE_QOS)
         else:
@@ -96,11 +96,9 @@ class CameraNode(Node):
                                f"{tilt:g} deg; ball from {ball_topic}, skin from {surface_topic}")
 
     def on_clock(self, time_ns: int) -> None:
-        """Lockstep: take the inputs stamped before this time; render a frame if one is due."""
+        """Lockstep, a frame due: take the inputs stamped before its time and render it."""
         self.held.release(time_ns)
-        if time_ns >= self._due_ns:
-            self._due_ns += self.frame_ns * (1 + (time_ns - self._due_ns) // self.frame_ns)
-            self.on_frame()
+        self.on_frame()
 
     def _take(self, message, take) -> None:
         """Take an input now, or in lockstep once the clock has passed its stamp."""

@@ -118,6 +118,8 @@ class TrackerNode(Node):
                 raise ValueError("parameter 'lockstep': not with 'camera' (a real camera runs on the wall clock)")
             self.participant, self.held = LockstepParticipant(self), HeldInputs()
             subscribe, image_qos, surface_qos = self.participant.subscription, RELIABLE_QOS, RELIABLE_QOS
+            self.participant.output(self.position_pub)
+            self.participant.output(self.velocity_pub)
         if surface_topic:
             subscribe(PointCloud2, surface_topic, self.on_surface, surface_qos)
         if camera:
