@@ -228,7 +228,8 @@ def plot_surfaces(path: Path, start: float, surfaces, model, tracked, at_s=None)
         axis.set_title(f"t = {t[k] - start:.1f} s", fontsize=9)
         axis.set_xlabel("x [mm]")
     axes[0][0].set_ylabel("y [mm]")
-    axes[0][0].legend(fontsize=7, loc="upper right")
+    if axes[0][0].get_legend_handles_labels()[0]:  # no ball near the first instant: nothing to name
+        axes[0][0].legend(fontsize=7, loc="upper right")
     fig.colorbar(image, ax=axes[0].tolist(), label="height [mm]", shrink=0.8)
     return _save(fig, path, tight=False)
 

@@ -128,7 +128,7 @@ def cmd_bench(args) -> int:
 
         scene = load_scene(args.scene)
         out = Path(args.out) if args.out else Path("runs") / time.strftime("kinematic_%Y%m%d_%H%M%S")
-        run = WaveRun(duration_s=args.duration, frequency_hz=args.frequency, amplitude_deg=args.amplitude)
+        run = WaveRun(duration_s=args.duration or 20.0, frequency_hz=args.frequency, amplitude_deg=args.amplitude)
         print(f"[bench] {scene.name}: kinematic model only, travelling wave for {run.duration_s} s")
         run_wave(scene, run, out)
         print(f"run folder: {out.resolve()}")
@@ -137,7 +137,8 @@ def cmd_bench(args) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
     return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id, rate=args.rate,
-                               lockstep=args.lockstep is not False, seed=args.seed)
+                               lockstep=args.lockstep is not False, seed=args.seed,
+                               program_path=Path(args.program) if args.program else None)
 
 
 def cmd_launch(args) -> int:
@@ -291,8 +292,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "--kinematic runs the kinematic model alone (no ROS) and writes a heat map.")
     bench.add_argument("--scene", default=str(DEFAULT_SCENE), help="scene YAML file (default: the 11x15 ball bench)")
     bench.add_argument("--out", help="run folder (default: runs/bench_<time>)")
-    bench.add_argument("--duration", type=positive_float, default=20.0,
-                       help="simulated seconds to run (default 20)")
+    bench.add_argument("--duration", type=positive_float,
+                       help="simulated seconds to run (default: the program's length, else 20)")
+    bench.add_argument("--program", metavar="PROGRAM.yaml",
+                       help="the sequencer's program of travelling waves (default: <scene>.program.yaml beside the "
+                            "scene, if there is one; else the scene's sequence)")
     add_sim_time_options(bench)
     bench.add_argument("--seed", type=int, default=0, help="the synthetic camera's noise seed (default 0)")
     bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")

@@ -66,6 +66,7 @@ class Progress:
     def from_pairs(cls, node: str, pairs) -> "Progress":
         """Parse a report; ``LockstepError`` names the node and the key that is not understood."""
         progress = cls(node)
+        key = ""
         try:
             for key, value in pairs:
                 if key == ACTED_KEY:
@@ -81,7 +82,7 @@ class Progress:
                 else:
                     raise ValueError(f"unknown key {key!r}")
         except ValueError as error:
-            raise LockstepError(f"lockstep progress of {node!r} not understood: {error}") from None
+            raise LockstepError(f"lockstep progress of {node!r} not understood at {key!r}: {error}") from None
         return progress
 
 

@@ -1,6 +1,15 @@
-"""What the ball did in each segment of a program (ROS-free): regime, start, end, time on the lattice.
+"""Programs of travelling waves (ROS-free): their files, and what the ball did in each segment.
 
-``segment_motions(scene, program, times_s, centres_m, left_at_s)`` cuts a ball trajectory (the
+A program file (YAML) names its scene and lists its segments, each a ``setting``
+(``ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S``, ``rads_control.sequence.Segment``) and, optionally,
+its ``map_regime`` (the regime the regime map gives that setting)::
+
+    scene: lattice_11x15_ball
+    segments:
+      - {setting: "012:10:1:6", map_regime: static}
+
+``load_program(path, scene)`` reads one (``ProgramError`` names the file, the entry and what is
+wrong).  ``segment_motions(scene, program, times_s, centres_m, left_at_s)`` cuts a ball trajectory (the
 model's ``/rads/model/ball`` samples, or a headless run's) at the program's segment boundaries and
 classifies each piece as the regime map does (``rads_model.regimes.classify``, with the wave's
 direction from the rows' servo cells on the flat layout).  A segment the ball never reached (it
@@ -20,7 +29,58 @@ from rads_model.scene import Scene
 from rads_model.surface import cell_centres_m
 from rads_model.sweep import direction_of
 
-from .sequence import Program, Segment
+from .sequence import Program, Segment, SequenceError
+
+REGIMES = ("static", "back_and_forth", "follows", "rolls_back", "leaves")
+
+
+class ProgramError(ValueError):
+    """A program file that cannot be read; the message names the file and the entry."""
+
+
+@dataclass(frozen=True)
+class ProgramFile:
+    program: Program
+    map_regimes: tuple[Optional[str], ...]  # per segment, None where the file gives none
+
+
+def load_program(path, scene: Scene) -> ProgramFile:
+    import yaml
+
+    path = str(path)
+    try:
+        with open(path, encoding="utf-8") as handle:
+            data = yaml.safe_load(handle)
+    except OSError as error:
+        raise ProgramError(f"{path}: cannot read the program: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ProgramError(f"{path}: not YAML: {error}") from None
+    if not isinstance(data, dict) or set(data) - {"scene", "segments"}:
+        raise ProgramError(f"{path}: expected a mapping with 'scene' and 'segments' only")
+    if data.get("scene") != scene.name:
+        raise ProgramError(f"{path}: scene: the program is for {data.get('scene')!r}, this scene is {scene.name!r}")
+    entries = data.get("segments")
+    if not isinstance(entries, list) or not entries:
+        raise ProgramError(f"{path}: segments: a non-empty list is required")
+    segments, regimes = [], []
+    for index, entry in enumerate(entries):
+        where = f"{path}: segments[{index}]"
+        if not isinstance(entry, dict) or "setting" not in entry or set(entry) - {"setting", "map_regime"}:
+            raise ProgramError(f"{where}: expected {{setting: ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S, "
+                               f"map_regime: REGIME}}, got {entry!r}")
+        regime = entry.get("map_regime")
+        if regime is not None and regime not in REGIMES:
+            raise ProgramError(f"{where}: map_regime {regime!r} is not one of {REGIMES}")
+        try:
+            segments.append(Segment.parse(entry["setting"]))
+        except SequenceError as error:
+            raise ProgramError(f"{where}: {error}") from None
+        regimes.append(regime)
+    try:
+        program = Program(scene, segments)
+    except SequenceError as error:
+        raise ProgramError(f"{path}: {error}") from None
+    return ProgramFile(program, tuple(regimes))
 
 
 @dataclass(frozen=True)

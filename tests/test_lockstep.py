@@ -1,0 +1,127 @@
+"""The lockstep barrier's bookkeeping (ROS-free), and the plant's steps driven headless."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import SCENES
+from rads_control.sequence import Program, Schedule, Segment, SequenceError
+from rads_model.lockstep import Barrier, HeldInputs, LockstepError, Progress
+from rads_model.plant_sim import PlantSimulation, PlantSimulationError, simulate_commands
+from rads_model.scene import load_scene
+
+BALL = SCENES / "lattice_11x15_ball.yaml"
+COMMAND = "/rads/servo/command"
+IMAGE = "/camera/image_raw"
+
+
+def test_progress_survives_its_wire_form():
+    progress = Progress("rads_camera", 30_000_000, due_ns=70_000_000, published={IMAGE: 2},
+                        consumed={"/rads/model/ball": 7}, subscribers={IMAGE: 1})
+    assert Progress.from_pairs("rads_camera", progress.to_pairs()) == progress
+    passive = Progress("rads_tracker", consumed={IMAGE: 0})
+    assert Progress.from_pairs("rads_tracker", passive.to_pairs()).due_ns is None
+
+
+@pytest.mark.parametrize("pairs, word", [([("acted_ns", "soon")], "acted_ns"), ([("colour", "red")], "colour")])
+def test_a_report_that_is_not_understood_names_the_node_and_the_key(pairs, word):
+    with pytest.raises(LockstepError, match=rf"rads_camera.*{word}"):
+        Progress.from_pairs("rads_camera", pairs)
+
+
+def test_the_clock_waits_for_a_participant_that_has_not_joined_or_is_due():
+    barrier = Barrier(["rads_sequencer", "rads_recorder"])
+    assert barrier.waiting_on(0) == ["rads_sequencer (not started)", "rads_recorder (not started)"]
+    barrier.report(Progress("rads_sequencer", due_ns=0))
+    barrier.report(Progress("rads_recorder", consumed={COMMAND: 0}))
+    assert barrier.waiting_on(-1) == []  # both joined: time 0 may come
+    assert barrier.waiting_on(0) == ["rads_sequencer (due at 0.000 s, has not acted)"]
+    barrier.report(Progress("rads_sequencer", 0, due_ns=10_000_000, published={COMMAND: 1}))
+    assert barrier.waiting_on(0) == ["rads_recorder (1 on /rads/servo/command not taken)"]
+    barrier.report(Progress("rads_recorder", consumed={COMMAND: 1}))
+    assert barrier.waiting_on(0) == []
+    assert barrier.waiting_on(10_000_000) == ["rads_sequencer (due at 0.010 s, has not acted)"]
+
+
+def test_the_plant_waits_until_it_took_what_was_sent_to_it():
+    barrier = Barrier(["rads_sequencer"])
+    barrier.report(Progress("rads_sequencer", 0, due_ns=10_000_000, published={COMMAND: 1}))
+    assert barrier.waiting_on(0, {COMMAND: 0}) == ["the plant (1 on /rads/servo/command not taken)"]
+    assert barrier.waiting_on(0, {COMMAND: 1}) == []
+
+
+def test_slack_lets_a_reader_work_on_the_newest_message_only():
+    barrier = Barrier(["rads_camera", "rads_tracker"], slack={IMAGE: 1})
+    barrier.report(Progress("rads_camera", 0, due_ns=40_000_000, published={IMAGE: 1}))
+    barrier.report(Progress("rads_tracker", consumed={IMAGE: 0}))
+    assert barrier.waiting_on(10_000_000) == []
+    barrier.report(Progress("rads_camera", 40_000_000, due_ns=70_000_000, published={IMAGE: 2}))
+    assert barrier.waiting_on(40_000_000) == ["rads_tracker (2 on /camera/image_raw not taken)"]
+    with pytest.raises(LockstepError, match="whole numbers"):
+        Barrier(["rads_tracker"], slack={IMAGE: -1})
+
+
+def test_time_zero_waits_until_every_output_matched_its_readers():
+    barrier = Barrier(["rads_sequencer", "rads_recorder"])
+    barrier.report(Progress("rads_sequencer", due_ns=0, subscribers={COMMAND: 1}))
+    barrier.report(Progress("rads_recorder", consumed={COMMAND: 0, "/rads/servo/state": 0}))
+    # two readers of the commands (the recorder and the plant), one matched; the plant's state not yet
+    assert barrier.unmatched({"/rads/servo/state": 0}, {COMMAND: 0}) == [
+        "the plant's /rads/servo/state (0 of 1 readers matched)",
+        "rads_sequencer's /rads/servo/command (1 of 2 readers matched)"]
+    barrier.report(Progress("rads_sequencer", due_ns=0, subscribers={COMMAND: 2}))
+    assert barrier.unmatched({"/rads/servo/state": 1}, {COMMAND: 0}) == []
+
+
+def test_participants_are_named_once():
+    with pytest.raises(LockstepError, match="twice"):
+        Barrier(["rads_camera", "rads_camera"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 50), st.integers(0, 100)), min_size=1, max_size=30),
+       st.integers(0, 60))
+def test_held_inputs_are_applied_once_in_arrival_order_and_only_before_the_time(items, before):
+    held, applied = HeldInputs(), []
+    for stamp, value in items:
+        held.hold(stamp, lambda value=value: applied.append(value))
+    assert held.release(before) == len(applied)
+    assert applied == [value for stamp, value in items if stamp < before]
+    held.release(10**9)
+    assert applied == [value for stamp, value in items if stamp < before] + \
+        [value for stamp, value in items if stamp >= before]
+    assert len(held) == 0
+
+
+def test_a_program_runs_its_segments_one_after_another():
+    scene = load_scene(BALL)
+    program = Program(scene, [Segment.parse("012:10:1:2"), Segment.parse("210:15:0.5:3")])
+    assert program.end_s == 5.0 and program.finished(5.0) and not program.finished(4.99)
+    assert [program.segment_at(t) for t in (0.0, 1.99, 2.0, 4.9, 7.0)] == [0, 0, 1, 1, 1]
+    first, second = (Schedule(scene, s.sequence) for s in program.schedules)
+    assert np.array_equal(program.targets_array(1.5), first.targets_array(1.5))
+    assert np.allclose(program.targets_array(2.7), second.targets_array(0.7))  # from its own start
+    assert Segment.parse("012:10:1:2").text() == "012:10:1:2"
+
+
+@pytest.mark.parametrize("text", ["012:10:1", "abc:10:1:2", "012:ten:1:2", "012:10:1:0", "012:10:1:nan"])
+def test_a_malformed_segment_is_refused_with_its_text(text):
+    with pytest.raises(SequenceError, match="segment"):
+        Segment.parse(text)
+
+
+def test_the_plant_steps_on_a_nanosecond_grid_and_solves_every_tenth_step():
+    scene = load_scene(BALL)
+    schedule = Schedule(scene, scene.sequence)
+    simulation, outputs = simulate_commands(scene, "geometric", 0.25, schedule.targets)
+    assert [round(o.time_s * 1e9) for o in outputs] == [10_000_000 * k for k in range(26)]
+    assert [k for k, o in enumerate(outputs) if o.surface is not None] == [0, 10, 20]
+    # targets set after step k act from step k + 1: step 0 and 1 at rest, then the servos move
+    assert np.array_equal(outputs[0].positions, outputs[1].positions)
+    moved = np.abs(outputs[2].positions - outputs[1].positions)
+    assert moved.max() > 0 and np.all(moved <= simulation.plant.max_speed * 0.01 + 1e-12)
+    with pytest.raises(PlantSimulationError, match="whole multiple"):
+        PlantSimulation(scene, "geometric", model_rate_hz=100, surface_rate_hz=30)
