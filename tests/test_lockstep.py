@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from conftest import SCENES
 from rads_control.sequence import Program, Schedule, Segment, SequenceError
-from rads_model.lockstep import Barrier, HeldInputs, LockstepError, Progress
+from rads_model.lockstep import Barrier, LockstepError, Progress
 from rads_model.plant_sim import PlantSimulation, PlantSimulationError, simulate_commands
 from rads_model.scene import load_scene
 
@@ -79,21 +77,6 @@ def test_time_zero_waits_until_every_output_matched_its_readers():
 def test_participants_are_named_once():
     with pytest.raises(LockstepError, match="twice"):
         Barrier(["rads_camera", "rads_camera"])
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 50), st.integers(0, 100)), min_size=1, max_size=30),
-       st.integers(0, 60))
-def test_held_inputs_are_applied_once_in_arrival_order_and_only_before_the_time(items, before):
-    held, applied = HeldInputs(), []
-    for stamp, value in items:
-        held.hold(stamp, lambda value=value: applied.append(value))
-    assert held.release(before) == len(applied)
-    assert applied == [value for stamp, value in items if stamp < before]
-    held.release(10**9)
-    assert applied == [value for stamp, value in items if stamp < before] + \
-        [value for stamp, value in items if stamp >= before]
-    assert len(held) == 0
 
 
 def test_a_program_runs_its_segments_one_after_another():

@@ -141,6 +141,15 @@ def cmd_bench(args) -> int:
                                program_path=Path(args.program) if args.program else None)
 
 
+def program_segments(path, scene) -> tuple[str, ...]:
+    """The segments of ``--program FILE`` (none without it)."""
+    if not path:
+        return ()
+    from rads_control.programs import load_program
+
+    return tuple(segment.text() for segment in load_program(path, scene).program.segments)
+
+
 def cmd_launch(args) -> int:
     import tempfile
 
@@ -160,7 +169,7 @@ def cmd_launch(args) -> int:
                                calibration=Path(args.calibration) if args.calibration else None,
                                record_images=args.record_images, work_dir=Path(work_dir),
                                foxglove_port=foxglove_port(args), targets_mm=tuple(args.target or ()),
-                               **multihost_options(args))
+                               segments=program_segments(args.program, scene), **multihost_options(args))
         if args.lockstep and args.driver:
             raise UsageError("--lockstep: only with --sim (the simulated plant owns time); a real driver runs on the "
                              "wall clock")
@@ -339,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     launch.add_argument("--target", action="append", type=point_mm, metavar="X_MM,Y_MM",
                         help="closed loop: the sequencer rolls the ball to this lattice-frame point "
                              "(repeatable: successive targets, each held 2 s)")
+    launch.add_argument("--program", metavar="PROGRAM.yaml",
+                        help="the sequencer runs this program of travelling waves (rads_control.programs) instead of "
+                             "the scene's sequence")
     add_foxglove_options(launch)
     add_multihost_options(launch)
     add_split_options(launch)

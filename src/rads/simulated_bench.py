@@ -67,14 +67,13 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | Non
         raise ValueError(f"{out_dir}: run folder exists already")
     out_dir.mkdir(parents=True)
     bag = out_dir / "bag"
+    segments = tuple(segment.text() for segment in program.program.segments) if program is not None else ()
     options = StackOptions(scene_path, record_dir=bag, fidelity=FIDELITY, real_time_factor=rate, lockstep=lockstep,
-                           sim_duration_s=duration_s)
+                           sim_duration_s=duration_s, segments=segments)
     plan = plan_stack(scene, options)
     for spec in plan.specs:
         if spec.name == "rads_camera":
             spec.parameters["seed"] = seed
-        if spec.name == "rads_sequencer" and program is not None:
-            spec.parameters["segments"] = [segment.text() for segment in program.program.segments]
     print(f"[bench] {scene.name}: simulated bench (model as plant) for {duration_s:g} s of simulated time, "
           f"recording to {bag}", file=stream, flush=True)
     if program is not None:

@@ -88,6 +88,7 @@ class StackOptions:
     sim_duration_s: Optional[float] = None  # the plant ends the run after this much simulated time
     recorder_parameters: dict = field(default_factory=dict)  # split files, compression (rads.record_options)
     targets_mm: tuple = ()  # closed-loop ball positioning: successive (x, y) targets, mm (needs tracking)
+    segments: tuple = ()  # the sequencer's program: ORDER:AMPLITUDE_DEG:FREQUENCY_HZ:DURATION_S each
 
 
 @dataclass
@@ -203,6 +204,10 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
         if not options.driver:  # the loop acts on the simulated ball: it must keep up with the clock
             model = next(spec for spec in specs if spec.name == "rads_model")
             model.parameters["surface_process"] = True
+    if options.segments:
+        if options.targets_mm:
+            raise ValueError("--program and --target: the closed loop chooses the waves itself")
+        sequencer["segments"] = list(options.segments)
     if options.sequencer and scene.sequence is not None:
         specs.append(NodeSpec("rads_sequencer", "rads_control.node", sequencer))
     if options.foxglove_port is not None:

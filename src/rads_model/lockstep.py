@@ -149,27 +149,3 @@ class Barrier:
                 waiting.append(f"{progress.node} ({', '.join(behind)})")
         return waiting
 
-
-class HeldInputs:
-    """Inputs a participant uses only once the clock has passed their stamp (module docstring: inputs of
-    one step arrive in any order, so a node acting on time T uses those stamped before T).
-
-    ``hold(stamp_ns, apply)`` keeps ``apply`` (a callable that takes the input in) until ``release(T)``
-    applies, in arrival order, every one stamped before T."""
-
-    def __init__(self):
-        self._held: list[tuple[int, object]] = []
-
-    def __len__(self) -> int:
-        return len(self._held)
-
-    def hold(self, stamp_ns: int, apply) -> None:
-        self._held.append((int(stamp_ns), apply))
-
-    def release(self, before_ns: int) -> int:
-        """Apply every held input stamped before ``before_ns``; how many were applied."""
-        ready = [apply for stamp, apply in self._held if stamp < before_ns]
-        self._held = [(stamp, apply) for stamp, apply in self._held if stamp >= before_ns]
-        for apply in ready:
-            apply()
-        return len(ready)

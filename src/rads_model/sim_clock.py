@@ -2,7 +2,9 @@
 
 ``SimClock`` (in the model node in plant mode, ``sim_clock:=true``) owns time.  It advances the
 simulated time in steps of the model's period and publishes each step's time on ``/clock``
-(rosgraph_msgs/Clock), after the step's outputs.  It paces the steps to ``real_time_factor`` times
+(rosgraph_msgs/Clock), after the step's outputs; in lockstep only once they have been taken by
+every participant that reads them, so a node acting on clock time T has every message the plant
+published up to T, whatever the order DDS delivered the topics in.  It paces the steps to ``real_time_factor`` times
 the wall clock (0: as fast as the loop goes); a machine too slow for that factor gets fewer steps
 a second, never a skipped one.  With ``lockstep`` it advances past a time only when the loop is
 quiescent at it (``lockstep.Barrier``): every participant has acted on that time and every message
@@ -18,8 +20,9 @@ calls ``on_clock(time_ns)`` with the node's clock already at that time, then rep
 and when it is due next.  A passive one (the tracker, the recorder) only takes messages.  Until the
 first ``/clock`` it reports that it joined, once its inputs have publishers (unless
 ``wait_for_inputs`` is false: a recorder of topics that may never be published).  Reports are
-coalesced: one for every batch of callbacks the executor runs.  Inputs of the same step arrive in any order: a node acting on
-clock time T uses only the inputs stamped before T (those the barrier guarantees it has taken).
+coalesced: one for every batch of callbacks the executor runs.  What another participant sends in
+the step may arrive before or after the clock: a node that reads one (a controller reading the
+tracker's fixes) uses only those stamped before the time it acts on.
 """
 
 from __future__ import annotations
@@ -154,6 +157,8 @@ class SimClock:
         self.timeout_s, self.start_timeout_s = timeout_s, start_timeout_s
         self.end_ns = None if duration_s is None else int(round(duration_s * 1e9))
         self.time_ns: int | None = None  # the latest step's time (None: not started)
+        self._previous_ns = -1
+        self._unclocked = False  # the latest step's outputs are published, its /clock not yet
         self.steps = 0
         self._created = time.monotonic()
         self._joined_at: float | None = None
@@ -195,20 +200,26 @@ class SimClock:
             raise NodeFailure(str(error)) from None
         self.advance()
 
-    def _waiting(self) -> list[str]:
+    def _waiting(self, time_ns: int | None) -> list[str]:
         if not self.lockstep:
             return []
-        if self.time_ns is None:
+        if time_ns is None:
             return self.barrier.waiting_on(-1, self.consumed) or self.barrier.unmatched(
                 {p.topic_name: p.get_subscription_count() for p in self._outputs}, self.consumed)
-        return self.barrier.waiting_on(self.time_ns, self.consumed)
+        return self.barrier.waiting_on(time_ns, self.consumed)
 
     # --- stepping ---------------------------------------------------------------------------------------------
     def advance(self) -> None:
         """Take as many steps as the barrier and the pacing allow (at most 20 ms of wall time at once)."""
         started = time.monotonic()
         while time.monotonic() - started < 0.02:
-            waiting = self._waiting()
+            if self._unclocked:  # the step's outputs are out: its time once they are taken (the others acted before)
+                waiting = self._waiting(self._previous_ns)
+                if waiting:
+                    self._check_timeout(waiting)
+                    return
+                self._publish_clock()
+            waiting = self._waiting(self.time_ns)
             if waiting:
                 self._check_timeout(waiting)
                 return
@@ -232,13 +243,19 @@ class SimClock:
         return True
 
     def _take_step(self, time_ns: int) -> None:
-        self.time_ns = time_ns
+        self._previous_ns, self.time_ns = (-1 if self.time_ns is None else self.time_ns), time_ns
         self._step(time_ns)
-        message = ClockMessage()
-        message.clock = Time(nanoseconds=time_ns).to_msg()
-        self._clock_pub.publish(message)
         self.steps += 1
         self._waiting_since = time.monotonic()
+        self._unclocked = True
+        if not self.lockstep:
+            self._publish_clock()
+
+    def _publish_clock(self) -> None:
+        message = ClockMessage()
+        message.clock = Time(nanoseconds=self.time_ns).to_msg()
+        self._clock_pub.publish(message)
+        self._unclocked = False
         self._maybe_report()
 
     def _check_timeout(self, waiting: list[str]) -> None:

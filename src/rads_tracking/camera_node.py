@@ -18,7 +18,7 @@ Parameters: ``scene`` (required), ``fps`` (0: the scene's), ``noise_sigma`` (2.0
 
 With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the node renders
 on the ``/clock`` times its frame rate makes due instead of on a timer, from the truth and surface
-stamped before the frame's time, and publishes the images reliably: the plant waits for each frame.
+the plant published up to that time, and publishes the images reliably: the plant waits for each.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image, PointCloud2
 
-from rads_model.lockstep import HeldInputs
 from rads_model.ros_support import RELIABLE_QOS, SURFACE_TOPIC, cloud_columns, declare, node_main, positive, stamp_ns
 from rads_model.scene import load_scene
 from rads_model.sim_clock import LockstepParticipant
@@ -81,8 +80,7 @@ class CameraNode(Node):
         self.render_times = LatencyWindow()
         self.participant = None
         if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
-            self.participant = LockstepParticipant(self, self.on_clock, int(round(1e9 / self.fps)))
-            self.held = HeldInputs()
+            self.participant = LockstepParticipant(self, lambda _time_ns: self.on_frame(), int(round(1e9 / self.fps)))
             self.publisher = self.participant.output(self.create_publisher(Image, image_topic, IMAGE_LOCKSTEP_QOS))
             self.participant.subscription(PointStamped, ball_topic, self.on_truth, RELIABLE_QOS)
             self.participant.subscription(PointCloud2, surface_topic, self.on_surface, RELIABLE_QOS)
@@ -95,25 +93,7 @@ class CameraNode(Node):
                                f"at {self.fps:g} fps on {image_topic}, {camera.centre_m[2] * 1e3:.0f} mm up, tilt "
                                f"{tilt:g} deg; ball from {ball_topic}, skin from {surface_topic}")
 
-    def on_clock(self, time_ns: int) -> None:
-        """Lockstep, a frame due: take the inputs stamped before its time and render it."""
-        self.held.release(time_ns)
-        self.on_frame()
-
-    def _take(self, message, take) -> None:
-        """Take an input now, or in lockstep once the clock has passed its stamp."""
-        if self.participant is None:
-            take(message)
-        else:
-            self.held.hold(stamp_ns(message.header.stamp), lambda: take(message))
-
     def on_truth(self, message: PointStamped) -> None:
-        self._take(message, self._take_truth)
-
-    def on_surface(self, message: PointCloud2) -> None:
-        self._take(message, self._take_surface)
-
-    def _take_truth(self, message: PointStamped) -> None:
         try:
             self.truth.add(stamp_ns(message.header.stamp) * 1e-9, (message.point.x, message.point.y, message.point.z))
         except ValueError as error:
@@ -121,7 +101,7 @@ class CameraNode(Node):
             self.get_logger().warning(f"ball truth ignored ({self.bad_truths} so far): {error}",
                                       throttle_duration_sec=1.0)
 
-    def _take_surface(self, message: PointCloud2) -> None:
+    def on_surface(self, message: PointCloud2) -> None:
         lattice = self.scene.lattice
         try:
             self.surface = surface_grid(cloud_columns(message), lattice.rows, lattice.cols)

@@ -24,8 +24,7 @@ Parameters: ``scene`` (required), ``calibration`` (required, CAL.yaml from ``rad
 (0.5), ``debug_image`` (false), ``debug_scale`` (0.5), ``diagnostics_rate_hz`` (1), ``lockstep`` (false).
 
 With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the images are
-taken reliably and every frame is tracked before the plant steps on; the skin used for a frame is
-the latest surface stamped before the frame.
+taken reliably and every frame is tracked, on the skin the plant published up to the frame's time.
 """
 
 from __future__ import annotations
@@ -42,7 +41,6 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rclpy.time import Time
 from sensor_msgs.msg import Image, PointCloud2
 
-from rads_model.lockstep import HeldInputs
 from rads_model.ros_support import (LATTICE_FRAME, RELIABLE_QOS, SURFACE_TOPIC, cloud_columns, declare, node_main,
                                     positive, stamp_ns)
 from rads_model.scene import load_scene
@@ -116,7 +114,7 @@ class TrackerNode(Node):
         if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
             if camera:
                 raise ValueError("parameter 'lockstep': not with 'camera' (a real camera runs on the wall clock)")
-            self.participant, self.held = LockstepParticipant(self), HeldInputs()
+            self.participant = LockstepParticipant(self)
             subscribe, image_qos, surface_qos = self.participant.subscription, RELIABLE_QOS, RELIABLE_QOS
             self.participant.output(self.position_pub)
             self.participant.output(self.velocity_pub)
@@ -144,12 +142,6 @@ class TrackerNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------------------------
     def on_surface(self, message: PointCloud2) -> None:
-        if self.participant is not None:  # lockstep: for the frames after its time
-            self.held.hold(stamp_ns(message.header.stamp), lambda: self._take_surface(message))
-        else:
-            self._take_surface(message)
-
-    def _take_surface(self, message: PointCloud2) -> None:
         lattice = self.scene.lattice
         try:
             centres = surface_grid(cloud_columns(message), lattice.rows, lattice.cols)
@@ -165,8 +157,6 @@ class TrackerNode(Node):
     def on_image(self, message: Image) -> None:
         started = time.perf_counter()
         stamp = stamp_ns(message.header.stamp)
-        if self.participant is not None:
-            self.held.release(stamp)
         self.transport.add(self.get_clock().now().nanoseconds * 1e-9 - stamp * 1e-9)
         try:
             image = image_to_bgr(message.data, message.width, message.height, message.step, message.encoding)
