@@ -1,5 +1,5 @@
-"""The ball in the running stack: the model node's /rads/model/ball (measured against the headless run of
-the same schedule), the predictor's re-anchoring, no ball model for a scene without a ball, and
+"""The ball in the running stack: the model node's /rads/model/ball from its start in a lockstep run, the
+predictor's re-anchoring, no ball model for a scene without a ball, and
 `rads bag report` on a recorded run."""
 
 from __future__ import annotations
@@ -12,35 +12,15 @@ import cv2
 import numpy as np
 
 from conftest import SCENES
-from ros_helpers import (Peer, flushed_messages, fresh_domain_id, interrupt, node_process, rads_process, ros_env,
-                         wait_until)
+from ros_helpers import Peer, fresh_domain_id, node_process, rads_process, ros_env
 from rads.bag_report import ball_errors
-from rads.bag_tools import joint_series, point_series, surface_series
-from rads.bagfile import TYPESTORE
+from rads.bag_tools import point_series
 from rads_model.ros_support import RELIABLE_QOS
 from rads_model.scene import load_scene
-from rads_model.schedule_run import ScheduleRunSettings, ball_on_surfaces, schedule_start, simulate_schedule
-
-#: Seconds of the wave the stack and the headless run are compared over, after the schedule starts.
-#: No trajectory tolerance holds between them, not even over this second: the wave amplifies timing
-#: differences (a headless run whose schedule starts 10 ms later is 0.2-0.3 mm off after 1 s of wave
-#: and up to 3-59 mm after 1.5-2 s: benchmarks/bench_ball_stack.py), the compressed net, flat at
-#: rest, buckles one way or another as the servos start (the stack's surfaces were 2-22 mm off the
-#: headless ones), and the ball's release from rest is as sensitive.  So the test prints the
-#: distances (stack vs headless schedule; the ball on the stack's own surfaces through the sweep's
-#: integration) and asserts what does not depend on them.
-WINDOW_S = 1.0
-#: The ball on the stack's own surfaces (the sweep's integration) is compared over this much wave.
-REPLAY_S = 1.5
-#: Seconds of wave by which the ball has left its start: when it breaks free depends on how the net
-#: buckled (0.7 s or more), so this is longer than the compared window.
-MOVED_BY_S = 2.5
-
 
 def bench_scene(tmp_path: Path) -> Path:
     """The 11x15 bench with the camera at 10 fps (fewer frames to render) and a 12 deg wave, which moves
-    the ball and keeps it on the surface (at 15 deg the stack's ball may leave within 2 s, before a
-    lagging model's stamps overlap the tracker's)."""
+    the ball and keeps it on the surface."""
     text = (SCENES / "lattice_11x15_ball.yaml").read_text().replace("fps: 30.0", "fps: 10.0")
     text = text.replace("amplitude_deg: 15.0", "amplitude_deg: 12.0")
     path = tmp_path / "bench.yaml"
@@ -48,86 +28,22 @@ def bench_scene(tmp_path: Path) -> Path:
     return path
 
 
-def stamped(flushed, topic: str) -> tuple[np.ndarray, list]:
-    """Header stamps [s] of a topic's flushed messages, and the messages."""
-    messages = [TYPESTORE.deserialize_cdr(data, msgtype) for _, data, msgtype in flushed.get(topic, ())]
-    return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages]), messages
-
-
-def enough(bag: Path) -> bool:
-    """The bag holds the ball past the compared window, tracked positions within the ball's time span,
-    and the ball has left its start (or the wave has run long enough that it should have)."""
-    flushed = flushed_messages(bag)
-    (ball_s, balls), (command_s, _) = stamped(flushed, "/rads/model/ball"), stamped(flushed, "/rads/servo/command")
-    tracked_s, _ = stamped(flushed, "/rads/ball/position")
-    if not (len(ball_s) and len(command_s) and ball_s.max() > command_s.min() + WINDOW_S + 0.2
-            and np.count_nonzero((tracked_s >= ball_s.min()) & (tracked_s <= ball_s.max())) >= 20):
-        return False
-    start, last = balls[0].point, balls[-1].point
-    return np.hypot(last.x - start.x, last.y - start.y) > 2e-3 or ball_s.max() > command_s.min() + MOVED_BY_S
-
-
-def compare_with_headless(scene, origin, delay, t_ball, ball, t_surface, clouds, moved_mm) -> None:
-    """Print how far the stack's ball is from the headless run of the same schedule, and from the
-    sweep's integration on the stack's own surfaces (see WINDOW_S: no tolerance holds); assert only
-    that the distances are finite."""
-    centres = clouds[:, :, :3].astype(float).reshape(-1, scene.lattice.rows, scene.lattice.cols, 3)
-
-    def off_mm(times, xy, until):  # the stack's ball against a trajectory, up to ``until`` s
-        inside = t_ball - origin <= until
-        at = t_ball[inside] - origin
-        return np.hypot(np.interp(at, times, xy[:, 0]) - ball[inside, 0],
-                        np.interp(at, times, xy[:, 1]) - ball[inside, 1]) * 1e3
-
-    replayed = (t_surface >= -1e-9) & (t_surface <= delay + REPLAY_S)
-    replay = ball_on_surfaces(scene, t_surface[replayed], centres[replayed])
-    replay_mm = off_mm(replay.t, replay.y[:, :2, 0], t_surface[replayed][-1])
-    headless = simulate_schedule(scene, ScheduleRunSettings(duration_s=delay + WINDOW_S, start_delay_s=delay))
-    t, xy = headless.trajectory.t, headless.trajectory.y[:, :2, 0]
-    compared = (t_surface >= -1e-9) & (t_surface <= headless.surface_times[-1])
-    flat = headless.centres_m.reshape(len(headless.surface_times), -1)
-    interpolated = np.stack([np.interp(t_surface[compared], headless.surface_times, column) for column in flat.T], 1)
-    net_mm = np.abs(centres[compared].reshape(compared.sum(), -1) - interpolated).max() * 1e3
-    error_mm = off_mm(t, xy, delay + WINDOW_S)
-    print(f"\nstack vs headless over {WINDOW_S} s of wave: max error "
-          f"{error_mm.max():.3f} mm; surfaces up to {net_mm:.2f} mm apart; the ball on the stack's surfaces "
-          f"within {replay_mm.max():.3f} mm over {REPLAY_S} s; the ball moved {moved_mm:.1f} mm in "
-          f"{t_ball[-1] - origin - delay:.1f} s of wave")
-    assert np.isfinite(replay_mm).all() and np.isfinite(error_mm).all()
-
-
 def test_the_stack_rolls_the_ball_from_its_start_and_bag_report_compares_it(tmp_path):
+    """The ball from its start in the bag of a lockstep run (the headless comparison is in
+    test_sim_time_stack), and ``rads bag report``'s errors recomputed another way."""
     scene_path = bench_scene(tmp_path)
     env = ros_env(tmp_path, fresh_domain_id())
     bag = tmp_path / "bag"
-    run = rads_process(["launch", str(scene_path), "--sim", "--record", str(bag)], env)
-    wait_until(lambda: run.popen.poll() is not None or enough(bag), 150, "the ball past the window in the bag",
-               poll_s=0.5, detail=run.output)
-    assert run.popen.poll() is None, "the launch ended by itself:\n" + run.output()
-    assert interrupt(run) == 0, run.output()
-    assert "net_coarse surface, ball on /rads/model/ball" in run.output()
-    assert "surfaces dropped 0" in run.output()  # every surface reached the ball
-
+    run = rads_process(["launch", str(scene_path), "--sim", "--rate", "0", "--duration", "3", "--record", str(bag)],
+                       env)
+    assert run.finish(timeout=180) == 0, run.output()
+    assert "net_coarse surface every 10 steps, ball on /rads/model/ball" in run.output()
     t_ball, ball = point_series(bag, "/rads/model/ball")
-    names, t_command, command = joint_series(bag, "/rads/servo/command")
-    t_surface, clouds = surface_series(bag)
-    # the ball is placed on the model's first surface, published as the node starts, perhaps before the
-    # recorder has matched its topics: the first one recorded serves as time 0 (the ball rests where it
-    # was placed until the wave moves it, so the headless run from there is the same)
-    origin = min(t_ball[0], t_surface[0])
-    t_surface -= origin
     scene = load_scene(scene_path)
-    assert np.all(np.diff(t_ball) > 0)
-    delay = schedule_start(scene, names, t_command, command) - origin  # the first command may be late
+    assert np.all(np.diff(t_ball) > 0) and t_ball[0] == 0.0 and np.isfinite(ball).all()
+    np.testing.assert_allclose(ball[0, :2] * 1e3, scene.ball.initial_xy_mm, atol=1e-6)  # placed at its start
     moved_mm = np.hypot(*(ball[:, :2] - ball[0, :2]).T).max() * 1e3
     assert moved_mm > 1.0, moved_mm  # the wave moved the ball
-    assert np.isfinite(ball).all()
-    if t_ball[0] - origin <= delay:  # recorded before the wave started: the ball still where it was placed
-        np.testing.assert_allclose(ball[0, :2] * 1e3, scene.ball.initial_xy_mm, atol=1e-6)
-        compare_with_headless(scene, origin, delay, t_ball, ball, t_surface, clouds, moved_mm)
-    else:  # the recorder matched the ball's topic late: no start to run the headless schedule from
-        print(f"\nthe ball's first sample was recorded {t_ball[0] - origin - delay:.2f} s into the wave: "
-              f"not compared with the headless run; the ball moved {moved_mm:.1f} mm")
 
     out = tmp_path / "report"
     report = rads_process(["bag", "report", str(bag), "--out", str(out)], env)

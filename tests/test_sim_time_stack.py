@@ -140,4 +140,4 @@ def test_a_bad_rate_is_refused_with_exit_status_2(rate, capsys):
 
 def test_lockstep_with_a_real_driver_is_refused(capsys):
     assert main(["launch", str(BALL), "--driver", "--port", "/dev/null", "--lockstep"]) == 2
-    assert "--lockstep: only with --sim" in capsys.readouterr().err
+    assert "--lockstep: only with --sim and the synthetic camera" in capsys.readouterr().err

@@ -101,7 +101,8 @@ def test_tracked_position_follows_the_ball_truth(tmp_path):
     env = launch_env(tmp_path, domain_id)
     bag = tmp_path / "bag"
     scene = load_scene(BALL)
-    plan = plan_stack(scene, StackOptions(BALL, record_dir=bag, work_dir=tmp_path))
+    # on the wall clock: the peer is no simulated plant
+    plan = plan_stack(scene, StackOptions(BALL, record_dir=bag, work_dir=tmp_path, sim_clock=False))
     assert any("calibrated the simulated camera from a rendered frame of the markers" in n for n in plan.notes)
     specs = {spec.name: spec for spec in plan.specs}
     specs["rads_tracker"].parameters["debug_image"] = True
@@ -235,7 +236,7 @@ def test_launch_with_a_calibration_records_images_on_request(tmp_path):
     stamps = [header_s(m) for m in images]
     assert np.all(np.diff(stamps) > 0)
     metadata = (bag / "metadata.yaml").read_text()
-    assert "/camera/image_raw" in metadata and "best_effort" in metadata
+    assert "/camera/image_raw" in metadata and "reliability: reliable" in metadata  # every frame, in lockstep
     info = rads_process(["bag", "info", str(bag)], env)
     assert info.finish() == 0
     assert re.search(r"/camera/image_raw\s+sensor_msgs/msg/Image\s+\d+", info.output()), info.output()

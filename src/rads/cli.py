@@ -138,7 +138,7 @@ def cmd_bench(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / time.strftime("bench_%Y%m%d_%H%M%S")
     return run_simulated_bench(Path(args.scene), out, args.duration, args.domain_id, rate=args.rate,
                                lockstep=args.lockstep is not False, seed=args.seed,
-                               program_path=Path(args.program) if args.program else None)
+                               program_path=Path(args.program) if args.program else None, fidelity=args.fidelity)
 
 
 def program_segments(path, scene) -> tuple[str, ...]:
@@ -170,16 +170,17 @@ def cmd_launch(args) -> int:
                                record_images=args.record_images, work_dir=Path(work_dir),
                                foxglove_port=foxglove_port(args), targets_mm=tuple(args.target or ()),
                                segments=program_segments(args.program, scene), **multihost_options(args))
-        if args.lockstep and args.driver:
-            raise UsageError("--lockstep: only with --sim (the simulated plant owns time); a real driver runs on the "
-                             "wall clock")
-        simulated = {} if args.driver else {"real_time_factor": args.rate, "lockstep": args.lockstep is not False,
-                                            "sim_duration_s": args.duration}
+        wall_clock = args.driver or args.camera is not None  # a real device in the loop
+        if args.lockstep and wall_clock:
+            raise UsageError("--lockstep: only with --sim and the synthetic camera (the simulated plant owns time); a "
+                             "real driver or camera runs on the wall clock")
+        simulated = {} if wall_clock else {"real_time_factor": args.rate, "lockstep": args.lockstep is not False,
+                                           "sim_duration_s": args.duration}
         plan = plan_stack(scene, dataclasses.replace(options, **simulated))
         for note in plan.notes:
             print(f"[launch] {note}", flush=True)
         # simulated: the plant ends the run after --duration of its time; in lockstep any node's exit ends it
-        return run_launch(plan.specs, args.duration if args.driver else None, env, scene.launch.restart_on_crash,
+        return run_launch(plan.specs, args.duration if wall_clock else None, env, scene.launch.restart_on_crash,
                           scene.launch.max_restarts, stop_on_exit=simulated.get("lockstep", False))
 
 
@@ -308,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "scene, if there is one; else the scene's sequence)")
     add_sim_time_options(bench)
     bench.add_argument("--seed", type=int, default=0, help="the synthetic camera's noise seed (default 0)")
+    bench.add_argument("--fidelity", choices=FIDELITIES, default="net_coarse",
+                       help="the plant's surface level (default net_coarse: the net, within microns of the tight "
+                            "solve at about half its cost; geometric is flat, so the ball stays where it starts)")
     bench.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for this run (default: inherited)")
     bench.add_argument("--kinematic", action="store_true", help="kinematic model only, no ROS")
     bench.add_argument("--frequency", type=positive_float, default=0.5, help="--kinematic wave frequency [Hz]")

@@ -20,7 +20,7 @@ import sys
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from rads_model.ros_support import NodeFailure, declare, node_main
+from rads_model.ros_support import NodeFailure, declare, node_main, receive_clock
 
 from .foxglove_bridge import DEFAULT_PORT, BridgeError, BridgeOptions, FoxgloveBridge, advertise_all
 from .foxglove_scene import SceneStyle
@@ -51,8 +51,7 @@ class FoxgloveNode(Node):
         self._forwarding = {}  # topic -> its subscription, while a client watches it
         self._classes = {}  # message type -> its rclpy class
         self._reported: set[str] = set()
-        node_clock = self.get_clock()  # /clock under use_sim_time
-        self._receive_ns = lambda: node_clock.now().nanoseconds
+        self._receive_ns = receive_clock(self)  # /clock under use_sim_time
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
         self.create_timer(SUBSCRIPTION_PERIOD_S, self._follow_clients, clock=steady)
@@ -91,7 +90,7 @@ class FoxgloveNode(Node):
         bridge, receive_ns = self.bridge, self._receive_ns
 
         def forward(raw: bytes) -> None:
-            bridge.publish(topic, raw, receive_ns())
+            bridge.publish(topic, raw, receive_ns(raw))
         return forward
 
     def _unsubscribe(self, topic: str) -> None:

@@ -7,12 +7,11 @@ killed recorder can lose at most).  Topics of the stack have
 known types and are subscribed at once; other topics are subscribed as soon as
 discovery reports their type.  Images are subscribed best effort (as cameras publish them).
 Timestamps are receive times (ns), as rosbag2; with ``use_sim_time:=true`` they are /clock times
-(messages before the first /clock are counted, not recorded) and the run info is stamped with the
-first message's.
+(messages before the first /clock are counted, not recorded; a message stamped later than the clock
+is filed at its stamp) and the run info is stamped with the first message's.
 With ``lockstep:=true`` (on the simulated plant's clock, ``rads_model.sim_clock``) the recorder is
 part of the barrier: the plant does not step on before every message of the step is filed, so
-nothing is dropped however slow the disk; a message of the stack's topics (all stamped) that arrives
-before the recorder has seen its step's /clock is filed at its stamp rather than the step before.
+nothing is dropped however slow the disk.
 A write failure (disk full, I/O error) stops the recorder with exit status 1
 after closing what it can.
 Long recordings: ``max_bag_size`` (bytes) and ``max_bag_duration_s`` split the bag into numbered
@@ -33,7 +32,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from rads_model.ros_support import (COMMAND_TOPIC, STATE_TOPIC, SURFACE_TOPIC, NodeFailure, declare, node_main,
-                                   positive, uses_sim_time)
+                                   positive, receive_clock, uses_sim_time)
 from rads_model.sim_clock import LockstepParticipant
 
 from .bag_split import SplitPolicy
@@ -58,15 +57,6 @@ DEFAULT_TOPICS = [topic for topic in KNOWN_TYPES if topic not in IMAGE_TOPICS]
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: Images are published best effort (sensor data): a reliable reader would not match them.  1 s at 30 fps.
 IMAGE_RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=30, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """The header stamp (ns) of a serialized message that starts with a std_msgs/Header (CDR), else None."""
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    order = "little" if data[1] == 1 else "big"
-    sec = int.from_bytes(data[4:8], order, signed=True)
-    return sec * 1_000_000_000 + int.from_bytes(data[8:12], order)
 
 
 def message_class(msgtype: str):
@@ -117,18 +107,12 @@ class RecorderNode(Node):
                           positive, "must be > 0")
         # receive times from /clock under use_sim_time (as ros2 bag record --use-sim-time); discovery and
         # flushes on the steady clock, so they go on whether /clock is published or not
-        node_clock = self.get_clock()
-        self._receive_ns = (lambda: node_clock.now().nanoseconds) if uses_sim_time(self) else time.time_ns
+        self._receive_ns = receive_clock(self)
         self.before_clock = 0  # messages that arrived on sim time before the first /clock: not recorded
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.participant = None
         if declare(self, "lockstep", False, "take part in the simulated plant's lockstep barrier (sim time)"):
             self.participant = LockstepParticipant(self, wait_for_inputs=False)
-            clock = self._receive_ns
-            self._receive_ns = lambda data: max(clock(), header_stamp_ns(data) or 0)
-        else:
-            clock = self._receive_ns
-            self._receive_ns = lambda _data: clock()
         self._discover()
         self.create_timer(0.5, self._discover, clock=steady)
         self.create_timer(flush_s, self._flush, clock=steady)

@@ -30,7 +30,7 @@ from .bench_report import ball_run, bench_summary, format_summary, write_picture
 from .launcher import run_launch
 from .stack import StackOptions, plan_stack, ros_environment
 
-#: The bench streams the solved net (within microns of the tight solve, at about half its cost).
+#: The bench's default surface level: the solved net (within microns of the tight solve, at about half its cost).
 FIDELITY = "net_coarse"
 #: What the plant logs as it ends the run: its simulated and wall seconds (rads_model.sim_clock).
 FINISHED = re.compile(r"simulated ([\d.]+) s in ([\d.]+) s wall \(real-time factor")
@@ -57,7 +57,7 @@ def default_program(scene_path: Path) -> Path | None:
 
 def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | None, domain_id: int | None,
                         stream=sys.stdout, rate: float = 1.0, lockstep: bool = True, seed: int = 0,
-                        program_path: Path | None = None) -> int:
+                        program_path: Path | None = None, fidelity: str = FIDELITY) -> int:
     scene = load_scene(scene_path)
     program_path = program_path or default_program(scene_path)
     program = load_program(program_path, scene) if program_path is not None else None
@@ -68,7 +68,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | Non
     out_dir.mkdir(parents=True)
     bag = out_dir / "bag"
     segments = tuple(segment.text() for segment in program.program.segments) if program is not None else ()
-    options = StackOptions(scene_path, record_dir=bag, fidelity=FIDELITY, real_time_factor=rate, lockstep=lockstep,
+    options = StackOptions(scene_path, record_dir=bag, fidelity=fidelity, real_time_factor=rate, lockstep=lockstep,
                            sim_duration_s=duration_s, segments=segments)
     plan = plan_stack(scene, options)
     for spec in plan.specs:
@@ -91,7 +91,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | Non
     print("\n" + format_info(bag), file=stream)
     finished = FINISHED.findall(tee.kept.getvalue())
     sim_s, wall_s = (float(v) for v in finished[-1]) if finished else (duration_s, time.monotonic() - started)
-    settings = {"lockstep": lockstep, "target_real_time_factor": rate, "seed": seed, "fidelity": FIDELITY,
+    settings = {"lockstep": lockstep, "target_real_time_factor": rate, "seed": seed, "fidelity": fidelity,
                 "program": None if program_path is None else str(program_path)}
     summary = bench_summary(scene, program, ball_run(bag), sim_s, wall_s, settings)
     write_summary(summary, out_dir / "summary.json")
@@ -105,7 +105,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | Non
           f"die-off {model.operator.die_off_cells:g} cells:", file=stream)
     print(grid_table(angles_deg, pinned_marks(model)), file=stream)
     heights_mm = clouds[-1][:, 2].reshape(scene.lattice.rows, scene.lattice.cols) * 1e3
-    print(f"\nPredicted skin heights [mm] at the end of the run ({FIDELITY} surface, sides suspended):", file=stream)
+    print(f"\nPredicted skin heights [mm] at the end of the run ({fidelity} surface, sides suspended):", file=stream)
     print(grid_table(heights_mm, pinned_marks(model)), file=stream)
     print(f"\nbag:  {bag.resolve()}\nplot: {png.resolve()}\nsurface: {maps.resolve()}\nsummary: "
           f"{(out_dir / 'summary.json').resolve()}", file=stream)

@@ -213,12 +213,14 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     if options.foxglove_port is not None:
         specs.append(NodeSpec("rads_foxglove", "rads.foxglove_node", {"port": options.foxglove_port,
                                                                       "scene": scene_file}))
-    if not options.driver and options.sim_clock:
+    # the plant owns time when it simulates, unless a real device is in the loop (a driver, a camera)
+    simulated = not options.driver and options.camera is None and options.sim_clock
+    if simulated:
         notes.append(_own_time(specs, options))
-    elif options.lockstep:
-        raise ValueError("--lockstep: only on the simulated bench (the plant owns time); a real driver runs on the "
-                         "wall clock")
-    if options.use_sim_time or (not options.driver and options.sim_clock):
+    elif options.lockstep and options.sim_clock:
+        raise ValueError("--lockstep: only on the simulated bench (the plant owns time); a real driver or camera "
+                         "runs on the wall clock")
+    if options.use_sim_time or simulated:
         for spec in specs:
             spec.parameters["use_sim_time"] = True
     return select_nodes(StackPlan(specs, notes), options.nodes)

@@ -68,6 +68,26 @@ def step_clock(node: Node) -> Callable[[], float]:
     return time.monotonic
 
 
+def header_stamp_ns(data: bytes) -> int | None:
+    """The header stamp (ns) of a serialized message that starts with a std_msgs/Header (CDR), else None."""
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = "little" if data[1] == 1 else "big"
+    return int.from_bytes(data[4:8], order, signed=True) * 1_000_000_000 + int.from_bytes(data[8:12], order)
+
+
+def receive_clock(node: Node) -> Callable[[bytes], int]:
+    """Receive time (ns) of a raw message: the wall clock, or under ``use_sim_time`` the /clock time, but
+    never before the message's own stamp: on the simulated plant's time a step's messages go out
+    before the step's /clock does (``rads_model.sim_clock``), so they are taken at their stamp."""
+    if not uses_sim_time(node):
+        import time
+
+        return lambda _data: time.time_ns()
+    clock = node.get_clock()
+    return lambda data: max(clock.now().nanoseconds, header_stamp_ns(data) or 0)
+
+
 def positive(value) -> bool:
     return isinstance(value, (int, float)) and np.isfinite(value) and value > 0
 
