@@ -32,7 +32,7 @@ from rads_model.scene import load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "scenes" / "lattice_11x15_ball.yaml"
-PROGRAM = ROOT / "scenes" / "lattice_11x15_ball.program.yaml"
+PROGRAM = ROOT / "scenes" / "programs" / "lattice_11x15_ball.yaml"
 FINISHED = re.compile(r"simulated ([\d.]+) s in ([\d.]+) s wall \(real-time factor")
 
 

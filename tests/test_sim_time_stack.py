@@ -24,7 +24,7 @@ from rads_model.plant_sim import simulate_commands
 from rads_model.scene import load_scene
 
 BALL = SCENES / "lattice_11x15_ball.yaml"
-PROGRAM = SCENES / "lattice_11x15_ball.program.yaml"
+PROGRAM = SCENES / "programs" / "lattice_11x15_ball.yaml"
 SUMMARY_KEYS = {"sim_duration_s", "wall_s", "real_time_factor", "ball_on_lattice_s", "segments"}
 
 

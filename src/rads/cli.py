@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--duration", type=positive_float,
                        help="simulated seconds to run (default: the program's length, else 20)")
     bench.add_argument("--program", metavar="PROGRAM.yaml",
-                       help="the sequencer's program of travelling waves (default: <scene>.program.yaml beside the "
+                       help="the sequencer's program of travelling waves (default: programs/<scene file> beside the "
                             "scene, if there is one; else the scene's sequence)")
     add_sim_time_options(bench)
     bench.add_argument("--seed", type=int, default=0, help="the synthetic camera's noise seed (default 0)")

@@ -2,7 +2,7 @@
 
 Model node as plant (surface at the ``net_coarse`` level) owning the simulated time, in lockstep
 with the sequencer, the synthetic camera, the tracker and the recorder (``rads_model.sim_clock``);
-the sequencer runs the scene's program (``<scene>.program.yaml`` beside the scene, or the scene's
+the sequencer runs the scene's program (``programs/<scene file>`` beside the scene, or the scene's
 own sequence when there is none: ``rads_control.programs``) for exactly ``duration_s`` simulated
 seconds.  Afterwards the run folder holds the bag, ``summary.json`` (``rads.bench_report``), the
 pictures (``run.png``, ``run_surface.png``, ``trajectory.png``, ``ball_xy.png``,
@@ -51,7 +51,8 @@ class _Tee(io.TextIOBase):
 
 
 def default_program(scene_path: Path) -> Path | None:
-    path = scene_path.with_name(f"{scene_path.stem}.program.yaml")
+    """``programs/<scene file name>`` beside the scene, if there is one."""
+    path = scene_path.parent / "programs" / scene_path.name
     return path if path.exists() else None
 
 
