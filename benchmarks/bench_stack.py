@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Measure the simulated bench through the ROS stack.
+"""Measure the simulated bench through the ROS stack, on the plant's time, in lockstep.
 
-Run: ``.venv/bin/python benchmarks/bench_stack.py [--duration 20]``.  Launches
-the 11x15 bench (model as plant, sequencer at 100 Hz, recorder) in its own
-ROS domain and prints: sequencer command-stamp jitter against the 100 Hz
-grid, model-node update rate, per-node peak memory (VmHWM), and whether the
-bag kept every command the sequencer published.  Targets: jitter p99 <= 2 ms,
-model keeps up with 100 Hz, <= 200 MB per node, count published = count in bag.
+Run: ``.venv/bin/python benchmarks/bench_stack.py [--duration 20] [--rate 1]``.  Launches the
+11x15 bench (model as plant, synthetic camera, tracker, sequencer at 100 Hz, recorder) in its
+own ROS domain for ``--duration`` simulated seconds and prints: the real-time factor achieved,
+whether the command, state and surface stamps lie on their grids with none missing, whether
+the bag kept every command the sequencer published, and per-node peak memory (VmHWM).
+Targets: every stamp on its grid, count published = count in bag, <= 200 MB per node.
 """
 
 from __future__ import annotations
@@ -44,13 +44,14 @@ def peak_rss_mib(pid: int) -> float | None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=20.0, help="seconds of bench run (default 20)")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    parser.add_argument("--rate", type=float, default=1.0, help="real-time factor to aim for (default 1)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="rads_bench_stack_"))
     bag = work / "bag"
     env = dict(os.environ, ROS_DOMAIN_ID="211", ROS_LOG_DIR=str(work / "log"), PYTHONUNBUFFERED="1")
     command = [sys.executable, "-m", "rads.cli", "launch", str(SCENE), "--sim", "--record", str(bag),
-               "--duration", str(args.duration)]
+               "--duration", str(args.duration), "--rate", str(args.rate)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     lines, peaks = [], {}
     reader = threading.Thread(target=lambda: lines.extend(line.rstrip("\n") for line in process.stdout))
@@ -68,25 +69,21 @@ def main() -> int:
         print(output)
         return 1
 
-    names, stamps, _ = joint_series(bag, "/rads/servo/command")
-    period = np.diff(stamps)
-    jitter_ms = np.abs(period - 0.01) * 1e3
-    _, state_stamps, _ = joint_series(bag, "/rads/servo/state")
+    grids = []
+    for topic, step_s in (("/rads/servo/command", 0.01), ("/rads/servo/state", 0.01)):
+        _, stamps, _ = joint_series(bag, topic)
+        on_grid = np.allclose(np.diff(stamps), step_s, atol=1e-9) and abs(stamps[0]) < 1e-9
+        grids.append([f"{topic} stamps", f"{len(stamps)}, {'every' if on_grid else 'NOT every'} {step_s * 1e3:g} ms "
+                      f"from 0", "all on the grid"])
+    _, command_stamps, _ = joint_series(bag, "/rads/servo/command")
     published = int(re.search(r"published (\d+) commands", output).group(1))
-    steps, accepted = map(int, re.search(r"steps (\d+), commands accepted (\d+)", output).groups())
-    lateness = re.search(r"send lateness p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms, overruns (\d+)", output)
-    state_rate = (len(state_stamps) - 1) / (state_stamps[-1] - state_stamps[0])
-    print(f"Simulated 11x15 bench through the stack, {args.duration:g} s, 2-core machine")
+    sim_s, wall_s = (float(v) for v in re.search(r"simulated ([\d.]+) s in ([\d.]+) s wall", output).groups())
+    print(f"Simulated 11x15 bench through the stack in lockstep, {args.duration:g} s at --rate {args.rate:g}, "
+          f"{os.cpu_count()} cores")
     print_table(["figure", "measured", "target"], [
-        ["command stamp period jitter p50", f"{np.percentile(jitter_ms, 50):.3f} ms", ""],
-        ["command stamp period jitter p99", f"{np.percentile(jitter_ms, 99):.3f} ms", "<= 2 ms"],
-        ["command stamp period jitter max", f"{jitter_ms.max():.3f} ms", ""],
-        ["sequencer send lateness p50 / p99 / max", f"{lateness.group(1)} / {lateness.group(2)} / "
-                                                    f"{lateness.group(3)} ms", ""],
-        ["sequencer overruns (missed 10 ms deadlines)", lateness.group(4), "0"],
-        ["model state rate (in the bag)", f"{state_rate:.1f} Hz", ">= 100 Hz commands kept up"],
-        ["model steps / commands accepted", f"{steps} / {accepted}", ""],
-        ["commands published / in the bag", f"{published} / {len(stamps)}", "equal"],
+        ["real-time factor achieved", f"{sim_s / wall_s:.2f} ({sim_s:g} s in {wall_s:.1f} s wall)", f"{args.rate:g}"],
+        *grids,
+        ["commands published / in the bag", f"{published} / {len(command_stamps)}", "equal"],
         *[[f"peak memory {name}", f"{mib:.0f} MiB", "<= 200 MB"] for name, mib in sorted(peaks.items())],
     ])
     return 0

@@ -397,8 +397,14 @@ def test_launch_targets_put_the_sequencer_in_closed_loop_and_need_tracking(tmp_p
     assert sequencer.parameters["target_mm"] == [245.0, 180.0, 275.0, 200.0]
     assert {"rads_camera", "rads_tracker"} <= {s.name for s in plan.specs}
     model = next(s for s in plan.specs if s.name == "rads_model")
-    assert model.parameters["surface_process"] is True  # the loop's simulated ball keeps up with the clock
+    # on the plant's time, strictly in lockstep: the plant waits for the tracker's every fix
+    assert model.parameters["lockstep"] is True and "lockstep_slack_topics" not in model.parameters
+    assert "surface_process" not in model.parameters  # the plant never falls behind its own clock
     open_loop = plan_stack(SCENE, StackOptions(path, work_dir=tmp_path))
-    assert "surface_process" not in next(s for s in open_loop.specs if s.name == "rads_model").parameters
+    assert next(s for s in open_loop.specs if s.name == "rads_model").parameters["lockstep_slack_topics"] == \
+        ["/camera/image_raw"]
+    # on the wall clock the loop's simulated ball keeps up with the clock in a process of its own
+    wall = plan_stack(SCENE, StackOptions(path, targets_mm=((245.0, 180.0),), work_dir=tmp_path, sim_clock=False))
+    assert next(s for s in wall.specs if s.name == "rads_model").parameters["surface_process"] is True
     with pytest.raises(ValueError, match="--target needs the sequencer and ball tracking"):
         plan_stack(SCENE, StackOptions(path, targets_mm=((245.0, 180.0),), tracking=False))

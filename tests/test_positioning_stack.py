@@ -33,6 +33,16 @@ NAME = "rads_sequencer: positioning"
 LAG_S = 0.3
 
 
+def bench_scene(tmp_path) -> str:
+    """The 11x15 bench with its camera at 15 fps: half the frames to render and track, each fix still
+    within the sequencer's 10 Hz control period."""
+    path = tmp_path / BALL.name
+    path.write_text(BALL.read_text().replace("fps: 30.0", "fps: 15.0"))
+    regimes = BALL.with_suffix(".regimes.csv")  # the regime map the sequencer finds beside its scene
+    (tmp_path / regimes.name).write_bytes(regimes.read_bytes())
+    return str(path)
+
+
 def bag_series(bag):
     """Ball truth and the tracker's fixes (n, 3) [received s, x m, y m] and the positioner's statuses [(received s, {key: value},
     level)], by the times the recorder received them: the model node's stamps are its simulated
@@ -58,7 +68,8 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
     env = ros_environment(fresh_domain_id())
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
     targets = [arg for x, y in TARGETS_MM for arg in ("--target", f"{x:g},{y:g}")]
-    run = rads_process(["launch", str(BALL), "--sim", *targets, "--record", str(bag), "--duration", str(RUN_S)], env)
+    run = rads_process(["launch", bench_scene(tmp_path), "--sim", *targets, "--record", str(bag), "--duration",
+                        str(RUN_S)], env)
     assert run.finish(timeout=RUN_S + 90) == 0, run.output()
     output = run.output()
     assert "[launch] closed loop: the sequencer positions the ball at (245, 180) mm, then (275, 200) mm" in output
@@ -105,7 +116,8 @@ def test_the_closed_loop_carries_the_ball_from_well_to_well_to_two_successive_ta
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
     run_s = 50
     targets = [arg for x, y in targets_mm for arg in ("--target", f"{x:g},{y:g}")]
-    run = rads_process(["launch", str(BALL), "--sim", *targets, "--record", str(bag), "--duration", str(run_s)], env)
+    run = rads_process(["launch", bench_scene(tmp_path), "--sim", *targets, "--record", str(bag), "--duration",
+                        str(run_s)], env)
     assert run.finish(timeout=run_s + 90) == 0, run.output()
     output = run.output()
     truth, _fixes, statuses = bag_series(bag)

@@ -81,7 +81,8 @@ def test_echo_once_json_prints_one_state_with_the_scene_joints(stack):
     names = [a.name for a in load_scene(BALL).actuators]
     assert len(state["name"]) == 9 and state["name"] == names
     assert len(state["position"]) == 9 and all(isinstance(v, float) for v in state["position"])
-    assert state["header"]["stamp"]["sec"] > 0
+    stamp = state["header"]["stamp"]
+    assert (stamp["sec"] * 10**9 + stamp["nanosec"]) % 10_000_000 == 0  # a step of the plant's simulated time
 
 
 def test_echo_prints_yaml_documents(stack):

@@ -84,7 +84,7 @@ class StackOptions:
     # simulated bench (no driver): the plant owns time (rads_model.sim_clock) and every node runs on it
     sim_clock: bool = True
     real_time_factor: float = 1.0  # simulated seconds per wall second to aim for (0: as fast as possible)
-    lockstep: bool = False  # the plant steps on only once the loop's nodes acted (rads_model.lockstep)
+    lockstep: bool = True  # the plant steps on only once the loop's nodes acted (rads_model.lockstep; simulation)
     sim_duration_s: Optional[float] = None  # the plant ends the run after this much simulated time
     recorder_parameters: dict = field(default_factory=dict)  # split files, compression (rads.record_options)
     targets_mm: tuple = ()  # closed-loop ball positioning: successive (x, y) targets, mm (needs tracking)
@@ -217,9 +217,6 @@ def plan_stack(scene: Scene, options: StackOptions) -> StackPlan:
     simulated = not options.driver and options.camera is None and options.sim_clock
     if simulated:
         notes.append(_own_time(specs, options))
-    elif options.lockstep and options.sim_clock:
-        raise ValueError("--lockstep: only on the simulated bench (the plant owns time); a real driver or camera "
-                         "runs on the wall clock")
     if options.use_sim_time or simulated:
         for spec in specs:
             spec.parameters["use_sim_time"] = True
