@@ -108,3 +108,15 @@ def test_the_plant_steps_on_a_nanosecond_grid_and_solves_every_tenth_step():
     assert moved.max() > 0 and np.all(moved <= simulation.plant.max_speed * 0.01 + 1e-12)
     with pytest.raises(PlantSimulationError, match="whole multiple"):
         PlantSimulation(scene, "geometric", model_rate_hz=100, surface_rate_hz=30)
+
+
+def test_a_time_need_not_wait_for_a_sink_but_the_next_step_does():
+    barrier = Barrier(["rads_camera", "rads_recorder"])
+    barrier.report(Progress("rads_camera", 0, due_ns=40_000_000, consumed={"/rads/model/ball": 0},
+                            subscribers={IMAGE: 1}))
+    barrier.report(Progress("rads_recorder", consumed={"/rads/model/ball": 0, "/rads/servo/state": 0}))
+    barrier.count_own("/rads/servo/state")
+    assert barrier.waiting_on(0, sinks=False) == []  # the camera reads no state: the time may go out
+    assert barrier.waiting_on(0) == ["rads_recorder (1 on /rads/servo/state not taken)"]
+    barrier.count_own("/rads/model/ball")
+    assert barrier.waiting_on(0, sinks=False) == ["rads_camera (1 on /rads/model/ball not taken)"]

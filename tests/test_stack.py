@@ -227,8 +227,9 @@ def test_sigkilled_node_is_reported_and_ctrl_c_leaves_no_children(tmp_path, env)
     wait_until(lambda: not any(pid_alive(pid) for pid in pids.values()), 10, "every node to be gone")
 
 
-def test_ctrl_c_stops_every_node_cleanly(tmp_path, env):
-    run = rads_process(["launch", BALL, "--sim", "--record", str(tmp_path / "bag")], env)
+@pytest.mark.parametrize("rate", ["1", "0"])  # paced, and as fast as possible
+def test_ctrl_c_stops_every_node_cleanly(tmp_path, env, rate):
+    run = rads_process(["launch", BALL, "--sim", "--rate", rate, "--record", str(tmp_path / "bag")], env)
     run.wait_for(r"recording \d+ topics", timeout=30)
     run.wait_for(r"\[rads_model\].*plant mode", timeout=30)
     pids = started_pids(run.output())

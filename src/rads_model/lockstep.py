@@ -100,11 +100,14 @@ class Barrier:
             raise LockstepError(f"lockstep participants named twice: {list(self.expected)}")
         self.progress: dict[str, Progress] = {}
         self.own_published: dict[str, int] = {}  # the plant's publications on counted topics
+        self.sources: set[str] = set()  # participants with counted outputs (the others are sinks: a recorder)
 
     def report(self, progress: Progress) -> None:
         """Take a participant's report (a node not expected is ignored: it is not part of the loop)."""
         if progress.node in self.expected:
             self.progress[progress.node] = progress
+            if progress.subscribers or progress.published:
+                self.sources.add(progress.node)
 
     def count_own(self, topic: str, n: int = 1) -> None:
         self.own_published[topic] = self.own_published.get(topic, 0) + n
@@ -129,12 +132,14 @@ class Barrier:
     def published(self, topic: str) -> int:
         return self.own_published.get(topic, 0) + sum(p.published.get(topic, 0) for p in self.progress.values())
 
-    def waiting_on(self, time_ns: int, own_consumed: dict[str, int] | None = None) -> list[str]:
+    def waiting_on(self, time_ns: int, own_consumed: dict[str, int] | None = None, sinks: bool = True) -> list[str]:
         """What keeps the loop from being quiescent at ``time_ns``: one phrase per participant that has
         not acted on it or has not consumed everything published to it (empty: the clock may advance).
-        ``own_consumed``: what the plant itself has taken from its inputs, checked the same way."""
+        ``own_consumed``: what the plant itself has taken from its inputs, checked the same way.  With
+        ``sinks`` false, the participants without outputs are not waited for (what they take changes
+        nothing the others do: the plant need not wait for the recorder before it publishes a time)."""
         waiting = [f"{name} (not started)" for name in self.missing()]
-        readers = list(self.progress.values())
+        readers = [p for p in self.progress.values() if sinks or p.node in self.sources]
         if own_consumed is not None:
             readers.append(Progress("the plant", time_ns, consumed=dict(own_consumed)))
         for progress in readers:

@@ -3,7 +3,8 @@
 ``SimClock`` (in the model node in plant mode, ``sim_clock:=true``) owns time.  It advances the
 simulated time in steps of the model's period and publishes each step's time on ``/clock``
 (rosgraph_msgs/Clock), after the step's outputs; in lockstep only once they have been taken by
-every participant that reads them, so a node acting on clock time T has every message the plant
+every participant that reads them and has outputs of its own (a recorder is waited for before the
+next step instead), so a node acting on clock time T has every message the plant
 published up to T, whatever the order DDS delivered the topics in.  It paces the steps to ``real_time_factor`` times
 the wall clock (0: as fast as the loop goes); a machine too slow for that factor gets fewer steps
 a second, never a skipped one.  With ``lockstep`` it advances past a time only when the loop is
@@ -72,10 +73,6 @@ class LockstepParticipant:
         if on_clock is not None:
             node.create_subscription(ClockMessage, CLOCK_TOPIC, self._clock, LOCKSTEP_QOS)
         self._join_timer = node.create_timer(0.2, self._join, clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-    @property
-    def acted_ns(self) -> int:
-        return self.progress.acted_ns
 
     def subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
         """``node.create_subscription`` whose takes are counted (the callback runs first)."""
@@ -200,13 +197,13 @@ class SimClock:
             raise NodeFailure(str(error)) from None
         self.advance()
 
-    def _waiting(self, time_ns: int | None) -> list[str]:
+    def _waiting(self, time_ns: int | None, sinks: bool = True) -> list[str]:
         if not self.lockstep:
             return []
         if time_ns is None:
             return self.barrier.waiting_on(-1, self.consumed) or self.barrier.unmatched(
                 {p.topic_name: p.get_subscription_count() for p in self._outputs}, self.consumed)
-        return self.barrier.waiting_on(time_ns, self.consumed)
+        return self.barrier.waiting_on(time_ns, self.consumed, sinks)
 
     # --- stepping ---------------------------------------------------------------------------------------------
     def advance(self) -> None:
@@ -214,7 +211,7 @@ class SimClock:
         started = time.monotonic()
         while time.monotonic() - started < 0.02:
             if self._unclocked:  # the step's outputs are out: its time once they are taken (the others acted before)
-                waiting = self._waiting(self._previous_ns)
+                waiting = self._waiting(self._previous_ns, sinks=False)
                 if waiting:
                     self._check_timeout(waiting)
                     return
