@@ -43,8 +43,9 @@ from .ros_support import NodeFailure, RunFinished
 
 CLOCK_TOPIC = "/clock"
 PROGRESS_TOPIC = "/rads/sim/progress"
-#: Reliable and in order; the barrier never lets more than a few reports be in flight.
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: Reliable and in order.  Reports are cumulative and the barrier lets only a few be in flight, and the
+#: plant sends a time only once the last one was acted on: a short history is enough.
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: How often (s, wall) the achieved real-time factor is logged and published on /diagnostics.
 REPORT_EVERY_S = 5.0
 #: Wall time (s) the plant waits, once everything matched, before time 0.
