@@ -120,3 +120,36 @@ def test_a_time_need_not_wait_for_a_sink_but_the_next_step_does():
     assert barrier.waiting_on(0) == ["rads_recorder (1 on /rads/servo/state not taken)"]
     barrier.count_own("/rads/model/ball")
     assert barrier.waiting_on(0, sinks=False) == ["rads_camera (1 on /rads/model/ball not taken)"]
+
+
+def test_the_shipped_program_is_the_bench_scene_s_and_names_regime_map_settings():
+    from rads_control.programs import load_program
+
+    scene = load_scene(BALL)
+    program = load_program(SCENES / "programs" / "lattice_11x15_ball.yaml", scene)
+    assert [s.text() for s in program.program.segments] == ["012:10:1:6", "012:15:1.1:7", "102:15:0.4:7"]
+    assert program.program.end_s == 20.0
+    # each map regime is the regime map's own for that setting (the CSV the bench's README cites)
+    rows = {tuple(line.split(",")[:3]): line.split(",")[3]
+            for line in (SCENES.parent / "docs" / "regime_map" / "regimes.csv").read_text().splitlines()[1:]}
+    for segment, regime in zip(program.program.segments, program.map_regimes):
+        key = (segment.order_text, f"{segment.amplitude_deg:g}", f"{segment.frequency_hz:g}")
+        assert rows[key] == regime, key
+
+
+@pytest.mark.parametrize("text, words", [
+    ("scene: strand_12\nsegments: [{setting: '012:10:1:6'}]\n", "for 'strand_12'"),
+    ("scene: lattice_11x15_ball\nsegments: []\n", "non-empty list"),
+    ("scene: lattice_11x15_ball\nsegments: [{setting: '012:10:1'}]\n", r"segments\[0\]: segment '012:10:1'"),
+    ("scene: lattice_11x15_ball\nsegments: [{setting: '012:10:1:6', map_regime: wobbly}]\n", "wobbly"),
+    ("scene: lattice_11x15_ball\nsegments: [{setting: '019:10:1:6'}]\n", "sequence"),
+    ("scene: [unclosed\n", "not YAML"),
+    ("scene: lattice_11x15_ball\nsegments: [{setting: '012:10:1:6'}]\nextra: 1\n", "'scene' and 'segments' only"),
+])
+def test_a_malformed_program_file_is_refused_naming_the_file_and_what_is_wrong(tmp_path, text, words):
+    from rads_control.programs import ProgramError, load_program
+
+    path = tmp_path / "program.yaml"
+    path.write_text(text)
+    with pytest.raises(ProgramError, match=rf"program\.yaml: .*{words}"):
+        load_program(path, load_scene(BALL))

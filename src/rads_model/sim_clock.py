@@ -43,9 +43,12 @@ from .ros_support import NodeFailure, RunFinished
 
 CLOCK_TOPIC = "/clock"
 PROGRESS_TOPIC = "/rads/sim/progress"
-#: Reliable and in order.  Reports are cumulative and the barrier lets only a few be in flight, and the
-#: plant sends a time only once the last one was acted on: a short history is enough.
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Reliable and in order.  The reports of every participant share one history at the plant's reader (a
+#: topic without keys is one instance): deep enough that none is dropped while the plant is busy with a
+#: solve, though each participant's newest report would do.
+PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: The plant sends a time only once the last one was acted on: a short history is enough.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: How often (s, wall) the achieved real-time factor is logged and published on /diagnostics.
 REPORT_EVERY_S = 5.0
 #: Wall time (s) the plant waits, once everything matched, before time 0.
@@ -68,11 +71,11 @@ class LockstepParticipant:
         self.progress = Progress(node.get_name(), due_ns=None if on_clock is None else 0)
         self._on_clock, self._period_ns = on_clock, period_ns
         self._inputs, self._outputs = [], []
-        self._publisher = node.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, LOCKSTEP_QOS)
+        self._publisher = node.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, PROGRESS_QOS)
         self._pending = node.create_guard_condition(self._send)
         self._dirty = False
         if on_clock is not None:
-            node.create_subscription(ClockMessage, CLOCK_TOPIC, self._clock, LOCKSTEP_QOS)
+            node.create_subscription(ClockMessage, CLOCK_TOPIC, self._clock, CLOCK_QOS)
         self._join_timer = node.create_timer(0.2, self._join, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
@@ -164,10 +167,10 @@ class SimClock:
         self._waiting_since = time.monotonic()
         self._last_report = (time.monotonic(), 0)
         self.waits = 0  # times the barrier held a step back
-        self._clock_pub = node.create_publisher(ClockMessage, CLOCK_TOPIC, LOCKSTEP_QOS)
+        self._clock_pub = node.create_publisher(ClockMessage, CLOCK_TOPIC, CLOCK_QOS)
         self._diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if lockstep:
-            node.create_subscription(DiagnosticStatus, PROGRESS_TOPIC, self._on_progress, LOCKSTEP_QOS)
+            node.create_subscription(DiagnosticStatus, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
         # reports wake the clock in lockstep; the timer paces it, and watches start and timeouts
         poll_s = 0.002 if real_time_factor > 0 or not lockstep else 0.05
         self._timer = node.create_timer(poll_s, self.advance, clock=Clock(clock_type=ClockType.STEADY_TIME))
