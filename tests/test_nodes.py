@@ -129,8 +129,17 @@ def test_a_node_prints_its_threads_stacks_on_sigusr1_and_runs_on(domain):
     try:
         peer.node.create_subscription(JointState, "/rads/servo/command", peer.received.append, RELIABLE_QOS)
         peer.spin_until(lambda: len(peer.received) > 5, 30, "commands from the sequencer")
-        sequencer.popen.send_signal(signal.SIGUSR1)
-        sequencer.wait_for(r"in spin", timeout=10)  # the main thread, in the executor
+        # its deadline loop sends before the main thread has finished starting (on a loaded machine
+        # seconds before): once the start line is out, the main thread is on its way to the executor
+        sequencer.wait_for(r"rads_sequencer\]: scene lattice_11x15_ball", timeout=30)
+        for _ in range(5):
+            sequencer.popen.send_signal(signal.SIGUSR1)
+            try:
+                sequencer.wait_for(r"in spin", timeout=3)  # the main thread, in the executor
+                break
+            except AssertionError:
+                continue
+        sequencer.wait_for(r"in spin", timeout=1)
         sequencer.wait_for(r"in _run", timeout=10)  # the deadline loop's thread
         count = len(peer.received)
         peer.spin_until(lambda: len(peer.received) > count + 20, 30, "commands after the stack dump")

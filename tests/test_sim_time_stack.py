@@ -125,7 +125,7 @@ def test_a_participant_that_stops_answering_is_named_with_its_step(tmp_path):
     pid = started_pids(run.output())["rads_sequencer"]
     os.kill(pid, signal.SIGSTOP)
     try:
-        run.wait_for(r"lockstep: step \d+ \(t = [\d.]+ s\): no answer within 1.5 s from rads_sequencer", timeout=20)
+        run.wait_for(r"lockstep: step \d+ \(t = [\d.]+ s\): no answer within 5 s from rads_sequencer", timeout=30)
     finally:
         os.kill(pid, signal.SIGCONT)
     assert run.finish(timeout=30) == 1, run.output()

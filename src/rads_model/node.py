@@ -38,7 +38,7 @@ model period at a time, solving each surface and rolling the ball on it within t
 the step's outputs stamped with its time and then that time on ``/clock``, paced to
 ``real_time_factor`` (1; 0: as fast as possible).  With ``lockstep:=true`` it takes the next step
 only once the nodes named in ``lockstep_nodes`` have acted on this one and taken everything sent to
-them; one that does not answer within ``lockstep_timeout_s`` (1.5) stops the run naming it.
+them; one that does not answer within ``lockstep_timeout_s`` (5 s) stops the run naming it.
 ``sim_duration_s`` (0: no end) ends the run (exit status 0) after the step at that time;
 ``lockstep_slack_topics`` (none) names topics whose newest message a reader may still be working on
 when the clock advances (the camera's images: the tracker works beside the plant).
@@ -148,7 +148,7 @@ class ModelNode(Node):
                          "must be a number >= 0")
         lockstep = declare(self, "lockstep", False, "advance only when the loop's nodes have acted on the step")
         participants = declare(self, "lockstep_nodes", [""], "the nodes the lockstep barrier waits for")
-        timeout_s = declare(self, "lockstep_timeout_s", 1.5, "longest wait for a node of the loop [s]", positive,
+        timeout_s = declare(self, "lockstep_timeout_s", 5.0, "longest wait for a node of the loop [s]", positive,
                             "must be > 0")
         slack = declare(self, "lockstep_slack_topics", [""], "topics whose newest message a reader may still be "
                         "working on when the clock advances (the tracker's images)")

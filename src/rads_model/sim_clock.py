@@ -145,7 +145,7 @@ class SimClock:
     loop is quiescent, the clock raises ``RunFinished``."""
 
     def __init__(self, node: Node, step_s: float, step: Callable[[int], None], participants=(),
-                 real_time_factor: float = 1.0, lockstep: bool = True, timeout_s: float = 1.5,
+                 real_time_factor: float = 1.0, lockstep: bool = True, timeout_s: float = 5.0,
                  start_timeout_s: float = 120.0, duration_s: float | None = None, slack: dict | None = None):
         self.node = node
         self.step_ns = int(round(step_s * 1e9))
