@@ -50,6 +50,14 @@ class _Tee(io.TextIOBase):
         self.stream.flush()
 
 
+def _shown(path: Path) -> str:
+    """A path as the summary shows it: relative to the working directory when it lies under it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def default_program(scene_path: Path) -> Path | None:
     """``programs/<scene file name>`` beside the scene, if there is one."""
     path = scene_path.parent / "programs" / scene_path.name
@@ -93,7 +101,7 @@ def run_simulated_bench(scene_path: Path, out_dir: Path, duration_s: float | Non
     finished = FINISHED.findall(tee.kept.getvalue())
     sim_s, wall_s = (float(v) for v in finished[-1]) if finished else (duration_s, time.monotonic() - started)
     settings = {"lockstep": lockstep, "target_real_time_factor": rate, "seed": seed, "fidelity": fidelity,
-                "program": None if program_path is None else str(program_path)}
+                "program": None if program_path is None else _shown(program_path)}
     summary = bench_summary(scene, program, ball_run(bag), sim_s, wall_s, settings)
     write_summary(summary, out_dir / "summary.json")
     print("\n" + format_summary(summary), file=stream)
