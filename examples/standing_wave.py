@@ -6,8 +6,9 @@ with ``.venv/bin/python examples/standing_wave.py``.  ``--help`` lists the optio
 
 It shows the launch-script API: ``plan_stack`` gives the nodes ``rads launch`` would start for a
 scene (as ``NodeSpec`` objects: name, module, parameters); the script changes their parameters,
-adds a node of its own, and ``run_launch`` starts, supervises and stops them as ``rads launch``
-does (Ctrl-C or the duration; the recorder last).
+adds a node of its own (``join_loop`` puts it on the plan's simulated time and in its lockstep
+loop), and ``run_launch`` starts, supervises and stops them as ``rads launch`` does (Ctrl-C or the
+duration, here wall seconds; the recorder last).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import sys
 from pathlib import Path
 
 from rads.launcher import NodeSpec, run_launch
-from rads.stack import StackOptions, plan_stack, ros_environment
+from rads.stack import StackOptions, join_loop, plan_stack, ros_environment
 from rads_model.scene import load_scene
 
 SCENE = Path(__file__).resolve().parent.parent / "scenes" / "lattice_11x15_ball.yaml"
@@ -41,12 +42,13 @@ def main() -> int:
     if args.record is not None:
         if args.record.exists():
             parser.error(f"--record {args.record}: exists already")
-        specs.append(NodeSpec("rads_recorder", "rads.recorder",
-                              {"bag": str(args.record), "scene": str(args.scene.resolve()),
-                               "topics": ["/rads/servo/state", "/rads/servo/command"],
-                               "run_info": json.dumps({"mode": "sim", "scene_name": scene.name})},
-                              stops_last=True))
-        sequencer.parameters["wait_for_subscribers"] += 1  # the first commands reach the bag too
+        recorder = NodeSpec("rads_recorder", "rads.recorder",
+                            {"bag": str(args.record), "scene": str(args.scene.resolve()),
+                             "topics": ["/rads/servo/state", "/rads/servo/command"],
+                             "run_info": json.dumps({"mode": "sim", "scene_name": scene.name})},
+                            stops_last=True)
+        # on the plant's simulated time, in its lockstep loop: the plant waits for it, so it has every command
+        specs.append(join_loop(specs, recorder))
     return run_launch(specs, args.duration, ros_environment(args.domain_id))
 
 

@@ -254,6 +254,20 @@ def _own_time(specs: list[NodeSpec], options: StackOptions) -> str:
     return f"simulated time in lockstep with {', '.join(spec.name for spec in loop) or 'no other node'}, {pace}"
 
 
+def join_loop(specs: list[NodeSpec], spec: NodeSpec) -> NodeSpec:
+    """``spec``, a node a launch script adds to a planned stack, made part of it: on the plan's
+    simulated time, and in its lockstep loop if the plan has one (the node must take part:
+    ``rads_model.sim_clock.LockstepParticipant``, as the recorder does).  Returns ``spec``."""
+    model = next((s for s in specs if s.name == "rads_model"), None)
+    if model is None or not model.parameters.get("sim_clock"):
+        return spec  # a run on the wall clock: nothing to join
+    spec.parameters["use_sim_time"] = True
+    if model.parameters.get("lockstep"):
+        spec.parameters["lockstep"] = True
+        model.parameters["lockstep_nodes"] = [n for n in model.parameters.get("lockstep_nodes", []) if n] + [spec.name]
+    return spec
+
+
 def node_specs(scene: Scene, options: StackOptions) -> list[NodeSpec]:
     return plan_stack(scene, options).specs
 
