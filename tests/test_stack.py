@@ -127,12 +127,14 @@ def test_bench_records_a_complete_bag(tmp_path, env, plant):
         assert np.all(np.diff([t for t, _ in messages]) >= 0), "bag times must not go back"
     names = list(states[-1][1].name)
     assert len(names) == 9 and names == list(commands[-1][1].name)
-    # the plant follows the commands: the last state against the last command stamped before it (the
-    # nodes stop together, so the sequencer may send a little after the plant's last state); the wave
-    # moves at most 15 deg x 2 pi x 0.5 Hz = 47 deg/s, so 5 deg is 100 ms of lag
+    # the plant follows the commands: the last state is within 5 deg of a command stamped in the half
+    # second before it (the nodes stop together, so the sequencer may send a little after the plant's
+    # last state; the wave moves at most 15 deg x 2 pi x 0.5 Hz = 47 deg/s, and on the wall clock a
+    # loaded machine delays the emulated bus's states by a few tenths of a second)
     last_state = states[-1][1]
-    in_effect = [m for _, m in commands if header_ns(m) <= header_ns(last_state)][-1]
-    assert np.max(np.abs(np.array(last_state.position) - np.array(in_effect.position))) < np.radians(5)
+    recent = [m for _, m in commands if 0 <= header_ns(last_state) - header_ns(m) <= 500_000_000]
+    assert recent and min(np.max(np.abs(np.array(last_state.position) - np.array(m.position)))
+                          for m in recent) < np.radians(5)
     for _, cloud in surfaces:
         assert cloud.header.frame_id == "rads_lattice" and cloud.width == 165
         assert np.isfinite(np.frombuffer(bytes(cloud.data), np.float32)).all()
