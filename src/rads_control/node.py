@@ -46,7 +46,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from rads_model.hold_sites import Pose
-from rads_model.ros_support import COMMAND_TOPIC, RELIABLE_QOS, declare, joint_state, node_main, positive, uses_sim_time
+from rads_model.ros_support import (COMMAND_TOPIC, RELIABLE_QOS, declare, interrupts_deferred, joint_state, node_main,
+                                    positive, uses_sim_time)
 from rads_model.scene import load_scene
 from rads_model.sim_clock import LockstepParticipant
 
@@ -143,12 +144,13 @@ class SequencerNode(Node):
             stamp = self.get_clock().now().to_msg()
             targets = self.holding if self.holding is not None else self.schedule.targets_array(t)
             message = joint_state(stamp, self.schedule.names, targets)
-            if self.participant is not None:
-                self.participant.publish(self.publisher, message)
-            else:
-                self.publisher.publish(message)
-            self._last = targets
-            self.published += 1
+            with interrupts_deferred():  # in lockstep this runs on the main thread, where Ctrl-C lands
+                if self.participant is not None:
+                    self.participant.publish(self.publisher, message)
+                else:
+                    self.publisher.publish(message)
+                self._last = targets
+                self.published += 1
 
     def apply(self, setting) -> None:
         """Closed loop: run this travelling wave from its start (``positioning.Setting``), command a hold

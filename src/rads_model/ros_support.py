@@ -192,6 +192,20 @@ class LatestWorker:
 _interrupted = threading.Event()
 
 
+class interrupts_deferred:
+    """A block that a Ctrl-C or SIGTERM does not cut in two (a message sent and counted): the signals
+    are held for its duration and handled as it ends."""
+
+    SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+    def __enter__(self):
+        self._previous = signal.pthread_sigmask(signal.SIG_BLOCK, self.SIGNALS)
+
+    def __exit__(self, *_exc):
+        signal.pthread_sigmask(signal.SIG_SETMASK, self._previous)
+        return False
+
+
 def _on_sigint(_signum, _frame) -> None:
     _interrupted.set()
     raise KeyboardInterrupt
