@@ -375,14 +375,11 @@ class ModelNode(Node):
                     f"unsolved surfaces {self.unsolved}, surfaces dropped {self.surface_worker.dropped}, "
                     f"most surfaces waiting {self.surface_worker.max_backlog}")
         if self.ball is not None:
-            at = self.ball.position
-            where = "none" if at is None else f"({at[0] * 1e3:.1f}, {at[1] * 1e3:.1f}) mm, {MODE_NAMES[self.ball.mode]}"
             jumps = ""
             if self.anchor_jumps:
                 jumps = f", re-anchored {len(self.anchor_jumps)} times (median jump " \
                         f"{np.median(self.anchor_jumps) * 1e3:.2f} mm, max {max(self.anchor_jumps) * 1e3:.2f} mm)"
-            logger.info(f"ball at {where}, {self.ball.steps} integration steps, failures {self.ball_failures}{jumps}")
-
+            _log_ball(logger, self.ball, self.ball_failures, jumps)
 
     def _close_simulation(self, logger) -> None:
         if self.surface_process is not None:
@@ -393,9 +390,14 @@ class ModelNode(Node):
                     f"{self.validator.accepted}, rejected {dict(self.validator.rejected) or 0}, infeasible steps "
                     f"{sim.infeasible}, unsolved surfaces {sim.unsolved}")
         if sim.ball is not None:
-            at = sim.ball.position
-            where = "none" if at is None else f"({at[0] * 1e3:.1f}, {at[1] * 1e3:.1f}) mm, {MODE_NAMES[sim.ball.mode]}"
-            logger.info(f"ball at {where}, {sim.ball.steps} integration steps, failures {sim.ball_failures}")
+            _log_ball(logger, sim.ball, sim.ball_failures)
+
+
+def _log_ball(logger, ball, failures: int, extra: str = "") -> None:
+    """The closing line of a node's ball: where it is, how it was integrated."""
+    at = ball.position
+    where = "none" if at is None else f"({at[0] * 1e3:.1f}, {at[1] * 1e3:.1f}) mm, {MODE_NAMES[ball.mode]}"
+    logger.info(f"ball at {where}, {ball.steps} integration steps, failures {failures}{extra}")
 
 
 def main(argv: list[str] | None = None) -> int:
