@@ -96,6 +96,41 @@ def test_small_oscillations_in_a_bowl_have_the_rolling_pendulum_period():
     assert period == pytest.approx(2 * math.pi * math.sqrt(1.4 * (1.0 - R) / GRAVITY), rel=5e-3)
 
 
+def _crossing_times(t: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Times x crosses 0, each on the cubic Hermite through the samples and velocities around it
+    (accurate to the step's fourth power, like the integrator)."""
+    times = []
+    for i in np.flatnonzero(np.sign(x[:-1]) * np.sign(x[1:]) < 0):
+        h = t[i + 1] - t[i]
+        p0, p1, m0, m1 = x[i], x[i + 1], v[i] * h, v[i + 1] * h
+        cubic = [2 * p0 - 2 * p1 + m0 + m1, -3 * p0 + 3 * p1 - 2 * m0 - m1, m0, p0]
+        roots = np.roots(cubic)
+        s = min(r.real for r in roots if abs(r.imag) < 1e-9 and -1e-9 <= r.real <= 1 + 1e-9)
+        times.append(t[i] + s * h)
+    return np.array(times)
+
+
+def test_the_fixed_step_well_period_converges_at_rk4s_order_through_the_turning_points():
+    # Released 5 mm up a trough (no rolling resistance: nothing can hold it at a turning point),
+    # the ball turns back twice a period.  Stopping it there costs up to a step per reversal, so
+    # the period's error would only halve with the step; rolling through, it falls by 2^4.
+    p = ball(rolling_resistance=0.0)
+    trough = static(lambda x, y: 1.0 - np.sqrt(1.0 - (x - SIZE / 2) ** 2) + 0 * y, spacing=0.005)
+    start = start_at_rest(p, trough, [[SIZE / 2 + 0.005, 0.3]])
+    assert start.mode[0] == ROLLING
+
+    def period(dt: float) -> float:
+        run = simulate_fixed(p, trough, start, 3.0, dt)
+        assert set(run.mode[1:, 0]) == {ROLLING}  # never put at rest
+        crossings = _crossing_times(run.t, run.y[:, 0, 0] - SIZE / 2, run.y[:, 3, 0])
+        return 2 * (crossings[-1] - crossings[0]) / (len(crossings) - 1)
+
+    reference = period(0.001)
+    errors = [abs(period(dt) - reference) for dt in (0.008, 0.004, 0.002)]
+    assert errors[0] / errors[1] >= 4 and errors[1] / errors[2] >= 4, errors
+    assert errors[2] < 1e-6 * reference
+
+
 def on_slope(p: BallParameters, slope: float, duration: float = 0.5, integrator: str = "fixed"):
     surface = static(lambda x, y: slope * x)
     start = start_at_rest(p, surface, [[0.55, 0.3]])  # rolls towards -x, and stays on the skin for 0.5 s

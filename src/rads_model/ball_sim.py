@@ -1,8 +1,9 @@
 """Integrating balls on a centre surface: an event-driven integrator and a batched fixed-step one.
 
 Both integrate the same mechanics (``rads_model.ball.dynamics``) and make the same mode changes
-(``settle``): the frame's edge, landing, loss of contact, a rolling ball coming to rest (and the
-stiction test that may release it at once the other way: a ball rolling up a slope and back),
+(``settle``): the frame's edge, landing, loss of contact, a rolling ball coming to rest where
+stiction can hold it (elsewhere it rolls on through its turning point: a ball rolling up a slope
+and back),
 slipping where rolling would need more friction than mu_s N, gripping again when the slip ends.
 
 - ``simulate_events``: one ball, ``scipy.integrate.solve_ivp`` between mode changes, each located
@@ -113,8 +114,9 @@ def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
            limits=None, previous: tuple | None = None) -> tuple[BallState, list, bool]:
     """Make the mode changes due at ``state`` (``sp``: the surface under it; ``limits``: its
     ``Limits``, computed when not given).  ``previous`` = (y, limits) one step back, for a batched
-    run: a rolling ball whose velocity reversed within the step has come to rest, a slipping one
-    whose slip reversed grips.  Returns (state, changes (ball, t, from, to), whether any velocity,
+    run: a rolling ball whose velocity reversed within the step (or that slowed below ``REST_SPEED``)
+    comes to rest where stiction can hold it, and rolls on through the turning point elsewhere; a
+    slipping one whose slip reversed grips.  Returns (state, changes (ball, t, from, to), whether any velocity,
     spin or mode changed).
     """
     t, y, mode = state.t, state.y.copy(), state.mode.copy()
@@ -144,7 +146,12 @@ def settle(p: BallParameters, surface: CentreSurface, state: BallState, wave: Wa
         was_y, was = previous
         slowing = limits.speed < was.speed
         reversed_ = was_y[3] * y[3] + was_y[4] * y[4] < 0
-        stops = (mode == ROLLING) & (reversed_ | ((limits.speed < REST_SPEED) & slowing))
+        # a ball turning back comes to rest only where stiction can hold it there; elsewhere it
+        # rolls on through the turning point (stopping it costs up to a step per reversal)
+        nm_now = np.maximum(limits.normal_per_mass, 0.0)
+        holds = ((limits.rest_push <= p.rolling_resistance * nm_now)
+                 & (limits.rest_friction <= p.static_friction * nm_now))
+        stops = (mode == ROLLING) & holds & (reversed_ | ((limits.speed < REST_SPEED) & slowing))
         slip_reversed = np.einsum("ib,ib->b", was.slip, limits.slip) < 0
         fading = (limits.slip_speed < SLIP_SPEED) & (limits.slip_speed < was.slip_speed)
         grips |= (mode == SLIPPING) & ~landed & (slip_reversed | fading)
