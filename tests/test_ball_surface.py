@@ -88,6 +88,31 @@ def test_in_time_the_surface_follows_the_cubic_through_its_samples():
     assert linear.evaluate([0.2], [0.2], [0.0], f).htt[0] == 0.0
 
 
+@pytest.mark.parametrize("periodic", [True, False])
+def test_a_long_series_fitted_in_bands_of_rows_is_the_series_fitted_at_once(monkeypatch, periodic):
+    # the time spline is fitted a band of grid rows at a time (a long transient needs no full-size
+    # temporaries): the bands give the coefficients of one fit
+    import rads_model.ball_surface as ball_surface
+
+    grid = Grid.covering(0.0, 0.2, 0.0, 0.15, 0.01)
+    knots = np.arange(24) / 24 if periodic else np.linspace(0.0, 3.0, 24)
+    data = np.random.default_rng(3).normal(size=(24, 4, grid.ny + 1, grid.nx + 1))
+    whole = CentreSurface.from_node_data(grid, knots, data, R, periodic)
+    monkeypatch.setattr(ball_surface, "_SPLINE_CHUNK_BYTES", data.nbytes // 5)
+    banded = CentreSurface.from_node_data(grid, knots, data, R, periodic)
+    np.testing.assert_array_equal(banded._flat, whole._flat)
+    # and that fit is scipy's spline through the samples, at a node
+    from scipy.interpolate import CubicSpline
+
+    node_x, node_y = grid.x[3], grid.y[2]
+    series = np.concatenate([data[:, 0, 2, 3], data[:1, 0, 2, 3]]) if periodic else data[:, 0, 2, 3]
+    spline = CubicSpline(np.append(knots, 1.0) if periodic else knots, series,
+                         bc_type="periodic" if periodic else "not-a-knot")
+    at = np.linspace(0.0, 0.99 if periodic else 3.0, 9)
+    here = whole.evaluate(np.full(9, node_x), np.full(9, node_y), at)
+    np.testing.assert_allclose(here.h, spline(at), atol=1e-5)
+
+
 def test_stacked_tables_each_answer_for_their_own_balls():
     flat = CentreSurface.static(lattice(lambda x, y: 0 * x), R, 0.01)
     raised = CentreSurface.static(lattice(lambda x, y: 0 * x + 0.01), R, 0.01)

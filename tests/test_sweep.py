@@ -20,7 +20,8 @@ from rads.cli_common import UsageError
 from rads_model.regimes import REGIMES
 from rads_model.scene import load_scene
 from rads_model.sweep_report import frequency_bands, summary
-from rads_model.sweep import SettingResult, SweepError, SweepSettings, SweepUnit, phase_shift, plan, run_sweep, run_unit
+from rads_model.sweep import (SettingResult, SweepError, SweepSettings, SweepUnit, majority, phase_shift, plan, run_sweep,
+                              run_unit, start_offsets_m)
 from rads_model.wave_surface import (PeriodSettings, WaveSurfaceError, is_rate_limited, servo_waveform,
                                      surface_period, wave_sequence)
 
@@ -60,6 +61,26 @@ def test_one_period_of_surfaces_serves_every_frequency_the_servos_follow(scene):
     assert np.abs(limited.centres_m[..., 2]).max() < np.abs(slow.centres_m[..., 2]).max()  # the servos move less
 
 
+def test_a_net_that_snaps_on_alternate_periods_gives_surfaces_of_a_two_period_cycle(scene):
+    sequence = wave_sequence(scene, (0, 1, 2), 20.0, 1.0)
+    cycle = surface_period(scene, sequence, QUICK)
+    assert cycle.cycle_periods == 2 and cycle.surface.periodic
+    assert len(cycle.centres_m) == 2 * QUICK.phases
+    # the same wave, not allowed a cycle longer than one period: it is not periodic, and its transient
+    # (as solved, period after period) repeats every second period and not every period
+    transient = surface_period(scene, sequence, dataclasses.replace(QUICK, max_cycle=1, max_net_periods=4),
+                               cover_periods=5)
+    assert transient.cycle_periods == 0 and not transient.surface.periodic
+    periods = transient.centres_m[..., 2].reshape((-1, QUICK.phases) + transient.centres_m.shape[1:3]) * 1e3
+    assert len(periods) == 6
+    assert np.abs(periods[3] - periods[1]).max() <= QUICK.closure_mm
+    assert np.abs(periods[4] - periods[2]).max() <= QUICK.closure_mm
+    assert np.abs(periods[2] - periods[1]).max() > 1.0  # mm: the net snapped
+    # the cycle is those two periods (its knot k at phase k / phases; the transient's at (k + 1) / phases)
+    np.testing.assert_allclose(np.roll(cycle.centres_m, -1, axis=0),
+                               transient.centres_m[QUICK.phases:3 * QUICK.phases], atol=1e-12)
+
+
 def test_orders_that_are_the_same_wave_shifted_in_time_share_surfaces(scene):
     # with three rows 120 deg apart, 120 fires each row a third of a period after 012 would: same wave
     assert phase_shift(scene, (1, 2, 0), (0, 1, 2)) == pytest.approx(2 / 3)
@@ -91,31 +112,61 @@ def test_a_unit_runs_every_setting_and_classifies_each(scene):
     assert [(r.order, r.amplitude_deg, r.frequency_hz) for r in results] == list(entries)
     assert [r.rate_limited for r in results] == [False, True, False]
     for r in results:
-        assert r.regime in REGIMES
+        assert r.regime in REGIMES and r.nominal_regime in REGIMES and r.half_step_regime in REGIMES
         assert all(math.isfinite(v) for v in r.mean_velocity + r.displacement + r.where)
+        # 9 starts and the half step: the majority has at least 2 of the 10 runs, 1 when they all agree
+        runs = [r.nominal_regime, r.half_step_regime]
+        assert 0.2 <= r.agreement <= 1.0 and (r.agreement == 1.0) <= (len(set(runs)) == 1)
+        assert r.robust == (r.agreement >= 0.8)
     back = pickle.loads(pickle.dumps(results))
     assert [(r.frequency_hz, r.regime, r.where) for r in back] == [(r.frequency_hz, r.regime, r.where) for r in results]
 
 
-def _result(order, amplitude, f, regime, where=(0.0, 0.0)):
+def test_a_settings_result_does_not_depend_on_the_unit_it_runs_in(scene):
+    # two grids that share a setting but differ in extent and order: each setting's surfaces are
+    # built cold, so the shared one gives the same regime and the same displacement
+    settings = SweepSettings(duration_s=2.0, period=QUICK, starts_per_side=2)
+    shared = ((0, 1, 2), 15.0, 0.5)
+    alone = run_unit(SweepUnit(scene, (0, 1, 2), (shared,), settings))[0]
+    among = run_unit(SweepUnit(scene, (0, 1, 2), (((2, 0, 1), 20.0, 0.5), ((0, 1, 2), 10.0, 0.5), shared,
+                                                  ((0, 1, 2), 15.0, 3.0)), settings))[2]
+    assert (among.order, among.amplitude_deg, among.frequency_hz) == shared
+    assert (among.regime, among.agreement, among.nominal_regime) == (alone.regime, alone.agreement, alone.nominal_regime)
+    assert np.hypot(*np.subtract(among.displacement, alone.displacement)) < 1e-3
+
+
+def test_the_ensemble_and_the_majority():
+    offsets = start_offsets_m(SweepSettings(starts_per_side=3, start_box_m=0.01))
+    assert offsets.shape == (9, 2) and tuple(offsets[0]) == (0.0, 0.0)  # the nominal start first
+    assert np.abs(offsets).max() == pytest.approx(0.005) and len({tuple(o) for o in offsets}) == 9
+    assert majority(["static"] * 7 + ["back_and_forth"] * 3, "back_and_forth") == ("static", 0.7)
+    # a tie goes to the nominal run's regime, else to the first in REGIMES
+    assert majority(["static", "static", "leaves", "leaves"], "leaves") == ("leaves", 0.5)
+    assert majority(["static", "static", "leaves", "leaves", "follows"], "follows")[0] == "static"
+
+
+def _result(order, amplitude, f, regime, where=(0.0, 0.0), agreement=1.0):
     nan = math.nan
     return SettingResult(order, amplitude, f, regime, (0.0, 0.0), (0.0, 0.0), 0.0, 0.0, where, nan, False, 0, 0, 1,
-                         0.0)
+                         0.0, agreement, regime, regime, 1)
 
 
 def test_the_summary_names_each_orders_frequency_bands_per_regime():
     grid = [0.1, 0.2, 0.3, 0.4, 0.5]
     assert frequency_bands([0.1, 0.2, 0.4], grid) == "0.1-0.2, 0.4"
     assert frequency_bands([0.5, 0.3], grid) == "0.3, 0.5"  # not neighbours on the grid
-    results = [_result((0, 1, 2), 15.0, f, "static" if f < 0.3 else "follows", (0.26 + f / 10, 0.19))
-               for f in grid] + [_result((0, 2, 1), 15.0, f, "rolls_back") for f in grid]
+    results = [_result((0, 1, 2), 15.0, f, "static" if f < 0.3 else "follows", (0.26 + f / 10, 0.19),
+                       agreement=0.7 if f == 0.5 else 0.9) for f in grid]
+    results += [_result((0, 2, 1), 15.0, f, "rolls_back") for f in grid]
     table = summary(results).splitlines()
-    assert table[0].startswith("Amplitude 15 deg")
+    assert table[0].startswith("9 of 10 settings (90%) are robust")
+    assert table[2].startswith("Amplitude 15 deg")
     row_012 = next(line for line in table if line.startswith("| 012 |")).split(" | ")
-    assert row_012[1] == "0.3-0.5"  # follows
+    assert row_012[1] == "0.3-0.4"  # follows, robustly (0.5 is not robust)
     assert row_012[3] == "0.1-0.2 (at 270..280, 190..190)"  # static, where it rests
+    assert row_012[6] == "0.5 |"  # not robust
     row_021 = next(line for line in table if line.startswith("| 021 |")).split(" | ")
-    assert row_021[4] == "0.1-0.5" and row_021[1] == "-"
+    assert row_021[4] == "0.1-0.5" and row_021[1] == "-" and row_021[6] == "- |"
 
 
 def test_the_progress_bar_shows_on_a_terminal_only(tmp_path):

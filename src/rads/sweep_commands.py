@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_common import FIDELITIES, UsageError, positive_float
+from .cli_common import FIDELITIES, UsageError, non_negative_float, positive_float
 from .progress import progress_bar
 
 DEFAULT_ORDERS = "012,021,102,120,201,210"
@@ -60,7 +60,7 @@ def _point_mm(spec: str) -> tuple[float, float]:
 
 def cmd_sweep(args) -> int:
     from rads_model.scene import load_scene
-    from rads_model.sweep import SweepError, SweepSettings, plan, run_sweep
+    from rads_model.sweep import SweepSettings, check_units, plan
     from rads_model.sweep_report import plot_map, record, summary, text_map, write_csv
     from rads_model.wave_surface import PeriodSettings
 
@@ -79,8 +79,13 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep_%Y%m%d_%H%M%S")
     if out.exists() and any(out.iterdir()):
         raise UsageError(f"--out {out}: exists and is not empty")
+    if args.check is not None and not 0 < args.check <= 1:
+        raise UsageError(f"--check: a fraction in (0, 1], got {args.check:g}")
+    if args.starts < 1:
+        raise UsageError(f"--starts: at least 1 (starts per side of the box), got {args.starts}")
     settings = SweepSettings(duration_s=args.duration, ball_start_m=start, dt_s=args.dt_ms * 1e-3, edge=args.edge,
-                             period=dataclasses.replace(PeriodSettings(), phases=args.phases, fidelity=args.fidelity))
+                             period=dataclasses.replace(PeriodSettings(), phases=args.phases, fidelity=args.fidelity),
+                             starts_per_side=args.starts, start_box_m=args.start_box_mm * 1e-3)
     try:
         units = plan(scene, orders, frequencies, amplitudes, settings)
     except ValueError as error:  # an amplitude the servos cannot make, a frequency out of range
@@ -90,29 +95,70 @@ def cmd_sweep(args) -> int:
     if not args.json:
         print(f"[sweep] {scene.name}: {len(orders)} orders x {len(frequencies)} frequencies x {len(amplitudes)} "
               f"amplitudes = {total} settings of {args.duration:g} s in {len(units)} units on {where}; "
-              f"{args.fidelity} surface, {args.phases} phases per period, RK4 {args.dt_ms:g} ms",
+              f"{args.fidelity} surface, {args.phases} phases per period; {args.starts ** 2} starts in a "
+              f"{args.start_box_mm:g} mm box at RK4 {args.dt_ms:g} ms, the nominal one at {args.dt_ms / 2:g} ms",
               file=sys.stderr, flush=True)
     began = time.monotonic()
-    with progress_bar(total, sys.stderr, quiet=args.json) as bar:
-        def progress(done: int, count: int, elapsed: float) -> None:
-            bar.update(done - bar.n)
-
-        try:
-            results = run_sweep(units, args.workers, progress, scheduler=args.scheduler)
-        except SweepError as error:
-            raise UsageError(f"--scheduler: {error}") from None
+    results = _run(units, args)
     wall = time.monotonic() - began
+    check = None
+    if args.check is not None:
+        checked = _run(check_units(scene, results, args.check, settings, args.seed), args)
+        check = _check_rows(results, checked)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = write_csv(results, out / "regimes.csv").resolve()
     png = plot_map(results, out / "regimes.png", f"{scene.name}: ball regimes, {args.duration:g} s runs").resolve()
     (out / "summary.md").write_text(summary(results))
+    report = {"scene": scene.name, "settings": total, "robust": sum(r.robust for r in results),
+              "wall_s": round(wall, 3), "csv": str(csv_path), "png": str(png)}
+    if check is not None:
+        report["check"] = _write_check(check, out / "check.csv")
     if args.json:
-        print(json.dumps({"scene": scene.name, "settings": total, "wall_s": round(wall, 3), "csv": str(csv_path),
-                          "png": str(png), "results": [record(r) for r in results]}))
-    else:
-        print(text_map(results))
-        print(f"\n{total} settings in {wall:.1f} s\ncsv: {csv_path}\npng: {png}")
+        print(json.dumps({**report, "results": [record(r) for r in results]}))
+        return 0
+    print(text_map(results))
+    print(f"\n{total} settings in {wall:.1f} s\ncsv: {csv_path}\npng: {png}")
+    if check is not None:
+        c = report["check"]
+        print(f"check: {c['reproduced']} of {c['checked']} settings ({c['reproduced'] / c['checked']:.0%}) reproduce "
+              f"their regime, each rebuilt alone at half the step (csv: {c['csv']})")
     return 0
+
+
+def _run(units, args) -> list:
+    from rads_model.sweep import SweepError, run_sweep
+
+    with progress_bar(sum(u.count for u in units), sys.stderr, quiet=args.json) as bar:
+        def progress(done: int, count: int, elapsed: float) -> None:
+            bar.update(done - bar.n)
+
+        try:
+            return run_sweep(units, args.workers, progress, scheduler=args.scheduler)
+        except SweepError as error:
+            raise UsageError(f"--scheduler: {error}") from None
+
+
+def _check_rows(results: list, checked: list) -> list[dict]:
+    """One row per checked setting: the map's regime against the one rebuilt alone at half the step."""
+    mapped = {(r.order, r.amplitude_deg, r.frequency_hz): r for r in results}
+    rows = []
+    for again in checked:
+        first = mapped[again.order, again.amplitude_deg, again.frequency_hz]
+        rows.append({"order": first.order_text, "amplitude_deg": first.amplitude_deg,
+                     "frequency_hz": first.frequency_hz, "regime": first.regime, "agreement": round(first.agreement, 3),
+                     "check_regime": again.regime, "check_agreement": round(again.agreement, 3),
+                     "reproduced": int(again.regime == first.regime)})
+    return rows
+
+
+def _write_check(rows: list[dict], path: Path) -> dict:
+    import csv
+
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return {"checked": len(rows), "reproduced": sum(r["reproduced"] for r in rows), "csv": str(path.resolve())}
 
 
 def register(commands) -> None:
@@ -145,4 +191,12 @@ def register(commands) -> None:
     sweep.add_argument("--dt-ms", type=positive_float, default=2.0, help="ball integration step in ms (default 2)")
     sweep.add_argument("--edge", choices=["leave", "stop"], default="leave",
                        help="at the frame's edge the ball leaves the surface (default) or stops there")
+    sweep.add_argument("--starts", type=int, default=3,
+                       help="the ensemble: N x N ball starts in a box around the start (default 3: 9 starts)")
+    sweep.add_argument("--start-box-mm", type=non_negative_float, default=10.0,
+                       help="side of the box of starts in mm (default 10)")
+    sweep.add_argument("--check", type=float, metavar="FRACTION",
+                       help="then re-run this fraction of the settings (random), each alone and cold at half the "
+                            "step, and report how many reproduce their regime (check.csv)")
+    sweep.add_argument("--seed", type=int, default=0, help="seed of the --check draw (default 0)")
     sweep.set_defaults(handler=cmd_sweep)

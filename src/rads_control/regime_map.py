@@ -1,8 +1,10 @@
 """The regime map as the positioner's prior: ``rads sweep``'s ``regimes.csv`` read back into candidates.
 
 Each row of the map is a setting (order, amplitude, frequency) and what the ball did under it
-headless: its regime and mean velocity.  Settings under which the ball left the surface are left
-out; the rest become ``Candidate``s whose prior velocity is the map's mean velocity.  Orders that
+headless: its regime and mean velocity.  Settings under which the ball left the surface, and
+settings whose regime is not robust (a map with an ``agreement`` column: fewer than
+``ROBUST_AGREEMENT`` of the ensemble's runs agree), are left out; the rest become ``Candidate``s
+whose prior velocity is the map's mean velocity.  Orders that
 fire the rows with the same lags up to a shift (012, 120 and 201 with the 120 deg step) make the
 same wave started at another phase: they become one candidate (the first order of the map), its
 prior the mean of theirs, so the positioner does not explore one wave three times.  A map is
@@ -17,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rads_model.regimes import ROBUST_AGREEMENT
 from rads_model.scene import Scene
 
 from .positioning import Candidate, Setting
@@ -57,12 +60,13 @@ def load_regime_map(path: Path, scene: Scene) -> list[Candidate]:
             try:
                 setting = Setting(tuple(map(int, order_text)), float(row["frequency_hz"]), float(row["amplitude_deg"]))
                 velocity = (float(row["mean_vx_mm_s"]) * 1e-3, float(row["mean_vy_mm_s"]) * 1e-3)
+                agreement = float(row.get("agreement") or 1.0)
             except ValueError as error:
                 raise RegimeMapError(f"{path}:{line}: {error}") from None
-            if row["regime"] != "leaves":
+            if row["regime"] != "leaves" and agreement >= ROBUST_AGREEMENT:
                 candidates.append(Candidate(setting, velocity, row["regime"]))
     if not candidates:
-        raise RegimeMapError(f"{path}: no setting in the map keeps the ball on the surface")
+        raise RegimeMapError(f"{path}: no robust setting in the map keeps the ball on the surface")
     waves: dict[Setting, list[Candidate]] = {}
     for c in candidates:
         same = next((s for s in waves if (s.frequency_hz, s.amplitude_deg) == (c.setting.frequency_hz,

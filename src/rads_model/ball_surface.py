@@ -248,6 +248,23 @@ def _hermite_to_powers(hx: float, hy: float) -> np.ndarray:
     return matrix
 
 
+#: Node data (bytes) per band of grid rows fitted in time at once.
+_SPLINE_CHUNK_BYTES = 64 << 20
+
+
+def _time_coefficients(knots: np.ndarray, data: np.ndarray, kind: str) -> np.ndarray:
+    """(4, intervals, ...) coefficients in (u - knot), highest power first, of node data (knots, ...)."""
+    coef = np.zeros((4, len(knots) - 1) + data.shape[1:])
+    if kind == "constant":
+        coef[3] = data[:-1]
+    elif kind == "linear":
+        coef[2] = np.diff(data, axis=0) / np.diff(knots).reshape((-1,) + (1,) * (data.ndim - 1))
+        coef[3] = data[:-1]
+    else:
+        coef[:] = CubicSpline(knots, data, axis=0, bc_type=kind).c
+    return coef
+
+
 class CentreSurface:
     """The ball-centre surface over time: node data on a grid, interpolated in time.
 
@@ -309,17 +326,19 @@ class CentreSurface:
             data = np.concatenate([data, data[:1]])
         if len(knots) == 1:
             knots = np.array([knots[0], knots[0] + 1.0])
-            coef = np.zeros((1, 4) + data.shape[1:])
-            coef[0, 3] = data[0]
-        elif time_interpolation == "linear" or len(knots) == 2:
-            coef = np.zeros((len(knots) - 1, 4) + data.shape[1:])
-            coef[:, 2] = np.diff(data, axis=0) / np.diff(knots).reshape(-1, 1, 1, 1)
-            coef[:, 3] = data[:-1]
+            data = np.concatenate([data, data])
+            kind = "constant"
         else:
-            spline = CubicSpline(knots, data, axis=0, bc_type="periodic" if periodic else "not-a-knot")
-            coef = np.moveaxis(spline.c, 0, 1)  # (intervals, 4, ...)
-        coef = np.moveaxis(coef, 2, -1)  # (intervals, 4, ny+1, nx+1, 4 node data)
-        return cls(grid, knots, coef[None].astype(dtype), periodic, radius)
+            kind = "linear" if time_interpolation == "linear" or len(knots) == 2 else \
+                ("periodic" if periodic else "not-a-knot")
+        # (tables, intervals, ny+1, nx+1, time power, datum): the layout ``__init__`` keeps, filled a
+        # band of grid rows at a time so that a long transient needs no full-size temporaries
+        flat = np.empty((1, len(knots) - 1, data.shape[2], data.shape[3], 4, 4), dtype=dtype)
+        for band in np.array_split(np.arange(data.shape[2]), max(1, data.nbytes // _SPLINE_CHUNK_BYTES)):
+            rows = slice(band[0], band[-1] + 1)
+            # (power, interval, datum, row, col) -> (interval, row, col, power, datum)
+            flat[0, :, rows] = _time_coefficients(knots, data[:, :, rows], kind).transpose(1, 3, 4, 0, 2)
+        return cls(grid, knots, np.moveaxis(flat, -2, 2), periodic, radius)
 
     @classmethod
     def from_centres(cls, centres: Sequence[np.ndarray], knots: Sequence[float], radius: float,

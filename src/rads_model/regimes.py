@@ -27,6 +27,11 @@ REGIME_LABELS = {"follows": "follows the wave", "back_and_forth": "back and fort
                  "leaves": "leaves the surface"}
 
 
+#: A setting's regime is robust when at least this fraction of its ensemble's runs (starts around
+#: the nominal one, and half the step) agrees with it.
+ROBUST_AGREEMENT = 0.8
+
+
 class RegimeError(ValueError):
     """A trajectory or threshold the classifier cannot use; the message says what is wrong."""
 

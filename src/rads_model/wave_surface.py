@@ -11,9 +11,14 @@ frequency-dependent ramp, and that frequency gets its own period of surfaces.
 
 ``servo_waveform`` gives the steady servo angles over one period (the plant's rate limiter run to
 its periodic state), ``surface_period`` the surfaces: the kinematic model driven through the
-waveform (sub-sampled between phases) until its history settles, then the net at each phase until
-the first phase of the next period repeats this period's within ``closure_mm`` (the net solves
-are deterministic from their warm start, so the rest of the period repeats too).
+waveform (sub-sampled between phases) until its history settles, then the net, started cold, at
+each phase until the first phase of the next period repeats the first phase of the period m
+back within ``closure_mm`` (the net solves are deterministic from their warm start, so the rest
+repeats too).  m = 1 is the common case; a net that snaps between two shapes on alternate periods
+repeats with m = 2, and its surfaces are a cycle of two periods.  A net that does not repeat within
+``max_net_periods`` is not periodic: its surfaces are the transient as solved, for as long as the
+run needs.  Starting every setting's net cold (the flat layout at the settled play operator's
+state) is the rule that makes a setting's surfaces its own, whatever was built before it.
 """
 
 from __future__ import annotations
@@ -42,14 +47,16 @@ class WaveSurfaceError(ValueError):
 @dataclass(frozen=True)
 class PeriodSettings:
     """How one period of surfaces is built: phases per period, the net level, the centre-surface grid,
-    kinematic sub-steps per phase, and when the net's history counts as settled."""
+    kinematic sub-steps per phase, and when the net's history counts as settled: a period (or a
+    cycle of up to ``max_cycle`` periods) repeats within ``closure_mm`` within ``max_net_periods``."""
 
     phases: int = 32
     fidelity: str = "net_coarse"
     spacing_m: float = DEFAULT_SPACING_M
     substeps: int = 4
     kinematic_periods: int = 2
-    max_net_periods: int = 3
+    max_net_periods: int = 12
+    max_cycle: int = 4
     closure_mm: float = 0.01
     time_interpolation: str = "cubic"
 
@@ -58,21 +65,29 @@ class PeriodSettings:
             raise WaveSurfaceError(f"phases must be >= 4, got {self.phases}")
         if self.fidelity not in FIDELITIES:
             raise WaveSurfaceError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
-        if not (self.substeps >= 1 and self.kinematic_periods >= 1 and self.max_net_periods >= 1):
-            raise WaveSurfaceError("substeps, kinematic_periods and max_net_periods must be >= 1")
+        if not (self.substeps >= 1 and self.kinematic_periods >= 1 and self.max_net_periods >= 1
+                and self.max_cycle >= 1):
+            raise WaveSurfaceError("substeps, kinematic_periods, max_net_periods and max_cycle must be >= 1")
         if not (math.isfinite(self.closure_mm) and self.closure_mm > 0):
             raise WaveSurfaceError(f"closure_mm must be > 0, got {self.closure_mm}")
 
 
 @dataclass(frozen=True)
 class WavePeriod:
-    """One period of surfaces: the ball-centre surface over phase, and how it was obtained."""
+    """The surfaces of a wave, and how they were obtained.
+
+    Periodic (``cycle_periods`` >= 1): one cycle of the net's settled response, over knots in [0, 1)
+    that span ``cycle_periods`` wave periods (a net that snaps between two shapes on alternate
+    periods has a cycle of 2).  Not periodic (``cycle_periods`` = 0, the net did not repeat within
+    ``max_net_periods``): the transient as solved, knots in wave periods from the first net period.
+    """
 
     surface: CentreSurface
-    centres_m: np.ndarray  # (phases, rows, cols, 3) cell centres
+    centres_m: np.ndarray  # (knots, rows, cols, 3) cell centres
     rate_limited: bool
-    net_periods: int  # periods of net solves until one repeated the previous
-    closure_mm: float  # largest height change between the last two periods
+    net_periods: int  # periods of net solves
+    cycle_periods: int  # wave periods per cycle of the surfaces; 0: not periodic
+    closure_mm: float  # largest height change at the start of the cycle between its two passes (best m)
     infeasible_steps: int  # kinematic steps the lattice could not follow (kept its state, as the node does)
     unsolved: int  # net solves that failed (the previous surface kept)
     solves: int
@@ -140,11 +155,14 @@ def servo_waveform(scene: Scene, sequence: Sequence, samples: int) -> tuple[tupl
 
 @threadpool_limits.wrap(limits=1)  # small banded solves: BLAS threads only wait on each other (badly on a busy machine)
 def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = PeriodSettings(),
-                   surface_model: SurfaceModel | None = None, grid: Grid | None = None) -> WavePeriod:
-    """One settled period of surfaces at ``settings.phases`` phases; see the module docstring.
+                   surface_model: SurfaceModel | None = None, grid: Grid | None = None,
+                   cover_periods: int = 1) -> WavePeriod:
+    """One settled cycle of surfaces at ``settings.phases`` phases per period; see the module docstring.
 
-    ``surface_model`` (same scene and fidelity) warm-starts the net from an earlier period (a
-    neighbouring frequency) and is left at this period's last solve.
+    The net starts cold (``surface_model`` None: the rule of the sweep, so a setting's surfaces do not
+    depend on what was built before) or warm from ``surface_model`` (same scene and fidelity),
+    which is left at the last solve.  A net that does not repeat is solved on to cover
+    ``cover_periods`` wave periods after ``max_net_periods``.
     """
     if scene.ball is None:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball")
@@ -172,7 +190,6 @@ def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = 
     elif surface_model.fidelity != settings.fidelity or surface_model.scene is not scene:
         raise WaveSurfaceError("the surface model to warm-start from belongs to another scene or level")
     unsolved = solves = 0
-    closure = math.inf
     last = ahead = None
 
     def solve(phase: int) -> np.ndarray:
@@ -188,24 +205,39 @@ def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = 
                 raise WaveSurfaceError(f"the net did not solve at the first phase: {error}") from None
         return last
 
-    for period in range(1, settings.max_net_periods + 1):
+    history: list[np.ndarray] = []  # the net's periods, each (phases, rows, cols, 3)
+    cycle = 0
+    closure = math.inf
+    while cycle == 0 and (len(history) < settings.max_net_periods or len(history) <= cover_periods):
         centres = np.empty((n,) + (scene.lattice.rows, scene.lattice.cols, 3))
         start = 1 if ahead is not None else 0
         if ahead is not None:
             centres[0] = ahead
         for phase in range(start, n):
             centres[phase] = solve(phase)
-        # the net's history has settled when the next period starts as this one did (the solves are
-        # deterministic from a warm start): one solve checks it
+        history.append(centres)
+        # the net's history has closed when the next period starts as the one m periods back did
+        # (the solves are deterministic from a warm start): one solve checks every m
         ahead = solve(0)
-        closure = float(np.abs(ahead[..., 2] - centres[0][..., 2]).max() * 1e3)
+        if len(history) > settings.max_net_periods:
+            continue  # not periodic: solving on to cover the run
+        gaps = [float(np.abs(ahead[..., 2] - history[-m][0][..., 2]).max() * 1e3)
+                for m in range(1, min(settings.max_cycle, len(history)) + 1)]
+        closure = min(gaps)
         if closure <= settings.closure_mm:
-            break
-    # solve(k) leaves the servos at phase (k + 1) / n: shift so index k is phase k / n
-    centres = np.roll(centres, 1, axis=0)
+            cycle = gaps.index(closure) + 1 if gaps[0] > settings.closure_mm else 1
+    if cycle:
+        # solve(k) leaves the servos at phase (k + 1) / n: shift so index k is phase k / n
+        centres = np.roll(np.concatenate(history[-cycle:]), 1, axis=0)
+        knots = np.arange(n * cycle) / (n * cycle)
+    else:  # the transient as it was solved, from the first net period on: index k is phase (k + 1) / n
+        centres = np.concatenate(history)
+        knots = (np.arange(len(centres)) + 1.0) / n
     grid = grid or skin_grid(centres.mean(axis=0), settings.spacing_m)
-    data = np.stack([centre_node_data(c, grid, scene.ball.radius_m) for c in centres])
-    surface = CentreSurface.from_node_data(grid, np.arange(n) / n, data, scene.ball.radius_m, periodic=True,
+    data = np.empty((len(centres), 4, grid.ny + 1, grid.nx + 1))
+    for k, snapshot in enumerate(centres):
+        data[k] = centre_node_data(snapshot, grid, scene.ball.radius_m)
+    surface = CentreSurface.from_node_data(grid, knots, data, scene.ball.radius_m, periodic=bool(cycle),
                                            time_interpolation=settings.time_interpolation)
-    return WavePeriod(surface, centres, is_rate_limited(scene, sequence), period, closure, infeasible, unsolved,
-                      solves)
+    return WavePeriod(surface, centres, is_rate_limited(scene, sequence), len(history), cycle, closure,
+                      infeasible, unsolved, solves)
