@@ -124,6 +124,28 @@ def test_stacked_tables_each_answer_for_their_own_balls():
         stack([flat, tilted])
 
 
+def test_tables_of_different_knots_stack_and_each_answers_as_alone():
+    # a cycle of two periods (16 phases), one period (8 phases) and a transient (held at its ends)
+    grid = Grid.covering(0.0, 0.2, 0.0, 0.15, 0.01)
+    rng = np.random.default_rng(5)
+    tables = [CentreSurface.from_node_data(grid, np.arange(16) / 16, rng.normal(size=(16, 4, grid.ny + 1, grid.nx + 1)),
+                                           R, periodic=True),
+              CentreSurface.from_node_data(grid, np.arange(8) / 8, rng.normal(size=(8, 4, grid.ny + 1, grid.nx + 1)),
+                                           R, periodic=True),
+              CentreSurface.from_node_data(grid, (np.arange(20) + 1) / 8, rng.normal(size=(20, 4, grid.ny + 1,
+                                                                                          grid.nx + 1)), R)]
+    both = stack(tables)
+    assert both.tables == 3 and not both.is_static
+    x, y = rng.uniform(0, 0.2, 30), rng.uniform(0, 0.15, 30)
+    t = np.linspace(-0.5, 4.0, 30)  # beyond the transient's ends too: held there
+    for k, alone in enumerate(tables):
+        mine = both.evaluate(x, y, t, 0.7, 0.1, np.full(30, k))
+        np.testing.assert_allclose(np.array(mine), np.array(alone.evaluate(x, y, t, 0.7, 0.1)), rtol=1e-12, atol=1e-12)
+    uneven = CentreSurface.from_node_data(grid, [0.0, 0.1, 0.5], rng.normal(size=(3, 4, grid.ny + 1, grid.nx + 1)), R)
+    with pytest.raises(BallSurfaceError, match="uniform knots"):
+        stack([tables[1], uneven])
+
+
 def test_bad_input_is_refused_with_the_reason():
     with pytest.raises(BallSurfaceError, match="shape"):
         skin_grid(np.zeros((3, 3)))

@@ -227,6 +227,25 @@ def test_rads_sweep_writes_the_csv_and_the_heat_map(local_sweep, tmp_path, capsy
     assert "not an order" in capsys.readouterr().err
 
 
+def test_rads_sweep_check_rebuilds_settings_alone_at_half_the_step(tmp_path, capsys):
+    out = tmp_path / "checked"
+    grid = ["--orders", "120", "--frequencies", "0.5", "--amplitudes", "15", "--duration", "0.5", "--phases", "4",
+            "--starts", "2", "--workers", "1"]
+    assert main(["sweep", str(BENCH), *grid, "--check", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "check: " in printed and "settings" in printed
+    checked = _rows(out / "check.csv")
+    mapped = _rows(out / "regimes.csv")
+    assert [(r["order"], r["regime"]) for r in checked] == [(r["order"], r["regime"]) for r in mapped]
+    assert all(r["reproduced"] == str(int(r["check_regime"] == r["regime"])) for r in checked)
+    for bad, words in ((["--check", "0"], "--check"), (["--check", "1.5"], "--check"), (["--starts", "0"], "--starts")):
+        assert main(["sweep", str(BENCH), *grid, *bad, "--out", str(tmp_path / "bad")]) == 2
+        assert words in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stopped:  # refused by the parser
+        main(["sweep", str(BENCH), *grid, "--start-box-mm=-1", "--out", str(tmp_path / "bad")])
+    assert stopped.value.code == 2 and "--start-box-mm" in capsys.readouterr().err
+
+
 def test_rads_sweep_on_a_dask_cluster_gives_the_local_results(local_sweep, tmp_path, capsys):
     from distributed import LocalCluster
 

@@ -265,13 +265,26 @@ def _time_coefficients(knots: np.ndarray, data: np.ndarray, kind: str) -> np.nda
     return coef
 
 
+class _Layout(NamedTuple):
+    """Per table of a stacked surface (tables,): first knot, knot span, intervals, the table's first
+    interval in the coefficients, whether its knots are phases of one period."""
+
+    lo: np.ndarray
+    span: np.ndarray
+    intervals: np.ndarray
+    first: np.ndarray
+    periodic: np.ndarray
+
+
 class CentreSurface:
     """The ball-centre surface over time: node data on a grid, interpolated in time.
 
     ``coef`` has shape (tables, intervals, 4, ny+1, nx+1, 4): per table and time interval the
     cubic's coefficients in (u - knot), highest power first, for the node data H, H_x, H_y, H_xy.
     Time maps to the knot coordinate per ball: u = rate t + offset, wrapped into one period when
-    ``periodic`` (phases in [0, 1)), held at the ends otherwise.
+    ``periodic`` (phases in [0, 1)), held at the ends otherwise.  A ``stack`` of tables of different
+    knots keeps each table's own knots and periodicity (``knots`` and ``periodic`` are then the
+    first table's).
     """
 
     def __init__(self, grid: Grid, knots: np.ndarray, coef: np.ndarray, periodic: bool, radius: float):
@@ -279,12 +292,20 @@ class CentreSurface:
         if coef.ndim != 6 or coef.shape[1] != len(knots) - 1 or coef.shape[2:] != (4, grid.ny + 1, grid.nx + 1, 4):
             raise BallSurfaceError(f"coefficients of shape {coef.shape} do not fit {len(knots)} knots and the "
                                    f"{grid.ny + 1}x{grid.nx + 1} grid")
-        self.grid, self.knots, self.periodic, self.radius = grid, knots, periodic, float(radius)
         tables, intervals = coef.shape[:2]
-        self.tables = tables
         # (tables * intervals * nodes, 16): one gather per corner fetches 4 time coefficients x 4 node data
-        self._flat = np.ascontiguousarray(
+        flat = np.ascontiguousarray(
             np.moveaxis(coef, 2, -2).reshape(tables * intervals * (grid.ny + 1) * (grid.nx + 1), 16))
+        layout = _Layout(np.full(tables, knots[0]), np.full(tables, knots[-1] - knots[0]), np.full(tables, intervals),
+                         np.arange(tables) * intervals, np.full(tables, periodic))
+        self._set(grid, knots, periodic, radius, flat, layout, mixed=False)
+
+    def _set(self, grid: Grid, knots: np.ndarray, periodic: bool, radius: float, flat: np.ndarray, layout: _Layout,
+             mixed: bool) -> None:
+        """``layout``: per table its first knot, span, intervals, first interval in ``flat``, periodicity;
+        ``mixed``: the tables have knots of their own (each uniform), ``knots`` are the first's."""
+        self.grid, self.knots, self.periodic, self.radius = grid, knots, periodic, float(radius)
+        self._flat, self._layout, self._mixed, self.tables = flat, layout, mixed, len(layout.lo)
         self._uniform = bool(np.allclose(np.diff(knots), knots[1] - knots[0])) if len(knots) > 1 else True
         self._corners = np.array([0, 1, grid.nx + 1, grid.nx + 2], dtype=np.intp)
         self._to_powers = _hermite_to_powers(grid.hx, grid.hy)
@@ -358,7 +379,8 @@ class CentreSurface:
 
     @property
     def is_static(self) -> bool:
-        return self.intervals == 1 and not self.periodic and not np.any(self._flat.reshape(-1, 4, 4)[:, :3])
+        return (not self._mixed and self.intervals == 1 and not self.periodic
+                and not np.any(self._flat.reshape(-1, 4, 4)[:, :3]))
 
     # -- evaluation ---------------------------------------------------------------------
     def evaluate(self, x, y, t, rate=1.0, offset=0.0, table=0) -> SurfacePoint:
@@ -374,20 +396,31 @@ class CentreSurface:
         y = np.atleast_1d(np.asarray(y, dtype=float))
         rate = np.broadcast_to(np.asarray(rate, dtype=float), x.shape)
         u = rate * np.asarray(t, dtype=float) + offset
-        lo, hi = self.knots[0], self.knots[-1]
-        u = lo + np.mod(u - lo, hi - lo) if self.periodic else np.clip(u, lo, hi)
-        if self._uniform:
-            j = np.minimum(((u - lo) * (self.intervals / (hi - lo))).astype(np.intp), self.intervals - 1)
+        table = np.asarray(table, dtype=np.intp)
+        if self._mixed:  # tables of their own knots (each uniform): per-ball layouts
+            layout = _Layout(*(field[table] for field in self._layout))
+            wrapped = layout.lo + np.mod(u - layout.lo, layout.span)
+            u = np.where(layout.periodic, wrapped, np.clip(u, layout.lo, layout.lo + layout.span))
+            step = layout.span / layout.intervals
+            j = np.minimum(((u - layout.lo) / step).astype(np.intp), layout.intervals - 1)
+            du = u - (layout.lo + j * step)
+            first = layout.first
         else:
-            j = np.clip(np.searchsorted(self.knots, u, side="right") - 1, 0, self.intervals - 1)
-        du = u - self.knots[j]
+            lo, hi = self.knots[0], self.knots[-1]
+            u = lo + np.mod(u - lo, hi - lo) if self.periodic else np.clip(u, lo, hi)
+            if self._uniform:
+                j = np.minimum(((u - lo) * (self.intervals / (hi - lo))).astype(np.intp), self.intervals - 1)
+            else:
+                j = np.clip(np.searchsorted(self.knots, u, side="right") - 1, 0, self.intervals - 1)
+            du = u - self.knots[j]
+            first = table * self.intervals
         fx = (x - g.x0) * (1.0 / g.hx)
         fy = (y - g.y0) * (1.0 / g.hy)
         ix = np.minimum(np.maximum(fx.astype(np.intp), 0), g.nx - 1)
         iy = np.minimum(np.maximum(fy.astype(np.intp), 0), g.ny - 1)
         ux = fx - ix  # beyond the grid: the edge patch's polynomial
         uy = fy - iy
-        base = ((np.asarray(table, dtype=np.intp) * self.intervals + j) * (g.ny + 1) + iy) * (g.nx + 1) + ix
+        base = ((first + j) * (g.ny + 1) + iy) * (g.nx + 1) + ix
         count = len(x)
         # (B, corner, time power, datum) -> (B, time power, corner x datum)
         node = self._flat[base[:, None] + self._corners].reshape(count, 4, 4, 4).transpose(0, 2, 1, 3)
@@ -405,14 +438,26 @@ class CentreSurface:
 
 
 def stack(surfaces: Sequence[CentreSurface]) -> CentreSurface:
-    """One surface holding several tables of the same grid, knots and radius (``table=`` picks one)."""
+    """One surface holding several tables of the same grid and radius (``table=`` picks one).
+
+    Tables of the same knots and periodicity stack as they are; tables of different knots (a
+    cycle of two periods beside one of one, a transient) stack when each has uniform knots.
+    """
     first = surfaces[0]
     for other in surfaces[1:]:
-        if (other.grid != first.grid or other.periodic != first.periodic or other.radius != first.radius
-                or not np.array_equal(other.knots, first.knots)):
-            raise BallSurfaceError("stacked surfaces need the same grid, knots, periodicity and ball radius")
+        if other.grid != first.grid or other.radius != first.radius:
+            raise BallSurfaceError("stacked surfaces need the same grid and ball radius")
     g = first.grid
-    per = first.intervals * (g.ny + 1) * (g.nx + 1)
     flat = np.concatenate([s._flat for s in surfaces])
-    coef = np.moveaxis(flat.reshape(len(flat) // per, first.intervals, g.ny + 1, g.nx + 1, 4, 4), -2, 2)
-    return CentreSurface(g, first.knots, coef, first.periodic, first.radius)
+    if all(s.periodic == first.periodic and np.array_equal(s.knots, first.knots) and not s._mixed
+           for s in surfaces[1:]):
+        per = first.intervals * (g.ny + 1) * (g.nx + 1)
+        coef = np.moveaxis(flat.reshape(len(flat) // per, first.intervals, g.ny + 1, g.nx + 1, 4, 4), -2, 2)
+        return CentreSurface(g, first.knots, coef, first.periodic, first.radius)
+    if not all(s._uniform for s in surfaces):
+        raise BallSurfaceError("stacked surfaces of different knots need uniform knots each")
+    lo, span, intervals, _, periodic = (np.concatenate(column) for column in zip(*(s._layout for s in surfaces)))
+    layout = _Layout(lo, span, intervals, np.concatenate([[0], np.cumsum(intervals)[:-1]]), periodic)
+    mixed = CentreSurface.__new__(CentreSurface)
+    mixed._set(g, first.knots, first.periodic, first.radius, flat, layout, mixed=True)
+    return mixed

@@ -188,9 +188,8 @@ def _wave_of(period: WavePeriod, f: float, shift: float) -> tuple[float, float]:
 
 def _roll(ball: BallParameters, group: list[tuple[WavePeriod, list[int]]], unit: SweepUnit, shifts: list[float],
           start_m: np.ndarray, dt_s: float, offsets_m: np.ndarray) -> dict[int, list]:
-    """One batched integration of every start of every setting of ``group`` (periods of one knot
-    layout, each with the settings that run on it): {setting index: [(t, xy, left at, flights) per
-    start]}."""
+    """One batched integration of every start of every setting of ``group`` (periods, each with the
+    settings that run on it): {setting index: [(t, xy, left at, flights) per start]}."""
     settings = unit.settings
     surface = stack([period.surface for period, _ in group])
     balls, rates, phases, tables = [], [], [], []
@@ -237,7 +236,7 @@ def run_unit(unit: SweepUnit) -> list[SettingResult]:
     start = np.array(settings.ball_start_m or tuple(v * 1e-3 for v in scene.ball.initial_xy_mm))
     offsets = start_offsets_m(settings)
     period_of: dict[int, WavePeriod] = {}
-    cycles: dict[int, list] = {}
+    cycles: list = []
     runs: dict[int, list] = {}
     half: dict[int, list] = {}
     grid = rest_grid(scene, settings.period)
@@ -253,12 +252,12 @@ def run_unit(unit: SweepUnit) -> list[SettingResult]:
         period = surface_period(scene, wave_sequence(scene, unit.order, amplitude, limited_f or fastest),
                                 settings.period, grid=grid, cover_periods=math.ceil(fastest * settings.duration_s) + 2)
         period_of.update({i: period for i in members})
-        if period.cycle_periods:  # periods of one cycle length share knots: one batch each
-            cycles.setdefault(period.cycle_periods, []).append((period, members))
-        else:  # a transient has knots of its own: run it now, and let its surfaces go
+        if period.cycle_periods:  # cycles of every length stack: one batch for them all
+            cycles.append((period, members))
+        else:  # a transient is long: run it now, and let its surfaces go
             integrate([(period, members)])
-    for group in cycles.values():
-        integrate(group)
+    if cycles:
+        integrate(cycles)
     layout = next(iter(period_of.values())).centres_m.mean(axis=0)
     directions = {}
     results = []
