@@ -44,7 +44,7 @@ from rads_model.lattice_model import LatticeModel  # noqa: E402
 from rads_model.regimes import classify  # noqa: E402
 from rads_model.scene import load_scene, parse_scene  # noqa: E402
 from rads_model.surface import SurfaceModel  # noqa: E402
-from rads_model.sweep import SweepSettings, direction_of, plan  # noqa: E402
+from rads_model.sweep import SweepSettings, direction_of, plan, wave_of  # noqa: E402
 from rads_model.wave_surface import PeriodSettings, is_rate_limited, surface_period, wave_sequence  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -64,18 +64,15 @@ def streamed(period: PeriodSettings, frequency_hz: float) -> PeriodSettings:
 
 
 def tables(scene, period: PeriodSettings, per_case=None):
-    """One period of surfaces per case: (surfaces, periods, CPU seconds per period built); the
-    surfaces stacked into one when every case has the same phases.  ``per_case(period, f)`` gives a
-    case its own settings."""
+    """One cycle of surfaces per case: (the surfaces stacked, periods, CPU seconds per period built).
+    ``per_case(period, f)`` gives a case its own settings."""
     periods, grid, started = [], None, time.process_time()
     for order, amplitude, f in CASES:
         settings = per_case(period, f) if per_case else period
         built = surface_period(scene, wave_sequence(scene, order, amplitude, f), settings, grid=grid)
         grid = built.surface.grid
         periods.append(built)
-    surfaces = [p.surface for p in periods]
-    same = all(np.array_equal(s.knots, surfaces[0].knots) for s in surfaces)
-    return (stack(surfaces) if same else surfaces), periods, (time.process_time() - started) / len(CASES)
+    return stack([p.surface for p in periods]), periods, (time.process_time() - started) / len(CASES)
 
 
 def _regime(scene, order, period, t, xy, events) -> str:
@@ -89,12 +86,11 @@ def run(scene, surfaces, periods, integrator: str, step: float):
     RK4: the cases as one batch on the stacked tables; events: one ball at a time."""
     ball = BallParameters.from_scene(scene.ball)
     start_xy = np.array(scene.ball.initial_xy_mm) * 1e-3
-    rates = np.array([f for _, _, f in CASES])
+    # time on each case's knots: a cycle of m periods spans [0, 1), a transient starts a period in
+    rates, offsets = np.array([wave_of(p, f, 0.0) for p, (_, _, f) in zip(periods, CASES)]).T
     count = len(CASES)
     if integrator == "rk4":
-        if isinstance(surfaces, list):
-            raise ValueError("RK4 rows run the cases as one batch: they need one phase count for all")
-        wave = Wave(rates, np.zeros(count), np.arange(count))
+        wave = Wave(rates, offsets, np.arange(count))
         state = start_at_rest(ball, surfaces, np.tile(start_xy, (count, 1)), 0.0, wave)
         began = time.process_time()
         trajectory = simulate_fixed(ball, surfaces, state, DURATION, step, wave, record_dt=0.02)
@@ -103,11 +99,10 @@ def run(scene, surfaces, periods, integrator: str, step: float):
     else:
         runs, cpu = [], 0.0
         for i in range(count):
-            surface = surfaces[i] if isinstance(surfaces, list) else surfaces
-            wave = Wave(rates[i:i + 1], np.zeros(1), np.array([0 if isinstance(surfaces, list) else i]))
-            state = start_at_rest(ball, surface, [start_xy], 0.0, wave)
+            wave = Wave(rates[i:i + 1], offsets[i:i + 1], np.array([i]))
+            state = start_at_rest(ball, surfaces, [start_xy], 0.0, wave)
             began = time.process_time()
-            trajectory = simulate_events(ball, surface, state, DURATION, wave, rtol=step, atol=step * 1e-3,
+            trajectory = simulate_events(ball, surfaces, state, DURATION, wave, rtol=step, atol=step * 1e-3,
                                          record_dt=0.02)
             cpu += time.process_time() - began
             runs.append((trajectory.t, trajectory.xy[:, 0], trajectory.events))

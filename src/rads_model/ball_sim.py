@@ -280,7 +280,7 @@ def simulate_events(p: BallParameters, surface: CentreSurface, start: BallState,
     wave = wave or Wave.of(1)
     if max_step is None:
         rate = abs(float(wave.rate[0]))
-        span = (surface.knots[-1] - surface.knots[0]) / surface.intervals
+        span = surface.knot_spacing(int(wave.table[0]))
         max_step = span / rate / 4 if rate > 0 and not surface.is_static else np.inf
     t_end = start.t + duration
     samples = start.t + record_dt * np.arange(int(math.floor(duration / record_dt + 1e-9)) + 1)

@@ -316,6 +316,10 @@ class CentreSurface:
     def intervals(self) -> int:
         return len(self.knots) - 1
 
+    def knot_spacing(self, table: int = 0) -> float:
+        """The mean spacing of a table's knots (in u)."""
+        return float(self._layout.span[table] / self._layout.intervals[table])
+
     @property
     def nbytes(self) -> int:
         return self._flat.nbytes

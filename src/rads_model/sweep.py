@@ -177,7 +177,7 @@ def majority(regimes: list[str], nominal: str) -> tuple[str, float]:
     return (nominal if nominal in tied else tied[0]), top / len(regimes)
 
 
-def _wave_of(period: WavePeriod, f: float, shift: float) -> tuple[float, float]:
+def wave_of(period: WavePeriod, f: float, shift: float) -> tuple[float, float]:
     """(rate, offset) of a ball's time on a period's knots: u = rate t + offset.  A cycle of m wave
     periods spans [0, 1); a transient is in wave periods from its first net period (the ball starts
     one period in, so that a shifted order has the period before it)."""
@@ -195,7 +195,7 @@ def _roll(ball: BallParameters, group: list[tuple[WavePeriod, list[int]]], unit:
     balls, rates, phases, tables = [], [], [], []
     for table, (period, members) in enumerate(group):
         for i in members:
-            rate, offset = _wave_of(period, unit.settings_list[i][2], shifts[i])
+            rate, offset = wave_of(period, unit.settings_list[i][2], shifts[i])
             for k in range(len(offsets_m)):
                 balls.append((i, k))
                 rates.append(rate), phases.append(offset), tables.append(table)
@@ -211,6 +211,14 @@ def _roll(ball: BallParameters, group: list[tuple[WavePeriod, list[int]]], unit:
     for b, (i, _) in enumerate(balls):
         out.setdefault(i, []).append((run.t, run.xy[:, b], left.get(b, math.nan), flights.get(b, 0)))
     return out
+
+
+def reference_order(scene: Scene, order: tuple[int, ...]) -> tuple[int, ...]:
+    """The order whose surfaces ``order`` runs on in a sweep: the smallest of its rotations that
+    fire the rows with its lags shifted by a constant (012 for 012, 120 and 201 with the 120 deg
+    step), whatever else the grid holds."""
+    rotations = [tuple(order[k:] + order[:k]) for k in range(len(order))]
+    return min(r for r in rotations if phase_shift(scene, order, r) is not None)
 
 
 @threadpool_limits.wrap(limits=1)  # one BLAS thread: the units fill the cores, in this process or a worker
@@ -280,8 +288,8 @@ def run_unit(unit: SweepUnit) -> list[SettingResult]:
 def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterable[float],
          amplitudes_deg: Iterable[float], settings: SweepSettings = SweepSettings()) -> list[SweepUnit]:
     """Units of work for a grid: the orders that are phase shifts of one another (012, 120 and 201
-    with the 120 deg step: the same wave started a third of a period apart) share one order's
-    surfaces and run in one batch, cut where its periods of surfaces (one per amplitude for the
+    with the 120 deg step: the same wave started a third of a period apart) share the surfaces of
+    their ``reference_order`` and run in one batch, cut where its periods of surfaces (one per amplitude for the
     frequencies the servos follow, one per rate-limited setting) would exceed ``max_tables``."""
     if scene.ball is None:
         raise WaveSurfaceError(f"scene {scene.name!r} has no ball: nothing to sweep")
@@ -289,8 +297,7 @@ def plan(scene: Scene, orders: Iterable[tuple[int, ...]], frequencies_hz: Iterab
     amplitudes = sorted(set(float(a) for a in amplitudes_deg))
     classes: dict[tuple[int, ...], list[tuple[int, ...]]] = {}
     for order in map(tuple, orders):
-        home = next((r for r in classes if phase_shift(scene, order, r) is not None), order)
-        classes.setdefault(home, []).append(order)
+        classes.setdefault(reference_order(scene, order), []).append(order)
     units = []
     for reference, members in classes.items():
         chunk, tables, shared = [], 0, set()
