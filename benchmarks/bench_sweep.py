@@ -60,8 +60,10 @@ def main() -> int:
     rows = [["grid", f"{len(ORDERS)} orders x {len(FREQUENCIES)} frequencies x {len(AMPLITUDES)} amplitudes = "
                      f"{total} settings x {settings.duration_s:g} s"],
             ["setting", f"{settings.period.fidelity}, {settings.period.phases} phases, "
-                        f"{settings.period.spacing_m * 1e3:g} mm grid, RK4 {settings.dt_s * 1e3:g} ms"],
-            ["units", f"{len(units)} (batches of {'/'.join(str(u.count) for u in units)} balls)"],
+                        f"{settings.period.spacing_m * 1e3:g} mm grid, RK4 {settings.dt_s * 1e3:g} ms; "
+                        f"{settings.starts_per_side ** 2} starts in a {settings.start_box_m * 1e3:g} mm box, "
+                        f"the nominal one at {settings.dt_s * 5e2:g} ms"],
+            ["units", f"{len(units)} (of {'/'.join(str(u.count) for u in units)} settings)"],
             ["rate-limited settings (own period of surfaces)", f"{limited} of {total}"],
             ["workers", str(args.workers)],
             ["wall time", f"{wall:.1f} s (target <= {TARGET_S:.0f} s: {'met' if wall <= TARGET_S else 'not met'})"],
@@ -70,7 +72,8 @@ def main() -> int:
             ["load average (1, 5, 15 min) before / after", " / ".join(", ".join(f"{v:.2f}" for v in load)
                                                                       for load in (load_before, load_after))],
             ["simulated ball-seconds per wall second", f"{total * settings.duration_s / wall:.0f}"],
-            ["regimes", ", ".join(f"{REGIME_LABELS[k]} {counts[k]}" for k in REGIMES)]]
+            ["regimes (majority)", ", ".join(f"{REGIME_LABELS[k]} {counts[k]}" for k in REGIMES)],
+            ["robust settings", f"{sum(r.robust for r in results)} of {total}"]]
     print_table(["figure", "measured"], rows)
     print()
     print(text_map(results))

@@ -364,6 +364,24 @@ def test_regime_map_from_a_sweep_csv(tmp_path):
         load_regime_map(tmp_path / "missing.csv", SCENE)
 
 
+def test_a_regime_map_with_agreements_gives_only_its_robust_settings(tmp_path):
+    path = tmp_path / "bench.regimes.csv"
+    path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s,agreement\n"
+                    "012,15,0.5,back_and_forth,-3.0,-2.5,0.8\n"     # robust: 8 of 10 runs agree
+                    "021,20,1,rolls_back,6.35,-17.07,0.7\n"        # not robust
+                    "021,15,1,static,0.1,0.2,1\n")
+    assert [c.setting for c in load_regime_map(path, SCENE)] == [Setting((0, 1, 2), 0.5, 15.0),
+                                                                 Setting((0, 2, 1), 1.0, 15.0)]
+    path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s,agreement\n"
+                    "021,20,1,rolls_back,6.35,-17.07,0.7\n")
+    with pytest.raises(RegimeMapError, match="no robust setting"):
+        load_regime_map(path, SCENE)
+    path.write_text("order,amplitude_deg,frequency_hz,regime,mean_vx_mm_s,mean_vy_mm_s,agreement\n"
+                    "021,20,1,rolls_back,6.35,-17.07,most\n")
+    with pytest.raises(RegimeMapError, match=":2:"):
+        load_regime_map(path, SCENE)
+
+
 def test_the_headless_bench_waves_and_its_stop_holds_the_skin_and_a_resting_ball_still():
     bench = HeadlessBench(SCENE, surface_rate_hz=5.0)
     start = bench.ball.position

@@ -90,6 +90,8 @@ def test_orders_that_are_the_same_wave_shifted_in_time_share_surfaces(scene):
     units = plan(scene, orders, [0.5], [15.0])
     assert [u.order for u in units] == [(0, 1, 2), (0, 2, 1)]
     assert [o for o, _, _ in units[0].settings_list] == [(0, 1, 2), (1, 2, 0), (2, 0, 1)]
+    # whatever else the grid holds, or in which order: a wave runs on its family's reference surfaces
+    assert [u.order for u in plan(scene, [(2, 1, 0), (1, 2, 0)], [0.5], [15.0])] == [(0, 2, 1), (0, 1, 2)]
 
 
 def test_a_grid_is_cut_into_units_of_at_most_max_tables_periods(scene):
