@@ -73,7 +73,7 @@ def test_the_closed_loop_runs_through_camera_tracker_and_sequencer(tmp_path):
     assert run.finish(timeout=RUN_S + 90) == 0, run.output()
     output = run.output()
     assert "[launch] closed loop: the sequencer positions the ball at (245, 180) mm, then (275, 200) mm" in output
-    assert re.search(r"closed loop: regime map \S+lattice_11x15_ball\.regimes\.csv \(16 settings\)", output), output
+    assert re.search(r"closed loop: regime map \S+lattice_11x15_ball\.regimes\.csv \(14 settings\)", output), output
     assert re.search(r"positioning: moving: ball \([\d.]+, [\d.]+\) mm, target \(245\.0, 180\.0\) mm", output), output
     truth, fixes, statuses = bag_series(bag)
     assert len(truth) > 100 and statuses, output

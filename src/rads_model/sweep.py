@@ -4,8 +4,8 @@ The work unit is a pure, picklable function of (scene, setting group): ``run_uni
 takes one row order's settings (amplitude, frequency), builds one cycle of surfaces per distinct
 servo motion (``wave_surface``: one per amplitude for every frequency the servos follow exactly,
 one per setting where their rate limit binds), each from a cold net so that it depends on nothing
-built before it, stacks those of one cycle length, runs an ensemble of balls per setting in one
-batched fixed-step integration (every start of a small box at the step, the nominal start at half
+built before it, stacks them (each table with its own knots), runs an ensemble of balls per setting
+in one batched fixed-step integration (every start of a small box at the step, the nominal start at half
 the step), classifies each run (``regimes``) and reports the majority regime with the fraction of
 runs that agree: a setting is robust when that fraction is at least ``ROBUST_AGREEMENT``.
 ``plan`` cuts a grid into units; ``run_sweep`` runs them on local processes (``concurrent.futures``)
