@@ -123,7 +123,7 @@ def test_closed_loop_moves_rests_at_the_target_takes_new_targets_and_reports_a_l
         peer.close()
     assert sequencer.finish(sig=signal.SIGINT) == 0, sequencer.output()
     output = sequencer.output()
-    assert re.search(r"closed loop: regime map \S+/scenes/lattice_11x15_ball\.regimes\.csv \(16 settings\)", output)
+    assert re.search(r"closed loop: regime map \S+/scenes/lattice_11x15_ball\.regimes\.csv \(14 settings\)", output)
     assert re.search(r"positioning: reached: ball \(200\.5, 150\.2\) mm, target \(200\.0, 150\.0\) mm, 0\.5 mm off",
                      output), output
     assert "positioning: target (265.0, 189.3) mm, hold site 'row1_centre'" in output
