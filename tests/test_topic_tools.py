@@ -91,7 +91,9 @@ def test_echo_prints_yaml_documents(stack):
     assert code == 0, process.output()
     text = process.output()
     assert text.rstrip().endswith("---")
-    cloud = yaml.safe_load(text.rstrip().removesuffix("---"))
+    # the stream merges stdout with the node's log lines on stderr: the document starts at its header
+    document = text[text.index("header:"):]
+    cloud = yaml.safe_load(document.rstrip().removesuffix("---"))
     assert cloud["header"]["frame_id"] == "rads_lattice" and cloud["width"] == 11 * 15
     assert cloud["fields"] == "<sequence of 5>" and cloud["data"] == f"<sequence of {11 * 15 * 5 * 4}>"
 
