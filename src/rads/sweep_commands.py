@@ -168,7 +168,8 @@ def register(commands) -> None:
         description="Run the headless ball simulation over a grid of travelling waves (row order, frequency, "
                     "amplitude) in parallel (local processes, or a Dask cluster), classify each run (follows the "
                     "wave, back and forth, static at an equilibrium, rolls back against the wave, leaves the "
-                    "surface) and write regimes.csv, a heat map regimes.png and summary.md (each order's "
+                    "surface), give each setting the majority regime of its ensemble (starts in a box, and half "
+                    "the step) with the fraction that agrees and write regimes.csv, a heat map regimes.png and summary.md (each order's "
                     "frequency bands per regime).  Lists: a comma list or start:stop:step.  A progress bar shows "
                     "on a terminal (not with --json).")
     sweep.add_argument("scene", help="scene YAML file with a ball and a sequence section")
