@@ -1,4 +1,10 @@
 import os
+import signal
+
+# Ctrl-C as from a terminal: a suite started in the background of a script inherits SIGINT ignored,
+# and so would every node it starts (the signal tests need the node to see it)
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # one BLAS thread, as the launcher runs the nodes: the net's small factorizations run faster
 # single-threaded, and threads waiting on each other on a busy 2-core machine cost minutes
