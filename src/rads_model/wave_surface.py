@@ -224,7 +224,7 @@ def surface_period(scene: Scene, sequence: Sequence, settings: PeriodSettings = 
         gaps = [float(np.abs(ahead[..., 2] - history[-m][0][..., 2]).max() * 1e3)
                 for m in range(1, min(settings.max_cycle, len(history)) + 1)]
         closure = min(gaps)
-        if closure <= settings.closure_mm:
+        if closure <= settings.closure_mm:  # one period if it closes, else the m that repeats best
             cycle = gaps.index(closure) + 1 if gaps[0] > settings.closure_mm else 1
     if cycle:
         # solve(k) leaves the servos at phase (k + 1) / n: shift so index k is phase k / n
