@@ -60,9 +60,9 @@ def main(argv: list[str]) -> int:
     env = dict(os.environ)
     env.setdefault("ROS_LOG_DIR", str(ROOT / ".venv" / "ros_log"))
     if job == "test":
-        # two workers, a test file each at a time (its module fixtures once): the stack tests
-        # run on simulated time in lockstep, so a busy neighbour slows them without changing them
-        parallel = [] if any(a.startswith(("-n", "--numprocesses")) for a in rest) else ["-n", "2", "--dist", "loadfile"]
+        # two workers, each taking tests from the other once its own run out: the stack tests run
+        # on simulated time in lockstep, so a busy neighbour slows them without changing them
+        parallel = [] if any(a.startswith(("-n", "--numprocesses")) for a in rest) else ["-n", "2", "--dist", "worksteal"]
         command = [str(python), "-m", "pytest", "-q", *parallel, *rest]
     elif job == "bench":
         command = [str(python), "-m", "rads.cli", "bench", *rest]
