@@ -62,7 +62,8 @@ def main(argv: list[str]) -> int:
     if job == "test":
         # two workers, each taking tests from the other once its own run out: the stack tests run
         # on simulated time in lockstep, so a busy neighbour slows them without changing them
-        parallel = [] if any(a.startswith(("-n", "--numprocesses")) for a in rest) else ["-n", "2", "--dist", "worksteal"]
+        chosen = any(a.startswith(("-n", "--numprocesses")) for a in rest)
+        parallel = [] if chosen else ["-n", "2", "--dist", "worksteal"]
         command = [str(python), "-m", "pytest", "-q", *parallel, *rest]
     elif job == "bench":
         command = [str(python), "-m", "rads.cli", "bench", *rest]
