@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .cli_common import positive_float
+from .cli_common import non_negative_float, positive_float
 from .foxglove_options import add_foxglove_options, foxglove_port
 
 #: rosbag2 publishes /clock at 40 Hz by default; the stack's nodes run at 100 Hz.
@@ -171,17 +171,6 @@ def _wait_for_subscribers(publishers: dict, count: int) -> None:
         time.sleep(0.02)
 
 
-def _non_negative(text: str) -> float:
-    import argparse
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
-    return value
 
 
 def _depth(text: str) -> int:
@@ -206,14 +195,14 @@ def add_play_parser(bag_commands) -> None:
     play.add_argument("bag", nargs="?", help="bag directory (before or after --topics)")
     play.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to play (default: all)")
     play.add_argument("--rate", type=positive_float, default=1.0, help="playback speed factor (default 1)")
-    play.add_argument("--start", type=_non_negative, default=0.0, metavar="S",
+    play.add_argument("--start", type=non_negative_float, default=0.0, metavar="S",
                       help="start S seconds into the bag (default 0)")
     play.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
     play.add_argument("--clock", type=positive_float, nargs="?", const=DEFAULT_CLOCK_HZ, metavar="HZ",
                       help=f"publish /clock at HZ (default {DEFAULT_CLOCK_HZ:g} when given without a rate)")
     play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                       help="start once every played topic has N matched subscriptions (default 0)")
-    play.add_argument("--delay", type=_non_negative, default=0.0, metavar="S",
+    play.add_argument("--delay", type=non_negative_float, default=0.0, metavar="S",
                       help="wait S seconds before playing (default 0)")
     play.add_argument("--qos-depth", type=_depth, default=100,
                       help="keep-last depth of the publishers (default 100: 1 s at 100 Hz)")

@@ -9,19 +9,11 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_common import DEFAULT_SCENE, UsageError, positive_float
+from .cli_common import DEFAULT_SCENE, UsageError, non_negative_float, positive_float
 
 PROGRESS_PERIOD_S = 2.0
 
 
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
-    return value
 
 
 def _ball_position(text: str) -> tuple[float, float]:
@@ -237,9 +229,9 @@ def add_tracking_commands(commands) -> None:
     render.add_argument("--ball", type=_ball_position, metavar="X_MM,Y_MM",
                         help="ball position in the lattice frame (default: no ball)")
     render.add_argument("--out", required=True, help="image file to write (PNG)")
-    render.add_argument("--noise", type=_non_negative_float, default=0.0, metavar="SIGMA",
+    render.add_argument("--noise", type=non_negative_float, default=0.0, metavar="SIGMA",
                         help="Gaussian sensor noise, grey levels (default 0)")
-    render.add_argument("--blur", type=_non_negative_float, default=0.0, metavar="PX",
+    render.add_argument("--blur", type=non_negative_float, default=0.0, metavar="PX",
                         help="motion smear of the ball, px (default 0)")
     render.add_argument("--blur-direction", type=float, default=0.0, metavar="DEG",
                         help="image direction of the smear (default 0: along +u)")
