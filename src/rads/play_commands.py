@@ -121,6 +121,7 @@ def cmd_bag_play(args) -> int:
                       f"{_policy_name(qos.reliability)}, {_policy_name(qos.durability)}"
                       f"{f' ({note})' if note else ''}", flush=True)
             publish_clock = None
+            waited = dict(publishers)  # the topics --wait-for-subscribers waits on
             if options.clock_hz is not None:
                 from rosgraph_msgs.msg import Clock
 
@@ -128,13 +129,14 @@ def cmd_bag_play(args) -> int:
                     Clock, "/clock", QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                                 reliability=ReliabilityPolicy.RELIABLE))
                 clock_message = Clock()
+                waited["/clock"] = clock_pub  # the bag's time from its first tick, for every reader
 
                 def publish_clock(bag_ns: int) -> None:
                     clock_message.clock.sec, clock_message.clock.nanosec = divmod(bag_ns, 1_000_000_000)
                     clock_pub.publish(clock_message)
 
             try:
-                _wait_for_subscribers(publishers, args.wait_for_subscribers)
+                _wait_for_subscribers(waited, args.wait_for_subscribers)
                 time.sleep(args.delay)
             except KeyboardInterrupt:
                 print("[play] interrupted before playing", flush=True)
@@ -163,7 +165,7 @@ def cmd_bag_play(args) -> int:
 
 
 def _wait_for_subscribers(publishers: dict, count: int) -> None:
-    """Block until every played topic has ``count`` matched subscriptions."""
+    """Block until every played topic (and /clock, when it is played) has ``count`` matched subscriptions."""
     waiting = [t for t, p in publishers.items() if p.get_subscription_count() < count]
     if waiting:
         print(f"[play] waiting for {count} subscriber(s) on {', '.join(waiting)}", flush=True)
@@ -201,7 +203,8 @@ def add_play_parser(bag_commands) -> None:
     play.add_argument("--clock", type=positive_float, nargs="?", const=DEFAULT_CLOCK_HZ, metavar="HZ",
                       help=f"publish /clock at HZ (default {DEFAULT_CLOCK_HZ:g} when given without a rate)")
     play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
-                      help="start once every played topic has N matched subscriptions (default 0)")
+                      help="start once every played topic (and /clock with --clock) has N matched "
+                           "subscriptions (default 0)")
     play.add_argument("--delay", type=non_negative_float, default=0.0, metavar="S",
                       help="wait S seconds before playing (default 0)")
     play.add_argument("--qos-depth", type=_depth, default=100,
